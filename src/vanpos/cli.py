@@ -1,0 +1,132 @@
+"""The ``vanpos`` command: thin glue over the library. A user's mistake prints one line, never a traceback."""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from vanpos.errors import VanposInputError
+
+
+def _progress(message):
+    print(f"[vanpos] {message}", file=sys.stderr, flush=True)
+
+
+def cmd_simulate(args):
+    from vanpos.sim import load_scenario, simulate, write_dataset
+
+    scenario = load_scenario(args.scenario)
+    _progress(f"simulating '{scenario.name}' (seed {args.seed})")
+    start = time.perf_counter()
+    ds = simulate(scenario, np.random.default_rng(args.seed), imu_rate_hz=args.imu_rate,
+                  imu_grade=args.imu_grade, seed=args.seed)
+    _progress(f"truth, IMU ({len(ds.imu)} samples at {ds.imu.rate_hz:.0f} Hz, grade {ds.imu_errors.grade.name}), "
+              f"GNSS ({', '.join(f'{k}: {len(v)} epochs' for k, v in ds.gnss.items())}) "
+              f"in {time.perf_counter() - start:.1f} s; writing files")
+    out = write_dataset(ds, args.out)
+    print(f"wrote {out}/: imu.csv, " + ", ".join(f"gnss_{k}.pos" for k in ds.gnss)
+          + (", odometer.csv" if ds.odometer is not None else "") + ", truth.csv, dataset.json")
+    return 0
+
+
+def _parse_init(text):
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 9:
+        raise VanposInputError("expected 9 comma-separated numbers: lat_deg,lon_deg,h_m,vn_mps,ve_mps,vd_mps,"
+                               f"roll_deg,pitch_deg,heading_deg; got {text!r}", field="--init")
+    lla = np.array([np.radians(values[0]), np.radians(values[1]), values[2]])
+    return lla, np.array(values[3:6]), np.radians(values[6:9])
+
+
+def cmd_ins(args):
+    from vanpos.geodesy import lla_difference_ned
+    from vanpos.ins import mechanize
+    from vanpos.io.imu_csv import read_imu_csv
+    from vanpos.io.trajectory_csv import write_trajectory_csv
+    from vanpos.rotation import attitude_error
+
+    truth = None
+    if args.dataset is not None:
+        from vanpos.sim import read_dataset
+
+        data = read_dataset(args.dataset)
+        imu, truth = data["imu"], data["truth"]
+        default_out = Path(args.dataset) / "pure_ins.csv"
+    elif args.imu is not None:
+        imu = read_imu_csv(args.imu)
+        default_out = Path("pure_ins.csv")
+    else:
+        raise VanposInputError("give a simulated data set folder, or --imu FILE with --init", field="DATASET")
+    if args.init is not None:
+        lla0, v0, rph0 = _parse_init(args.init)
+    elif truth is not None:
+        lla0, v0, rph0 = truth.lla[0], truth.v_n[0], truth.rph[0]
+    else:
+        raise VanposInputError("the initial state is needed: --init lat_deg,lon_deg,h_m,vn,ve,vd,roll,pitch,heading",
+                               field="--init")
+    _progress(f"pure INS over {len(imu)} samples ({imu.time[-1] - imu.time[0]:.0f} s)")
+    start = time.perf_counter()
+    nav = mechanize(imu, lla0, v0, rph0)
+    _progress(f"integrated in {time.perf_counter() - start:.2f} s")
+    out = Path(args.out) if args.out else default_out
+    write_trajectory_csv(out, nav)
+    print(f"wrote {out}")
+    if truth is not None and np.array_equal(truth.time, nav.time):
+        pos = lla_difference_ned(nav.lla, truth.lla)
+        att = np.degrees(attitude_error(nav.rph, truth.rph))
+        print(f"error against truth at the end: horizontal {np.hypot(*pos[-1, :2]):.3f} m, down {pos[-1, 2]:.3f} m, "
+              f"roll {att[-1, 0]:.3f} deg, pitch {att[-1, 1]:.3f} deg, heading {att[-1, 2]:.3f} deg")
+        print(f"largest: horizontal {np.hypot(pos[:, 0], pos[:, 1]).max():.3f} m, attitude "
+              f"{np.abs(att).max(axis=0).round(3).tolist()} deg (roll, pitch, heading)")
+    if args.plot:
+        from vanpos.report.plots import plot_against_truth
+
+        if truth is None:
+            raise VanposInputError("--plot compares with the truth of a simulated data set", field="--plot")
+        plot_against_truth(truth, {"pure INS": nav}, args.plot, title="pure INS against truth")
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(prog="vanpos", description=__doc__.split(":")[0])
+    parser.add_argument("--version", action="version", version=f"vanpos {__import__('vanpos').__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("simulate", help="simulate a scenario and write its data set as files")
+    p.add_argument("scenario", help="a built-in scenario (4s-van) or a scenario TOML file")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p.add_argument("--imu-rate", type=float, default=None, help="IMU rate [Hz], overriding the scenario's")
+    p.add_argument("--imu-grade", default=None, help="IMU grade preset, overriding the scenario's")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("ins", help="pure inertial navigation from a known initial state")
+    p.add_argument("dataset", nargs="?", help="a folder written by 'vanpos simulate' (initial state from its truth)")
+    p.add_argument("--imu", help="an IMU CSV instead of a data set")
+    p.add_argument("--init", help="initial state lat_deg,lon_deg,h_m,vn_mps,ve_mps,vd_mps,roll_deg,pitch_deg,heading_deg")
+    p.add_argument("--out", help="trajectory CSV to write (default DATASET/pure_ins.csv)")
+    p.add_argument("--plot", help="PNG of the track and attitude error against truth")
+    p.set_defaults(func=cmd_ins)
+    return parser
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except VanposInputError as exc:
+        print(f"vanpos {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("vanpos: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

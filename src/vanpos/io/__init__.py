@@ -1,0 +1,1 @@
+"""File formats, one module each: read and write at the boundary, canonical containers inside."""

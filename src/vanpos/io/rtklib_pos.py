@@ -1,0 +1,174 @@
+"""RTKLIB solution files (``.pos``), as written by rnx2rtkp / RTKPOST (and the demo5 fork).
+
+Lines starting with ``%`` are header; the last of them names the columns. Each data line is the
+epoch time — calendar ``yyyy/mm/dd hh:mm:ss.sss`` or GPS ``week seconds`` — in GPST (or UTC, which the
+header's column line then says), then either
+
+* llh: ``lat(deg) lon(deg) height(m) Q ns sdn sde sdu sdne sdeu sdun age ratio``, or
+* xyz: ``x-ecef(m) y-ecef(m) z-ecef(m) Q ns sdx sdy sdz sdxy sdyz sdzx age ratio``,
+
+optionally followed by velocity ``vn ve vu sdvn sdve sdvu sdvne sdveu sdvun`` (llh; east-north-UP
+order is RTKLIB's vn, ve, vu) or ``vx vy vz sdvx ...`` (xyz). The cross terms are RTKLIB's *signed
+square roots* of the covariances: ``cov_ne = sign(sdne) * sdne**2``. Heights are ellipsoidal.
+"""
+
+from pathlib import Path
+
+import numpy as np
+
+from vanpos import geodesy
+from vanpos.containers import GnssSolution
+from vanpos.errors import VanposInputError
+from vanpos.io.atomic import atomic_open
+from vanpos.timescale import GPS_UTC_LEAP_SECONDS, calendar_strings, gps_seconds, gps_seconds_from_calendar
+
+
+def _signed_square(x):
+    return np.sign(x) * x * x
+
+
+def _cov_from_rtklib(sd, cross):
+    """(N, 3, 3) covariance from sigma columns (a, b, c) and signed-root cross terms (ab, bc, ca)."""
+    n = sd.shape[0]
+    cov = np.zeros((n, 3, 3))
+    cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2] = sd[:, 0] ** 2, sd[:, 1] ** 2, sd[:, 2] ** 2
+    ab, bc, ca = (_signed_square(cross[:, i]) for i in range(3))
+    cov[:, 0, 1] = cov[:, 1, 0] = ab
+    cov[:, 1, 2] = cov[:, 2, 1] = bc
+    cov[:, 2, 0] = cov[:, 0, 2] = ca
+    return cov
+
+
+def _enu_cov_to_ned(cov_enu):
+    """Reorder a (N, 3, 3) covariance in (n, e, u) order to NED: only the up sign flips."""
+    flip = np.diag([1.0, 1.0, -1.0])
+    return flip @ cov_enu @ flip
+
+
+def read_pos(path) -> GnssSolution:
+    """Read an RTKLIB ``.pos`` file into a GnssSolution (velocity when the file has it)."""
+    path = Path(path)
+    if not path.is_file():
+        raise VanposInputError("no such file", path)
+    header, rows, lines = None, [], []
+    with path.open() as handle:
+        for number, line in enumerate(handle, start=1):
+            if line.startswith("%"):
+                if "lat" in line or "ecef" in line:
+                    header = line[1:].split()
+                continue
+            if line.strip():
+                rows.append(line.split())
+                lines.append(number)
+    if header is None:
+        raise VanposInputError("no column header line ('%  GPST  latitude(deg) ...'): not an RTKLIB .pos "
+                               "file, or written with the header switched off", path, 1)
+    if not rows:
+        raise VanposInputError("no solution epochs", path)
+    time_system = header[0].upper()
+    if time_system not in ("GPST", "UTC"):
+        raise VanposInputError(f"unknown time system '{header[0]}' in the column header; expected GPST or UTC",
+                               path, field="time")
+    xyz = any("ecef" in name for name in header)
+    has_velocity = any(name.startswith(("vn", "vx")) for name in header)
+    calendar = "/" in rows[0][0]
+    n_fields = 2 + 13 + (9 if has_velocity else 0)
+    names = ["date", "time"] + header[1:]
+    values = np.empty((len(rows), n_fields - 2))
+    times = []
+    for row, number in zip(rows, lines):
+        if len(row) < n_fields:
+            raise VanposInputError(f"expected {n_fields} fields, got {len(row)} (truncated line?)", path, number)
+        try:
+            if calendar:
+                (y, mo, d), (hh, mm, ss) = row[0].split("/"), row[1].split(":")
+                times.append((int(y), int(mo), int(d), int(hh), int(mm), float(ss)))
+            else:
+                times.append((int(row[0]), float(row[1])))
+        except ValueError:
+            raise VanposInputError(f"expected a time as {'yyyy/mm/dd hh:mm:ss' if calendar else 'week seconds'}, "
+                                   f"got {' '.join(row[:2])!r}", path, number, "time") from None
+        try:
+            values[len(times) - 1] = [float(x) for x in row[2:n_fields]]
+        except ValueError as exc:
+            col = next(i for i, x in enumerate(row[2:n_fields]) if not _is_number(x))
+            raise VanposInputError(f"expected a number, got {row[2 + col]!r}", path, number,
+                                   names[2 + col] if 2 + col < len(names) else None) from exc
+    if calendar:
+        cols = np.array(times, dtype=float)
+        time = gps_seconds_from_calendar(cols[:, 0].astype(int), cols[:, 1].astype(int), cols[:, 2].astype(int),
+                                         cols[:, 3], cols[:, 4], cols[:, 5])
+    else:
+        cols = np.array(times, dtype=float)
+        time = gps_seconds(cols[:, 0], cols[:, 1])
+    if time_system == "UTC":
+        time = time + GPS_UTC_LEAP_SECONDS
+    bad = np.flatnonzero(np.diff(time) <= 0)
+    if bad.size:
+        raise VanposInputError("time stamps must increase strictly", path, lines[bad[0] + 1], "time")
+    if not np.all(np.isfinite(values)):
+        row = int(np.argwhere(~np.isfinite(values))[0, 0])
+        raise VanposInputError("expected finite numbers", path, lines[row])
+
+    quality, n_sat = values[:, 3].astype(int), values[:, 4].astype(int)
+    if xyz:
+        lla = geodesy.ecef2lla(values[:, 0:3])
+        C_en = geodesy.mat_en(lla[:, 0], lla[:, 1])
+        cov = np.einsum("nji,njk,nkl->nil", C_en, _cov_from_rtklib(values[:, 5:8], values[:, 8:11]), C_en)
+    else:
+        lla = np.column_stack([np.radians(values[:, 0]), np.radians(values[:, 1]), values[:, 2]])
+        cov = _enu_cov_to_ned(_cov_from_rtklib(values[:, 5:8], values[:, 8:11]))
+    v_n = cov_v = None
+    if has_velocity:
+        vel = values[:, 13:22]
+        if xyz:
+            v_n = np.einsum("nji,nj->ni", C_en, vel[:, 0:3])
+            cov_v = np.einsum("nji,njk,nkl->nil", C_en, _cov_from_rtklib(vel[:, 3:6], vel[:, 6:9]), C_en)
+        else:
+            v_n = vel[:, 0:3] * np.array([1.0, 1.0, -1.0])
+            cov_v = _enu_cov_to_ned(_cov_from_rtklib(vel[:, 3:6], vel[:, 6:9]))
+    return GnssSolution(time, lla, cov, v_n, cov_v, quality, n_sat)
+
+
+def _is_number(text):
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _signed_root(cov):
+    return np.sign(cov) * np.sqrt(np.abs(cov))
+
+
+def write_pos(path, solution: GnssSolution, program="vanpos simulate"):
+    """Write ``solution`` as an RTKLIB llh ``.pos`` file (calendar GPST, velocity columns if present)."""
+    cov = _enu_cov_to_ned(solution.cov_ned)  # the same flip maps NED back to (n, e, u)
+    lines = [
+        f"% program   : {program}\n",
+        "% pos mode  : simulated\n",
+        "% (lat/lon/height=WGS84/ellipsoidal,Q=1:fix,2:float,3:sbas,4:dgps,5:single,6:ppp,ns=# of satellites)\n",
+    ]
+    column_line = ("%  GPST                  latitude(deg) longitude(deg)  height(m)   Q  ns   sdn(m)   sde(m)"
+                   "   sdu(m)  sdne(m)  sdeu(m)  sdun(m) age(s)  ratio")
+    if solution.v_n is not None:
+        column_line += "    vn(m/s)    ve(m/s)    vu(m/s)      sdvn     sdve     sdvu    sdvne    sdveu    sdvun"
+        cov_v = _enu_cov_to_ned(solution.cov_v_ned)
+    lines.append(column_line + "\n")
+    stamps = calendar_strings(solution.time, 3)
+    for k in range(len(solution)):
+        lat, lon = np.degrees(solution.lla[k, 0:2])
+        c = cov[k]
+        sd = np.sqrt(np.diag(c))
+        cross = _signed_root(np.array([c[0, 1], c[1, 2], c[2, 0]]))
+        line = (f"{stamps[k]} {lat:14.9f} {lon:14.9f} {solution.lla[k, 2]:10.4f} {solution.quality[k]:3d} "
+                f"{solution.n_sat[k]:3d} " + " ".join(f"{x:8.4f}" for x in (*sd, *cross)) + "   0.00    0.0")
+        if solution.v_n is not None:
+            cv = cov_v[k]
+            v = solution.v_n[k] * np.array([1.0, 1.0, -1.0])
+            line += " " + " ".join(f"{x:10.5f}" for x in v) + " " + " ".join(
+                f"{x:9.5f}" for x in (*np.sqrt(np.diag(cv)), *_signed_root(np.array([cv[0, 1], cv[1, 2], cv[2, 0]]))))
+        lines.append(line + "\n")
+    with atomic_open(path) as handle:
+        handle.writelines(lines)
