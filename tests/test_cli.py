@@ -1,0 +1,41 @@
+"""The command line: simulate and ins end to end, and one-line errors for user mistakes."""
+
+import numpy as np
+
+from vanpos.cli import main
+from vanpos.io.trajectory_csv import read_trajectory_csv
+from vanpos.sim import read_dataset
+from tests.conftest import SHORT_SCENARIO
+
+
+def test_simulate_then_ins(tmp_path, capsys):
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(SHORT_SCENARIO)
+    out = tmp_path / "data"
+    assert main(["simulate", str(scenario), "--out", str(out), "--seed", "4"]) == 0
+    data = read_dataset(out)
+    assert set(data["gnss"]) == {"front", "rear"} and len(data["imu"]) > 5000
+    assert main(["ins", str(out), "--plot", str(tmp_path / "ins.png")]) == 0
+    printed = capsys.readouterr().out
+    assert "error against truth" in printed
+    nav = read_trajectory_csv(out / "pure_ins.csv", data["manifest"]["gps_week"])
+    truth = data["truth"]
+    # Ideal grade, written to text and read back: still closes to millimetres.
+    from vanpos.geodesy import lla_difference_ned
+
+    assert np.abs(lla_difference_ned(nav.lla, truth.lla)).max() < 5e-3
+    assert (tmp_path / "ins.png").stat().st_size > 10_000
+    assert not list(out.glob("*.part"))
+
+
+def test_user_mistakes_print_one_line(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(SHORT_SCENARIO.replace("duration_s = 10.0", "duration_s = -10.0"))
+    assert main(["simulate", str(bad), "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bad.toml" in err[0] and "duration_s" in err[0] and "Traceback" not in err[0]
+    assert not (tmp_path / "x").exists()
+    assert main(["ins", str(tmp_path)]) == 2
+    assert "dataset.json" in capsys.readouterr().err
+    assert main(["ins", "--imu", str(tmp_path / "none.csv"), "--init", "1,2"]) == 2
+    assert "no such file" in capsys.readouterr().err
