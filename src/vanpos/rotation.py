@@ -42,7 +42,11 @@ def quat_from_rph(rph):
 
 def rph_from_quat(quat):
     """q_nb (w, x, y, z) -> (roll, pitch, heading) [rad]; heading wrapped to [0, 2 pi)."""
-    return rph_from_mat(mat_from_quat(quat))
+    with np.errstate(all="ignore"):
+        zyx = Rotation.from_quat(quat, scalar_first=True).as_euler(_EULER_SEQUENCE)
+    rph = _zyx_to_rph(zyx).copy()
+    rph[..., 2] = np.mod(rph[..., 2], 2.0 * np.pi)
+    return rph
 
 
 def mat_from_quat(quat):
