@@ -39,3 +39,36 @@ def test_user_mistakes_print_one_line(tmp_path, capsys):
     assert "dataset.json" in capsys.readouterr().err
     assert main(["ins", "--imu", str(tmp_path / "none.csv"), "--init", "1,2"]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_ins_from_an_imu_file_and_a_given_state(tmp_path, capsys):
+    from vanpos import earth
+    from vanpos.containers import ImuData
+    from vanpos.io.imu_csv import write_imu_csv
+    from vanpos.timescale import gps_seconds
+
+    lat = np.radians(40.0)
+    n, dt = 2001, 0.01
+    g = earth.gravity(lat, 1600.0)
+    imu = ImuData(gps_seconds(2374, 1000.0) + np.arange(n) * dt, np.tile(earth.rate_n(lat) * dt, (n, 1)),
+                  np.tile([0.0, 0.0, -g * dt], (n, 1)))
+    write_imu_csv(tmp_path / "imu.csv", imu)
+    out = tmp_path / "nav.csv"
+    assert main(["ins", "--imu", str(tmp_path / "imu.csv"), "--init", "40,-105,1600,0,0,0,0,0,0",
+                 "--out", str(out)]) == 0
+    nav = read_trajectory_csv(out, 2374)
+    np.testing.assert_allclose(np.degrees(nav.lla[-1, :2]), [40.0, -105.0], atol=1e-9)
+    np.testing.assert_allclose(nav.v_n[-1], 0.0, atol=1e-6)
+    assert main(["ins", "--imu", str(tmp_path / "imu.csv"), "--init", "40,-105"]) == 2
+    assert "expected 9 comma-separated numbers" in capsys.readouterr().err
+
+
+def test_same_seed_same_data(short_scenario):
+    from vanpos.sim import simulate
+
+    grade = "consumer_mems"
+    a = simulate(short_scenario, np.random.default_rng(7), imu_grade=grade)
+    b = simulate(short_scenario, np.random.default_rng(7), imu_grade=grade)
+    c = simulate(short_scenario, np.random.default_rng(8), imu_grade=grade)
+    np.testing.assert_array_equal(a.imu.dtheta_b, b.imu.dtheta_b)
+    assert not np.array_equal(a.imu.dtheta_b, c.imu.dtheta_b)

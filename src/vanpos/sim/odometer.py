@@ -6,7 +6,7 @@ from vanpos import earth
 from vanpos.containers import OdometerData
 
 
-def simulate_odometer(motion, spec, gps_time0=0.0, substeps_per_second=200):
+def simulate_odometer(motion, spec, gps_time0=0.0, substeps_per_second=20):
     """Distance increments at ``spec.rate_hz`` over the whole scenario.
 
     The wheel's forward speed is the body-x component of the velocity of the point
