@@ -30,6 +30,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from vanpos.errors import VanposInputError
+from vanpos.sim.imu_errors import PRESETS
 from vanpos.sim.motion import HEADING, PITCH, SPEED, Motion, MotionSegments
 from vanpos.timescale import gps_seconds
 
@@ -221,7 +222,6 @@ def parse_scenario(text, path="<string>") -> Scenario:
     imu_table = _Table(path, text, top.get("imu", dict, default={}), "imu")
     imu = ImuSpec(imu_table.get("rate_hz", float, default=50.0, positive=True),
                   imu_table.get("grade", str, default="vg600ca"))
-    from vanpos.sim.imu_errors import PRESETS
     if imu.grade not in PRESETS:
         raise imu_table.error("grade", f"unknown IMU grade '{imu.grade}'; expected one of: {', '.join(PRESETS)}")
     imu_table.finish()
