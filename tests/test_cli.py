@@ -72,3 +72,19 @@ def test_same_seed_same_data(short_scenario):
     c = simulate(short_scenario, np.random.default_rng(8), imu_grade=grade)
     np.testing.assert_array_equal(a.imu.dtheta_b, b.imu.dtheta_b)
     assert not np.array_equal(a.imu.dtheta_b, c.imu.dtheta_b)
+
+
+def test_demo_writes_its_files_and_prints_the_table(tmp_path, capsys):
+    import json
+
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out), "--seed", "2"]) == 0
+    printed = capsys.readouterr().out
+    assert "paper table 2" in printed and "pure INS" in printed
+    summary = json.loads((out / "summary.json").read_text())
+    # Every printed figure is in summary.json; pure INS diverges by degrees and kilometres.
+    assert f"{summary['pure_ins']['yaw']['rms_deg']:.4f}" in printed
+    assert summary["pure_ins"]["yaw"]["rms_deg"] > 1.0
+    assert summary["pure_ins"]["position_rms_m"]["horizontal"] > 1000.0
+    for name in ("truth.csv", "pure_ins.csv", "pure_ins.png", "imu.csv", "dataset.json"):
+        assert (out / name).stat().st_size > 0, name

@@ -93,10 +93,25 @@ def cmd_ins(args):
     return 0
 
 
+def cmd_demo(args):
+    from vanpos.demo import format_table, run_demo
+
+    summary = run_demo(args.out, args.seed, progress=_progress)
+    print(format_table(summary))
+    print(f"wrote {args.out}/ (summary.json, truth.csv, pure_ins.csv, pure_ins.png, the simulated data set) "
+          f"in {summary['wall_time_s']:.1f} s")
+    return 0
+
+
 def build_parser():
     parser = argparse.ArgumentParser(prog="vanpos", description=__doc__.split(":")[0])
     parser.add_argument("--version", action="version", version=f"vanpos {__import__('vanpos').__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("demo", help="the paper's experiment on built-in simulated data (no input files)")
+    p.add_argument("--out", default="vanpos-demo", help="output folder (default ./vanpos-demo)")
+    p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("simulate", help="simulate a scenario and write its data set as files")
     p.add_argument("scenario", help="a built-in scenario (4s-van) or a scenario TOML file")
