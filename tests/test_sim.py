@@ -124,3 +124,13 @@ def test_odometer_counts_the_wheel_distance(short_scenario, short_data):
     heading_change = np.radians(-120.0 + 200.0)
     wheel = path - heading_change * (-0.8)
     np.testing.assert_allclose(odo.distance.sum(), wheel * 1.001, rtol=2e-5)
+
+
+def test_rates_and_increments_agree():
+    t = np.arange(5) * 0.02
+    omega = np.tile([0.1, -0.2, 0.3], (5, 1))
+    f = np.tile([0.0, 1.0, -9.8], (5, 1))
+    imu = ImuData.from_rates(t, omega, f)
+    np.testing.assert_allclose(imu.dtheta_b, omega * 0.02)
+    np.testing.assert_allclose(imu.omega_ib_b, omega)
+    np.testing.assert_allclose(imu.f_b, f)

@@ -19,6 +19,14 @@ def _as_column(name, value, n=None, width=None):
     return arr
 
 
+def _interval_lengths(time):
+    """(N,) lengths of the intervals ending at each stamp; row 0 repeats row 1."""
+    dt = np.diff(time, prepend=np.nan)
+    if len(dt) > 1:
+        dt[0] = dt[1]
+    return dt
+
+
 @dataclass
 class ImuData:
     """IMU increments in the body frame.
@@ -48,10 +56,7 @@ class ImuData:
     @property
     def dt(self):
         """(N,) interval lengths [s]; row 0 repeats row 1."""
-        dt = np.diff(self.time, prepend=np.nan)
-        if len(dt) > 1:
-            dt[0] = dt[1]
-        return dt
+        return _interval_lengths(self.time)
 
     @property
     def rate_hz(self):
@@ -72,10 +77,7 @@ class ImuData:
     def from_rates(cls, time, omega_ib_b, f_b):
         """Build from rates [rad/s] and specific force [m/s^2], each taken as the mean over the
         interval that ends at its time stamp (the convention of most rate-output IMUs)."""
-        time = np.asarray(time, dtype=float)
-        dt = np.diff(time, prepend=np.nan)
-        if len(dt) > 1:
-            dt[0] = dt[1]
+        dt = _interval_lengths(np.asarray(time, dtype=float))
         return cls(time, np.asarray(omega_ib_b) * dt[:, None], np.asarray(f_b) * dt[:, None])
 
     def slice(self, start, stop):
