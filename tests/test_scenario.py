@@ -40,7 +40,7 @@ def test_builtin_4s_van_is_the_papers_rectangle(van_scenario):
     from vanpos.geodesy import lla_difference_ned
 
     np.testing.assert_allclose(lla_difference_ned(lla[1:], lla[:-1]), 0.0, atol=0.05)
-    _, v_n, _, _, _ = motion.kinematics(np.array([lap_starts[0]]))
+    v_n = motion.state(np.array([lap_starts[0]])).v_n
     np.testing.assert_allclose(v_n[0], [10.0, 0.0, 0.0], atol=1e-12)
 
 

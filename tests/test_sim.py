@@ -6,7 +6,7 @@ import pytest
 from vanpos import earth, geodesy, units
 from vanpos.containers import ImuData
 from vanpos.sim import simulate
-from vanpos.sim.gnss import antenna_kinematics, twin_antenna_heading
+from vanpos.sim.gnss import twin_antenna_heading
 from vanpos.sim.imu_errors import PRESETS, ImuErrors, ImuGrade, SensorGrade
 
 
@@ -24,7 +24,8 @@ def test_turn_rate_and_radius(short_scenario):
     seg = motion.segments
     # Segment 2: -120 deg at a mean radius of 30 m at 8 m/s.
     t = np.linspace(seg.start[2], seg.start[2] + seg.duration[2], 2001)
-    _, v_n, rph, _, omega_nb_b = motion.kinematics(t)
+    st = motion.state(t)
+    v_n, rph = st.v_n, st.rph
     np.testing.assert_allclose(np.degrees(rph[-1, 2] - rph[0, 2]), -120.0, atol=1e-9)
     np.testing.assert_allclose(seg.duration[2], np.radians(120.0) * 30.0 / 8.0)
     np.testing.assert_allclose(np.linalg.norm(v_n, axis=1), 8.0)
@@ -93,15 +94,16 @@ def test_gnss_lever_arm_outage_and_time_stamps(short_scenario, short_data):
     np.testing.assert_allclose(rel[:3], [0.05, 0.25, 0.45], atol=1e-6)  # float64 GPS seconds: ~2e-7 s
     assert not np.any((rel >= 20.0) & (rel < 25.0))
     motion = short_scenario.motion()
-    lla_imu, v_n, rph, _, _ = motion.kinematics(rel)
+    st = motion.state(rel)
+    lla_imu = st.lla
     from vanpos.rotation import mat_from_rph
 
-    lever_n = np.einsum("nij,j->ni", mat_from_rph(rph), [1.0, 0.2, -1.5])
+    lever_n = np.einsum("nij,j->ni", mat_from_rph(st.rph), [1.0, 0.2, -1.5])
     np.testing.assert_allclose(geodesy.lla_difference_ned(gnss.lla, lla_imu), lever_n, atol=1e-6)
     # Velocity of the antenna against a finite difference of its position.
     k = np.searchsorted(rel, 40.0)
     eps = 1e-3
-    lla_a, _ = antenna_kinematics(motion, np.array([rel[k] - eps, rel[k] + eps]), [1.0, 0.2, -1.5])
+    lla_a, _, _ = motion.point(np.array([rel[k] - eps, rel[k] + eps]), [1.0, 0.2, -1.5])
     v_fd = geodesy.lla_difference_ned(lla_a[1], lla_a[0]) / (2 * eps)
     np.testing.assert_allclose(gnss.v_n[k], v_fd, atol=1e-4)
 

@@ -10,7 +10,7 @@ the white and correlated variances (diagonal). Epochs inside an outage are withh
 import numpy as np
 from scipy.signal import lfilter
 
-from vanpos import earth, geodesy
+from vanpos import geodesy
 from vanpos.containers import GnssSolution
 
 
@@ -18,17 +18,6 @@ def epoch_times(duration, rate_hz, offset_s=0.0):
     """Epochs [s from start] at ``offset_s + j / rate_hz`` inside [0, duration]."""
     n = int(np.floor((duration - offset_s) * rate_hz + 1e-9)) + 1
     return offset_s + np.arange(n) / rate_hz
-
-
-def antenna_kinematics(motion, t, lever_imu_to_antenna_b):
-    """True lla (M, 3) and v_n (M, 3) of an antenna at times ``t``: the lever arm in both."""
-    lla, v_n, _, _, omega_nb_b = motion.kinematics(t)
-    _, omega_ib_b, C_nb = motion.inertial(t)
-    omega_eb_b = omega_ib_b - np.einsum("nji,nj->ni", C_nb, earth.rate_n(lla[:, 0]))
-    lever = np.asarray(lever_imu_to_antenna_b, dtype=float)
-    offset_n = np.einsum("nij,j->ni", C_nb, lever)
-    v_ant = v_n + np.einsum("nij,nj->ni", C_nb, np.cross(omega_eb_b, lever))
-    return geodesy.lla_offset(lla, offset_n), v_ant
 
 
 def _gauss_markov(rng, n, sigma, tau, dt):
@@ -63,7 +52,7 @@ def simulate_gnss(motion, spec, outages, rng, gps_time0=0.0):
     cov_v = np.broadcast_to(np.diag(sd_v**2), (n, 3, 3)).copy()
     out = {}
     for i, antenna in enumerate(spec.antennas):
-        lla, v_n = antenna_kinematics(motion, t, antenna.lever_imu_to_antenna_b)
+        lla, v_n, _ = motion.point(t, antenna.lever_imu_to_antenna_b)
         error = common if i == 0 else common + rng.normal(0.0, spec.sd_baseline_m, (n, 3))
         out[antenna.name] = GnssSolution(
             gps_time0 + t, geodesy.lla_offset(lla, error), cov,

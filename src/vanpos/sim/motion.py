@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from vanpos import earth, rotation
+from vanpos import earth, geodesy, rotation
 from vanpos.containers import ImuData, Trajectory
 
 SPEED, HEADING, PITCH, ROLL = range(4)
@@ -142,30 +142,41 @@ class Motion:
             out[sel] = lla_start if sol is None else sol(np.clip(t[sel], t0, t1)).T
         return out
 
-    def kinematics(self, t):
-        """Truth at times ``t`` (M,): lla, v_n, rph, dv_n/dt, omega_nb_b (each (M, 3))."""
+    def state(self, t) -> "MotionState":
+        """Every truth quantity at times ``t`` (M,) [s from start], evaluated once."""
+        t = np.asarray(t, dtype=float)
         value, rate = self.segments.channels(t)
         v_n, a_n = _velocity_and_acceleration(value, rate)
         rph = np.stack([value[:, ROLL], value[:, PITCH], value[:, HEADING]], axis=-1)
-        return self.position(t), v_n, rph, a_n, _omega_nb_b(value, rate)
-
-    def inertial(self, t):
-        """Ideal specific force f_b and rate omega_ib_b (M, 3) at times ``t``, and C_nb (M, 3, 3)."""
-        lla, v_n, rph, a_n, omega_nb_b = self.kinematics(t)
+        lla = self.position(t)
+        omega_nb_b = _omega_nb_b(value, rate)
         C_nb = rotation.mat_from_rph(rph)
         omega_ie_n = earth.rate_n(lla[:, 0])
         omega_en_n = earth.transport_rate_n(lla, v_n)
         f_n = a_n + np.cross(2.0 * omega_ie_n + omega_en_n, v_n) - earth.gravity_n(lla[:, 0], lla[:, 2])
-        f_b = np.einsum("nji,nj->ni", C_nb, f_n)
-        omega_ib_b = np.einsum("nji,nj->ni", C_nb, omega_ie_n + omega_en_n) + omega_nb_b
-        return f_b, omega_ib_b, C_nb
+        omega_eb_b = np.einsum("nji,nj->ni", C_nb, omega_en_n) + omega_nb_b
+        return MotionState(
+            lla=lla, v_n=v_n, rph=rph, C_nb=C_nb,
+            f_b=np.einsum("nji,nj->ni", C_nb, f_n),
+            omega_ib_b=np.einsum("nji,nj->ni", C_nb, omega_ie_n) + omega_eb_b,
+            omega_eb_b=omega_eb_b,
+        )
+
+    def point(self, t, lever_b):
+        """lla (M, 3), v_n (M, 3) and C_nb (M, 3, 3) of a point fixed to the body at ``lever_b`` (3,) [m]
+        from the IMU: position through the lever arm, velocity with ``C_nb (omega_eb_b x lever_b)``."""
+        st = self.state(t)
+        lever_b = np.asarray(lever_b, dtype=float)
+        offset_n = np.einsum("nij,j->ni", st.C_nb, lever_b)
+        v_n = st.v_n + np.einsum("nij,nj->ni", st.C_nb, np.cross(st.omega_eb_b, lever_b))
+        return geodesy.lla_offset(st.lla, offset_n), v_n, st.C_nb
 
     def trajectory(self, t, gps_time0=0.0):
         """Truth Trajectory at times ``t`` (M,) [s from start], time column = ``gps_time0 + t``."""
-        lla, v_n, rph, _, _ = self.kinematics(t)
-        rph = rph.copy()
+        st = self.state(t)
+        rph = st.rph.copy()
         rph[:, 2] = np.mod(rph[:, 2], 2.0 * np.pi)
-        return Trajectory(gps_time0 + np.asarray(t, float), lla, v_n, rph)
+        return Trajectory(gps_time0 + np.asarray(t, float), st.lla, st.v_n, rph)
 
     def ideal_imu(self, t, gps_time0=0.0, chunk=50_000):
         """Ideal increments at sample times ``t`` (N,) [s from start]: row k over (t[k-1], t[k]].
@@ -175,23 +186,37 @@ class Motion:
         """
         t = np.asarray(t, dtype=float)
         t_prev = np.concatenate([[t[0] - (t[1] - t[0])], t[:-1]])
-        dtheta = np.empty((t.shape[0], 3))
-        dv = np.empty((t.shape[0], 3))
-        for lo in range(0, t.shape[0], chunk):
-            a, b = t_prev[lo:lo + chunk], t[lo:lo + chunk]
-            half = 0.5 * (b - a)
-            nodes = (0.5 * (a + b))[:, None] + half[:, None] * _GL_NODES[None, :]
-            f_b, omega_ib_b, _ = self.inertial(nodes.ravel())
-            weights = (half[:, None] * _GL_WEIGHTS[None, :])[:, :, None]
-            dv[lo:lo + chunk] = np.sum(f_b.reshape(-1, 4, 3) * weights, axis=1)
-            dtheta[lo:lo + chunk] = np.sum(omega_ib_b.reshape(-1, 4, 3) * weights, axis=1)
-        return ImuData(gps_time0 + t, dtheta, dv)
+        increments = np.empty((t.shape[0], 6))
 
-    def integrate_body(self, t_prev, t, quantity):
-        """Integral of ``quantity(times) -> (M, k)`` over each (t_prev[j], t[j]] by 4-point Gauss-Legendre."""
-        half = 0.5 * (np.asarray(t) - np.asarray(t_prev))
-        nodes = (0.5 * (np.asarray(t) + np.asarray(t_prev)))[:, None] + half[:, None] * _GL_NODES[None, :]
-        values = quantity(nodes.ravel())
-        values = values.reshape(nodes.shape + values.shape[1:])
-        w = half[:, None] * _GL_WEIGHTS[None, :]
-        return np.einsum("nj,nj...->n...", w, values)
+        def rate_and_force(times):
+            st = self.state(times)
+            return np.hstack([st.omega_ib_b, st.f_b])
+
+        for lo in range(0, t.shape[0], chunk):
+            increments[lo:lo + chunk] = integrate_intervals(t_prev[lo:lo + chunk], t[lo:lo + chunk],
+                                                            rate_and_force)
+        return ImuData(gps_time0 + t, increments[:, :3], increments[:, 3:])
+
+
+@dataclass
+class MotionState:
+    """Truth at M times: lla, v_n [m/s], rph [rad], C_nb (M, 3, 3), and the ideal inertial quantities
+    f_b [m/s^2], omega_ib_b and omega_eb_b [rad/s], each (M, 3)."""
+
+    lla: np.ndarray
+    v_n: np.ndarray
+    rph: np.ndarray
+    C_nb: np.ndarray
+    f_b: np.ndarray
+    omega_ib_b: np.ndarray
+    omega_eb_b: np.ndarray
+
+
+def integrate_intervals(t_prev, t, quantity):
+    """Integral of ``quantity(times) -> (M, ...)`` over each (t_prev[j], t[j]] by 4-point Gauss-Legendre."""
+    t_prev, t = np.asarray(t_prev, dtype=float), np.asarray(t, dtype=float)
+    half = 0.5 * (t - t_prev)
+    nodes = (0.5 * (t + t_prev))[:, None] + half[:, None] * _GL_NODES[None, :]
+    values = quantity(nodes.ravel())
+    values = values.reshape(nodes.shape + values.shape[1:])
+    return np.einsum("nj,nj...->n...", half[:, None] * _GL_WEIGHTS[None, :], values)

@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from vanpos import earth
 from vanpos.containers import OdometerData
+from vanpos.sim.motion import integrate_intervals
 
 
 def simulate_odometer(motion, spec, gps_time0=0.0, substeps_per_second=20):
@@ -19,16 +19,12 @@ def simulate_odometer(motion, spec, gps_time0=0.0, substeps_per_second=20):
     t = np.arange(n) * dt
     sub = max(1, int(np.ceil(dt * substeps_per_second)))
     fine = np.linspace(0.0, t[-1], (n - 1) * sub + 1)
-    lever = np.asarray(spec.lever_imu_to_odometer_b, dtype=float)
 
     def forward_speed(times):
-        lla, v_n, _, _, omega_nb_b = motion.kinematics(times)
-        _, omega_ib_b, C_nb = motion.inertial(times)
-        omega_eb_b = omega_ib_b - np.einsum("nji,nj->ni", C_nb, earth.rate_n(lla[:, 0]))
-        v_b = np.einsum("nji,nj->ni", C_nb, v_n) + np.cross(omega_eb_b, lever)
-        return v_b[:, 0]
+        _, v_n, C_nb = motion.point(times, spec.lever_imu_to_odometer_b)
+        return np.einsum("ni,ni->n", C_nb[:, :, 0], v_n)  # body-x component of the wheel's velocity
 
-    pieces = motion.integrate_body(fine[:-1], fine[1:], forward_speed)
+    pieces = integrate_intervals(fine[:-1], fine[1:], forward_speed)
     distance = np.concatenate([[0.0], pieces.reshape(n - 1, sub).sum(axis=1)])
     distance *= 1.0 + spec.scale_factor_error_ppm * 1e-6
     if spec.resolution_m > 0:
