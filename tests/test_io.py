@@ -15,7 +15,7 @@ from vanpos.timescale import calendar_strings, gps_seconds, gps_seconds_from_cal
 def test_gps_calendar():
     t = gps_seconds(2374, 243258.499)
     assert calendar_strings(t)[0] == "2025/07/08 19:34:18.499"
-    np.testing.assert_allclose(gps_seconds_from_calendar(2025, 7, 8, 19, 34, 18.499), t, atol=1e-6)
+    np.testing.assert_allclose(gps_seconds_from_calendar(["2025/07/08"], ["19:34:18.499"])[0], t, atol=1e-6)
 
 
 def test_imu_and_odometer_round_trip(tmp_path, rng):
@@ -126,3 +126,8 @@ def test_bad_pos_files(tmp_path):
         read_pos(_write(tmp_path, "h.pos", good.splitlines()[1] + "\n"))
     with pytest.raises(VanposInputError, match="expected a number"):
         read_pos(_write(tmp_path, "n.pos", good.replace("1601.4740", "16O1.4740")))
+    with pytest.raises(VanposInputError, match="expected a time") as info:
+        read_pos(_write(tmp_path, "d.pos", good + good.splitlines()[1].replace("19:34:18.499", "19:34") + "\n"))
+    assert info.value.line == 3 and info.value.field == "time"
+    with pytest.raises(VanposInputError, match="expected a time"):
+        read_pos(_write(tmp_path, "m.pos", good.replace("2025/07/08", "2025/13/08")))

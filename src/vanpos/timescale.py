@@ -5,12 +5,9 @@ seconds, so calendar GPST converts by plain date arithmetic; UTC is GPST minus t
 (``GPS_UTC_LEAP_SECONDS`` for dates after 2017-01-01).
 """
 
-import datetime as _dt
-
 import numpy as np
 
 SECONDS_PER_WEEK = 604800.0
-GPS_EPOCH = _dt.datetime(1980, 1, 6)
 GPS_UTC_LEAP_SECONDS = 18
 """GPST - UTC since 2017-01-01 (valid until the next leap second is announced)."""
 
@@ -27,27 +24,30 @@ def week_tow(gps_time):
     return week, t - week * SECONDS_PER_WEEK
 
 
-def gps_seconds_from_calendar(year, month, day, hour, minute, second):
-    """Calendar GPST fields (arrays allowed, seconds fractional) -> GPS seconds since the epoch."""
-    days = (
-        np.array(
-            [(_dt.date(y, m, d) - GPS_EPOCH.date()).days for y, m, d in zip(
-                np.atleast_1d(year), np.atleast_1d(month), np.atleast_1d(day))],
-            dtype=float,
-        )
-    )
-    t = days * 86400.0 + np.asarray(hour) * 3600.0 + np.asarray(minute) * 60.0 + np.asarray(second, float)
-    return t if np.ndim(year) else float(t[0])
+def gps_seconds_from_calendar(date, clock):
+    """Calendar GPST -> GPS seconds since the epoch, vectorised.
+
+    Parameters
+    ----------
+    date : (N,) strings ``yyyy/mm/dd`` (or ``yyyy-mm-dd``).
+    clock : (N,) strings ``hh:mm:ss[.sss]``.
+
+    Raises ValueError on a malformed date or clock.
+    """
+    date = np.char.replace(np.asarray(date, dtype=str), "/", "-")
+    days = (np.asarray(date, dtype="datetime64[D]") - np.datetime64("1980-01-06", "D")).astype(float)
+    parts = np.char.split(np.asarray(clock, dtype=str), ":").tolist()
+    if any(len(p) != 3 for p in parts):
+        raise ValueError("expected hh:mm:ss")
+    hms = np.array(parts, dtype=float).reshape(-1, 3)
+    return days * 86400.0 + hms[:, 0] * 3600.0 + hms[:, 1] * 60.0 + hms[:, 2]
 
 
 def calendar_strings(gps_time, decimals=3):
     """GPS seconds since the epoch -> RTKLIB-style ``yyyy/mm/dd hh:mm:ss.sss`` GPST strings."""
     t = np.atleast_1d(np.asarray(gps_time, dtype=float))
-    scale = 10**decimals
-    ticks = np.round(t * scale).astype(np.int64)
-    whole, frac = np.divmod(ticks, scale)
-    out = []
-    for w, fr in zip(whole, frac):
-        stamp = GPS_EPOCH + _dt.timedelta(seconds=int(w))
-        out.append(stamp.strftime("%Y/%m/%d %H:%M:%S") + (f".{fr:0{decimals}d}" if decimals else ""))
-    return out
+    ticks = np.round(t * 10**decimals).astype(np.int64)
+    unit = {0: "s", 3: "ms", 6: "us"}[decimals]
+    stamps = np.datetime64("1980-01-06T00:00:00", unit) + ticks.astype(f"timedelta64[{unit}]")
+    text = np.datetime_as_string(stamps, unit=unit)
+    return np.char.replace(np.char.replace(text, "-", "/"), "T", " ").tolist()

@@ -73,34 +73,26 @@ def read_pos(path) -> GnssSolution:
     has_velocity = any(name.startswith(("vn", "vx")) for name in header)
     calendar = "/" in rows[0][0]
     n_fields = 2 + 13 + (9 if has_velocity else 0)
-    names = ["date", "time"] + header[1:]
-    values = np.empty((len(rows), n_fields - 2))
-    times = []
-    for row, number in zip(rows, lines):
-        if len(row) < n_fields:
-            raise VanposInputError(f"expected {n_fields} fields, got {len(row)} (truncated line?)", path, number)
-        try:
-            if calendar:
-                (y, mo, d), (hh, mm, ss) = row[0].split("/"), row[1].split(":")
-                times.append((int(y), int(mo), int(d), int(hh), int(mm), float(ss)))
-            else:
-                times.append((int(row[0]), float(row[1])))
-        except ValueError:
-            raise VanposInputError(f"expected a time as {'yyyy/mm/dd hh:mm:ss' if calendar else 'week seconds'}, "
-                                   f"got {' '.join(row[:2])!r}", path, number, "time") from None
-        try:
-            values[len(times) - 1] = [float(x) for x in row[2:n_fields]]
-        except ValueError as exc:
-            col = next(i for i, x in enumerate(row[2:n_fields]) if not _is_number(x))
-            raise VanposInputError(f"expected a number, got {row[2 + col]!r}", path, number,
-                                   names[2 + col] if 2 + col < len(names) else None) from exc
-    if calendar:
-        cols = np.array(times, dtype=float)
-        time = gps_seconds_from_calendar(cols[:, 0].astype(int), cols[:, 1].astype(int), cols[:, 2].astype(int),
-                                         cols[:, 3], cols[:, 4], cols[:, 5])
-    else:
-        cols = np.array(times, dtype=float)
-        time = gps_seconds(cols[:, 0], cols[:, 1])
+    short = next((i for i, row in enumerate(rows) if len(row) < n_fields), None)
+    if short is not None:
+        raise VanposInputError(f"expected {n_fields} fields, got {len(rows[short])} (truncated line?)",
+                               path, lines[short])
+    cells = np.array([row[:n_fields] for row in rows])
+    try:
+        values = cells[:, 2:].astype(float)
+    except ValueError:
+        row, col = next((i, j) for i, row in enumerate(cells[:, 2:]) for j, x in enumerate(row) if not _is_number(x))
+        names = header[1:]
+        raise VanposInputError(f"expected a number, got {cells[row, 2 + col]!r}", path, lines[row],
+                               names[col] if col < len(names) else None) from None
+    try:
+        time = (gps_seconds_from_calendar(cells[:, 0], cells[:, 1]) if calendar
+                else gps_seconds(cells[:, 0].astype(int), cells[:, 1].astype(float)))
+    except ValueError:
+        expected = "yyyy/mm/dd hh:mm:ss" if calendar else "week seconds"
+        row = next(i for i, r in enumerate(cells) if not _is_time(r[0], r[1], calendar))
+        raise VanposInputError(f"expected a time as {expected}, got {' '.join(cells[row, :2])!r}", path,
+                               lines[row], "time") from None
     if time_system == "UTC":
         time = time + GPS_UTC_LEAP_SECONDS
     bad = np.flatnonzero(np.diff(time) <= 0)
@@ -128,6 +120,17 @@ def read_pos(path) -> GnssSolution:
             v_n = vel[:, 0:3] * np.array([1.0, 1.0, -1.0])
             cov_v = _enu_cov_to_ned(_cov_from_rtklib(vel[:, 3:6], vel[:, 6:9]))
     return GnssSolution(time, lla, cov, v_n, cov_v, quality, n_sat)
+
+
+def _is_time(date, clock, calendar):
+    try:
+        if calendar:
+            gps_seconds_from_calendar(np.array([date]), np.array([clock]))
+        else:
+            int(date), float(clock)
+    except ValueError:
+        return False
+    return True
 
 
 def _is_number(text):
