@@ -88,3 +88,23 @@ def test_demo_writes_its_files_and_prints_the_table(tmp_path, capsys):
     assert summary["pure_ins"]["position_rms_m"]["horizontal"] > 1000.0
     for name in ("truth.csv", "pure_ins.csv", "pure_ins.png", "imu.csv", "dataset.json"):
         assert (out / name).stat().st_size > 0, name
+
+
+def test_bad_simulate_options_are_one_line_errors(tmp_path, capsys):
+    import pytest
+
+    from vanpos.errors import VanposInputError
+    from vanpos.sim import load_scenario, simulate
+
+    for option in (["--imu-grade", "toy"], ["--imu-rate", "0"], ["--imu-rate", "fast"]):
+        with pytest.raises(SystemExit) as info:
+            main(["simulate", "4s-van", "--out", str(tmp_path / "x"), *option])
+        assert info.value.code == 2
+        err = capsys.readouterr().err
+        assert option[0] in err and "Traceback" not in err
+    assert not (tmp_path / "x").exists()
+    scenario = load_scenario("4s-van")
+    with pytest.raises(VanposInputError, match="unknown IMU grade 'toy'"):
+        simulate(scenario, np.random.default_rng(0), imu_grade="toy")
+    with pytest.raises(VanposInputError, match="positive IMU rate"):
+        simulate(scenario, np.random.default_rng(0), imu_rate_hz=0.0)

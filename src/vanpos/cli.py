@@ -103,7 +103,19 @@ def cmd_demo(args):
     return 0
 
 
+def _positive_float(text):
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
 def build_parser():
+    from vanpos.sim.imu_errors import PRESETS
+
     parser = argparse.ArgumentParser(prog="vanpos", description=__doc__.split(":")[0])
     parser.add_argument("--version", action="version", version=f"vanpos {__import__('vanpos').__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -117,8 +129,8 @@ def build_parser():
     p.add_argument("scenario", help="a built-in scenario (4s-van) or a scenario TOML file")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
-    p.add_argument("--imu-rate", type=float, default=None, help="IMU rate [Hz], overriding the scenario's")
-    p.add_argument("--imu-grade", default=None, help="IMU grade preset, overriding the scenario's")
+    p.add_argument("--imu-rate", type=_positive_float, default=None, help="IMU rate [Hz], overriding the scenario's")
+    p.add_argument("--imu-grade", choices=list(PRESETS), default=None, help="IMU grade preset, overriding the scenario's")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("ins", help="pure inertial navigation from a known initial state")

@@ -49,13 +49,16 @@ def imu_sample_times(duration, rate_hz):
 def simulate(scenario: Scenario, rng: np.random.Generator, imu_rate_hz=None, imu_grade=None,
              seed=None) -> SimulatedDataset:
     """Simulate ``scenario``; ``imu_rate_hz`` and ``imu_grade`` (a preset name) override the file's."""
+    rate = scenario.imu.rate_hz if imu_rate_hz is None else float(imu_rate_hz)
+    if not rate > 0:
+        raise VanposInputError(f"expected a positive IMU rate, got {imu_rate_hz}", field="imu rate")
+    imu_grade = grade(scenario.imu.grade if imu_grade is None else imu_grade)
     motion = scenario.motion()
-    rate = imu_rate_hz or scenario.imu.rate_hz
     t = imu_sample_times(motion.duration, rate)
     gps_time0 = scenario.gps_time0
     truth = motion.trajectory(t, gps_time0)
     imu_ideal = motion.ideal_imu(t, gps_time0)
-    errors = ImuErrors.draw(grade(imu_grade or scenario.imu.grade), rng)
+    errors = ImuErrors.draw(imu_grade, rng)
     imu = errors.apply(imu_ideal, rng)
     gnss = simulate_gnss(motion, scenario.gnss, scenario.outages, rng, gps_time0)
     odometer = None if scenario.odometer is None else simulate_odometer(motion, scenario.odometer, gps_time0)

@@ -24,6 +24,7 @@ from scipy.signal import lfilter
 
 from vanpos import units
 from vanpos.containers import ImuData
+from vanpos.errors import VanposInputError
 
 
 @dataclass(frozen=True)
@@ -141,7 +142,8 @@ PRESETS = {
 def grade(name) -> ImuGrade:
     """The preset IMU grade called ``name`` (see :data:`PRESETS`)."""
     if name not in PRESETS:
-        raise KeyError(f"unknown IMU grade '{name}'; expected one of: {', '.join(PRESETS)}")
+        raise VanposInputError(f"unknown IMU grade '{name}'; expected one of: {', '.join(PRESETS)}",
+                               field="imu grade")
     return PRESETS[name]
 
 
