@@ -80,10 +80,6 @@ class ImuData:
         dt = _interval_lengths(np.asarray(time, dtype=float))
         return cls(time, np.asarray(omega_ib_b) * dt[:, None], np.asarray(f_b) * dt[:, None])
 
-    def slice(self, start, stop):
-        """Rows ``start:stop`` as a new ImuData."""
-        return ImuData(self.time[start:stop], self.dtheta_b[start:stop], self.dv_b[start:stop])
-
 
 @dataclass
 class GnssSolution:
@@ -121,15 +117,6 @@ class GnssSolution:
 
     def __len__(self):
         return self.time.shape[0]
-
-    def select(self, mask):
-        """Epochs where ``mask`` is true, as a new GnssSolution."""
-        return GnssSolution(
-            self.time[mask], self.lla[mask], self.cov_ned[mask],
-            None if self.v_n is None else self.v_n[mask],
-            None if self.cov_v_ned is None else self.cov_v_ned[mask],
-            self.quality[mask], self.n_sat[mask],
-        )
 
 
 @dataclass

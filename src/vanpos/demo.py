@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vanpos.errors import VanposInputError
 from vanpos.geodesy import lla_difference_ned
 from vanpos.ins import mechanize
 from vanpos.io.atomic import atomic_open
@@ -61,8 +62,9 @@ def run_demo(out="vanpos-demo", seed=1, progress=print):
         from vanpos.report.plots import plot_against_truth
 
         plot_against_truth(truth, {"pure INS": nav}, out / "pure_ins.png", title="4s-van: pure INS (paper figs. 6-7)")
-    except Exception as exc:  # noqa: BLE001 - a missing plotting library must not lose the numbers
+    except VanposInputError as exc:  # matplotlib missing: keep the numbers, say why there is no plot
         summary["plot_error"] = str(exc)
+        progress(f"no plot: {exc}")
     summary["wall_time_s"] = time.perf_counter() - started
     with atomic_open(out / "summary.json") as handle:
         json.dump(summary, handle, indent=2)

@@ -21,6 +21,14 @@ def _zyx_to_rph(zyx):
     return np.asarray(zyx)[..., ::-1]
 
 
+def _rph_of(rot: Rotation):
+    """(roll, pitch, heading) [rad] of a scipy Rotation; heading wrapped to [0, 2 pi)."""
+    with np.errstate(all="ignore"):
+        rph = _zyx_to_rph(rot.as_euler(_EULER_SEQUENCE)).copy()
+    rph[..., 2] = np.mod(rph[..., 2], 2.0 * np.pi)
+    return rph
+
+
 def mat_from_rph(rph):
     """(roll, pitch, heading) [rad] -> C_nb."""
     return Rotation.from_euler(_EULER_SEQUENCE, _rph_to_zyx(rph)).as_matrix()
@@ -28,11 +36,7 @@ def mat_from_rph(rph):
 
 def rph_from_mat(mat):
     """C_nb -> (roll, pitch, heading) [rad]; heading wrapped to [0, 2 pi)."""
-    with np.errstate(all="ignore"):
-        zyx = Rotation.from_matrix(mat).as_euler(_EULER_SEQUENCE)
-    rph = _zyx_to_rph(zyx).copy()
-    rph[..., 2] = np.mod(rph[..., 2], 2.0 * np.pi)
-    return rph
+    return _rph_of(Rotation.from_matrix(mat))
 
 
 def quat_from_rph(rph):
@@ -42,11 +46,7 @@ def quat_from_rph(rph):
 
 def rph_from_quat(quat):
     """q_nb (w, x, y, z) -> (roll, pitch, heading) [rad]; heading wrapped to [0, 2 pi)."""
-    with np.errstate(all="ignore"):
-        zyx = Rotation.from_quat(quat, scalar_first=True).as_euler(_EULER_SEQUENCE)
-    rph = _zyx_to_rph(zyx).copy()
-    rph[..., 2] = np.mod(rph[..., 2], 2.0 * np.pi)
-    return rph
+    return _rph_of(Rotation.from_quat(quat, scalar_first=True))
 
 
 def mat_from_quat(quat):

@@ -5,6 +5,7 @@ from pathlib import Path
 import numpy as np
 
 from vanpos.errors import VanposInputError
+from vanpos.io.atomic import atomic_open
 
 
 def read_numeric_csv(path, required, optional=()):
@@ -78,8 +79,6 @@ def check_increasing(path, time, first_line=2, field="time"):
 
 def write_numeric_csv(path, columns, formats):
     """Write ``columns`` (dict name -> (N,) array) with per-column printf ``formats``, atomically."""
-    from vanpos.io.atomic import atomic_open
-
     names = list(columns)
     table = np.column_stack([np.asarray(columns[name], dtype=float) for name in names])
     with atomic_open(path) as handle:

@@ -39,7 +39,7 @@ def _cov_from_rtklib(sd, cross):
     return cov
 
 
-def _enu_cov_to_ned(cov_enu):
+def _neu_cov_to_ned(cov_enu):
     """Reorder a (N, 3, 3) covariance in (n, e, u) order to NED: only the up sign flips."""
     flip = np.diag([1.0, 1.0, -1.0])
     return flip @ cov_enu @ flip
@@ -109,7 +109,7 @@ def read_pos(path) -> GnssSolution:
         cov = np.einsum("nji,njk,nkl->nil", C_en, _cov_from_rtklib(values[:, 5:8], values[:, 8:11]), C_en)
     else:
         lla = np.column_stack([np.radians(values[:, 0]), np.radians(values[:, 1]), values[:, 2]])
-        cov = _enu_cov_to_ned(_cov_from_rtklib(values[:, 5:8], values[:, 8:11]))
+        cov = _neu_cov_to_ned(_cov_from_rtklib(values[:, 5:8], values[:, 8:11]))
     v_n = cov_v = None
     if has_velocity:
         vel = values[:, 13:22]
@@ -118,7 +118,7 @@ def read_pos(path) -> GnssSolution:
             cov_v = np.einsum("nji,njk,nkl->nil", C_en, _cov_from_rtklib(vel[:, 3:6], vel[:, 6:9]), C_en)
         else:
             v_n = vel[:, 0:3] * np.array([1.0, 1.0, -1.0])
-            cov_v = _enu_cov_to_ned(_cov_from_rtklib(vel[:, 3:6], vel[:, 6:9]))
+            cov_v = _neu_cov_to_ned(_cov_from_rtklib(vel[:, 3:6], vel[:, 6:9]))
     return GnssSolution(time, lla, cov, v_n, cov_v, quality, n_sat)
 
 
@@ -147,7 +147,7 @@ def _signed_root(cov):
 
 def write_pos(path, solution: GnssSolution, program="vanpos simulate"):
     """Write ``solution`` as an RTKLIB llh ``.pos`` file (calendar GPST, velocity columns if present)."""
-    cov = _enu_cov_to_ned(solution.cov_ned)  # the same flip maps NED back to (n, e, u)
+    cov = _neu_cov_to_ned(solution.cov_ned)  # the same flip maps NED back to (n, e, u)
     lines = [
         f"% program   : {program}\n",
         "% pos mode  : simulated\n",
@@ -157,7 +157,7 @@ def write_pos(path, solution: GnssSolution, program="vanpos simulate"):
                    "   sdu(m)  sdne(m)  sdeu(m)  sdun(m) age(s)  ratio")
     if solution.v_n is not None:
         column_line += "    vn(m/s)    ve(m/s)    vu(m/s)      sdvn     sdve     sdvu    sdvne    sdveu    sdvun"
-        cov_v = _enu_cov_to_ned(solution.cov_v_ned)
+        cov_v = _neu_cov_to_ned(solution.cov_v_ned)
     lines.append(column_line + "\n")
     stamps = calendar_strings(solution.time, 3)
     for k in range(len(solution)):

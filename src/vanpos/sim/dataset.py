@@ -90,8 +90,8 @@ def write_dataset(ds: SimulatedDataset, out_dir):
             "file": "odometer.csv", "lever_imu_to_odometer_b_m": sc.odometer.lever_imu_to_odometer_b.tolist(),
             "true_scale_factor_error_ppm": sc.odometer.scale_factor_error_ppm},
         "truth": {"file": "truth.csv"},
-        "outages_gps_tow_s": [[float(week_tow(ds.truth.time[0] + s)[1]), float(week_tow(ds.truth.time[0] + t)[1])]
-                              for s, t in sc.outages],
+        "outages_gps_tow_s": [[float(week_tow(sc.gps_time0 + start)[1]), float(week_tow(sc.gps_time0 + end)[1])]
+                              for start, end in sc.outages],
         "true_imu_errors": {
             "gyro_turn_on_bias_rad_per_s": e.gyro.bias.tolist(),
             "gyro_scale_factor": e.gyro.scale_factor.tolist(),

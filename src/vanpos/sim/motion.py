@@ -106,8 +106,7 @@ class Motion:
         lla = self.lla0.copy()
         for k in range(len(segments.start)):
             t0, t1 = segments.start[k], segments.start[k] + segments.duration[k]
-            moving = np.any(segments.value0[k, SPEED] != 0.0) or np.any(segments.step[k, SPEED] != 0.0)
-            if not moving:
+            if segments.value0[k, SPEED] == 0.0 and segments.step[k, SPEED] == 0.0:  # parked
                 self._solutions.append((t0, t1, lla.copy(), None))
                 continue
             sol = solve_ivp(

@@ -46,6 +46,9 @@ _SEGMENT_KEYS = {
 }
 
 
+_SIGNED_KEYS = {"angle_deg", "height_m"}
+
+
 @dataclass
 class Segment:
     kind: str
@@ -147,7 +150,7 @@ class _Table:
             if not ok:
                 raise self.error(key, f"expected a list of {length} numbers, got {value!r}")
             return np.asarray(value, dtype=float)
-        if not isinstance(value, kind) or isinstance(value, bool) and kind is not bool:
+        if not isinstance(value, kind) or (isinstance(value, bool) and kind is not bool):
             raise self.error(key, f"expected {_KIND_NAMES[kind]}, got {value!r}")
         if kind is float and not np.isfinite(value):
             raise self.error(key, f"expected a finite number, got {value!r}")
@@ -302,9 +305,9 @@ def _parse_segment(table):
     required, one_of = _SEGMENT_KEYS[kind]
     params = {}
     for key in sorted(required | one_of):
-        is_positive = key not in ("angle_deg", "height_m")
-        value = table.get(key, float, required=key in required, positive=is_positive and key != "speed_mps",
-                          nonnegative=key == "speed_mps")
+        # angles and heights are signed, a target speed may be zero, durations and rates are positive
+        value = table.get(key, float, required=key in required,
+                          positive=key not in _SIGNED_KEYS | {"speed_mps"}, nonnegative=key == "speed_mps")
         if value is not None:
             params[key] = value
     given = [k for k in one_of if k in params]
