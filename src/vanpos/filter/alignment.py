@@ -1,0 +1,108 @@
+"""Fine alignment while parked: the filter on zero velocity, started from coarse levelling and heading.
+
+Zero velocity makes the tilt *plus* the horizontal accelerometer bias observable (they are one
+quantity while parked), the vertical accelerometer bias, and the horizontal gyro biases through
+the Earth-rate coupling; with twin-antenna heading measurements the vertical gyro bias too. The
+reported sigmas say what is and is not separated: roll and pitch cannot be known better than
+``sigma(accelerometer bias) / g`` until the vehicle turns, however long it stands.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vanpos import earth
+from vanpos.containers import GnssSolution, ImuData
+from vanpos.errors import VanposInputError
+from vanpos.filter.forward import ForwardResult, InitialConditions, Measurements, run_forward
+from vanpos.filter.noise import GnssErrorModel, NoiseModel
+from vanpos.geodesy import lla_offset
+from vanpos.ins.alignment import coarse_level
+from vanpos import rotation
+
+
+@dataclass
+class AlignmentResult:
+    """Attitude and sensor errors at the end of the static window, with sigmas (SI, radians).
+
+    ``coarse_rph``: the levelling + heading the filter started from; ``heading_source``: how the
+    heading was found; ``forward``: the filter run over the window.
+    """
+
+    time: float
+    lla: np.ndarray
+    rph: np.ndarray
+    sd_rph: np.ndarray
+    sensor: np.ndarray
+    sd_sensor: np.ndarray
+    coarse_rph: np.ndarray
+    heading_source: str
+    duration_s: float
+    forward: ForwardResult
+
+    def as_dict(self):
+        """Degrees and datasheet units, for reports (the paper's table 3 and the sensor errors)."""
+        deg = np.degrees
+        return {
+            "time_gps_s": self.time, "duration_s": self.duration_s, "heading_source": self.heading_source,
+            "coarse_deg": dict(zip(("roll", "pitch", "heading"), deg(self.coarse_rph).tolist())),
+            "fine_deg": dict(zip(("roll", "pitch", "heading"), deg(self.rph).tolist())),
+            "sd_deg": dict(zip(("roll", "pitch", "heading"), deg(self.sd_rph).tolist())),
+            "gyro_bias_deg_per_h": (deg(self.sensor[0:3]) * 3600).tolist(),
+            "sd_gyro_bias_deg_per_h": (deg(self.sd_sensor[0:3]) * 3600).tolist(),
+            "accel_bias_mg": (self.sensor[3:6] / 9.80665e-3).tolist(),
+            "sd_accel_bias_mg": (self.sd_sensor[3:6] / 9.80665e-3).tolist(),
+        }
+
+
+def initial_conditions(imu: ImuData, start, stop, gnss: GnssSolution, lever_imu_to_antenna_b, heading,
+                       sd_heading, noise: NoiseModel) -> InitialConditions:
+    """Coarse initial state at ``imu.time[start]`` for a vehicle parked over rows ``start:stop``.
+
+    Roll and pitch by levelling (sigma: the accelerometer bias over g, and the noise), ``heading``
+    given (twin antennas, a known value, or the course); position from the GNSS epoch nearest the
+    start, moved from the antenna to the IMU.
+    """
+    roll, pitch, sd_noise = coarse_level(imu, start, stop)
+    rph = np.array([roll, pitch, heading])
+    i = int(np.argmin(np.abs(gnss.time - imu.time[start])))
+    if abs(gnss.time[i] - imu.time[start]) > 5.0:
+        raise VanposInputError(f"no GNSS epoch within 5 s of the alignment start (GPS {imu.time[start]:.1f} s)",
+                               field="gnss")
+    C_nb = rotation.mat_from_rph(rph)
+    lla = lla_offset(gnss.lla[i], -(C_nb @ np.asarray(lever_imu_to_antenna_b, dtype=float)))
+    sd_pos = np.sqrt(np.diag(gnss.cov_ned[i])) + 0.05
+    # Levelling nulls the sensed horizontal specific force, f_n x phi + C_nb b_a = 0 with
+    # f_n = (0, 0, -g): phi_n = (C_nb b_a)_e / g, phi_e = -(C_nb b_a)_n / g.
+    g = earth.gravity(gnss.lla[i][0], gnss.lla[i][2])
+    T = np.vstack([C_nb[1], -C_nb[0]]) / g
+    return InitialConditions(lla, np.zeros(3), rph, sd_pos, np.full(3, 0.05),
+                             np.array([sd_noise, sd_noise, sd_heading]), level_from_accel=T)
+
+
+def fine_align(imu: ImuData, gnss: GnssSolution, lever_imu_to_antenna_b, window, noise: NoiseModel, heading,
+               sd_heading, heading_measurements=None, heading_source="given", state_layout="full21",
+               gnss_error: GnssErrorModel | None = None, zero_velocity_sd_mps=0.01) -> AlignmentResult:
+    """Fine alignment over the static ``window`` (start, end) [GPS s].
+
+    Measurements: zero velocity at 10 Hz, the GNSS position, and ``heading_measurements``
+    ((time, heading, sd) arrays, e.g. from two antennas) where given.
+    """
+    start = int(np.searchsorted(imu.time, window[0]))
+    stop = int(np.searchsorted(imu.time, window[1], side="right"))
+    if stop - start < 2:
+        raise VanposInputError(f"the static window {window[0]:.1f}..{window[1]:.1f} holds no IMU data",
+                               field="static window")
+    init = initial_conditions(imu, start, stop, gnss, lever_imu_to_antenna_b, heading, sd_heading, noise)
+    meas = Measurements.empty()
+    meas.add_gnss("alignment", gnss, lever_imu_to_antenna_b, velocity=False)
+    meas.add_zero_velocity(imu.time[start:stop], [window], sd_mps=zero_velocity_sd_mps)
+    if heading_measurements is not None:
+        t, h, sd = heading_measurements
+        sel = (t > imu.time[start]) & (t <= imu.time[stop - 1])
+        meas.add_heading("alignment heading", t[sel], np.asarray(h)[sel], np.broadcast_to(sd, np.shape(t))[sel])
+    fwd = run_forward(imu, init, meas, noise, state_layout, gnss_error, start=start, stop=stop)
+    traj = fwd.trajectory
+    return AlignmentResult(float(traj.time[-1]), traj.lla[-1], traj.rph[-1], traj.sd_rph[-1],
+                           traj.extra["sensor"][-1], traj.extra["sd_sensor"][-1], init.rph, heading_source,
+                           float(traj.time[-1] - traj.time[0]), fwd)

@@ -1,0 +1,87 @@
+"""Kalman-filter algebra, free of navigation: discretisation, prediction, Joseph-form update, gating.
+
+Compiled (numba, ``cache=True``) so the forward loop calls them without leaving machine code; they are
+plain functions of arrays, so tests call them from Python too. Shapes: ``n`` states, ``m`` measurement
+rows; matrices are C-contiguous float64.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def transition_from_rate(A, out):
+    """``Phi = expm(A)`` to third order, ``I + A + A^2/2 + A^3/6``, for ``A = F dt`` (n, n)."""
+    n = A.shape[0]
+    A2 = A @ A
+    A3 = A2 @ A
+    for i in range(n):
+        for j in range(n):
+            out[i, j] = A[i, j] + 0.5 * A2[i, j] + A3[i, j] / 6.0
+        out[i, i] += 1.0
+
+
+@njit(cache=True)
+def predict(P, Phi, Qd):
+    """``P <- Phi P Phi^T + Qd`` in place, symmetrised."""
+    n = P.shape[0]
+    T = Phi @ P @ Phi.T
+    for i in range(n):
+        for j in range(i, n):
+            value = 0.5 * (T[i, j] + T[j, i]) + 0.5 * (Qd[i, j] + Qd[j, i])
+            P[i, j] = value
+            P[j, i] = value
+
+
+@njit(cache=True)
+def discrete_noise(Phi, Qc_dt):
+    """Trapezoidal discrete process noise ``(Phi Q Phi^T + Q) / 2`` for ``Q = Qc dt`` (n, n)."""
+    return 0.5 * (Phi @ Qc_dt @ Phi.T + Qc_dt)
+
+
+@njit(cache=True)
+def innovation_statistics(P, H, R, innovation):
+    """Innovation covariance ``S = H P H^T + R`` and the normalised innovation squared (NIS)."""
+    S = H @ P @ H.T + R
+    nis = innovation @ np.linalg.solve(S, innovation)
+    return S, nis
+
+
+@njit(cache=True)
+def joseph_update(P, H, R, S, innovation):
+    """Update ``P`` in place in Joseph form; returns the state correction ``dx = K innovation``.
+
+    ``innovation`` is measurement minus prediction, so the corrected state is ``x + dx``.
+    """
+    n = P.shape[0]
+    PHt = P @ H.T
+    K = np.linalg.solve(S, PHt.T).T  # S symmetric: K = P H^T S^-1
+    I_KH = np.eye(n) - K @ H
+    new = I_KH @ P @ I_KH.T + K @ R @ K.T
+    for i in range(n):
+        for j in range(i, n):
+            value = 0.5 * (new[i, j] + new[j, i])
+            P[i, j] = value
+            P[j, i] = value
+    return K @ innovation
+
+
+@njit(cache=True)
+def chi2_gate(nis, threshold):
+    """True when the measurement passes: NIS finite and within ``threshold`` (inf disables gating)."""
+    return math.isfinite(nis) and nis <= threshold
+
+
+def rts_step(P_filtered, P_predicted_next, Phi_next, x_filtered, x_smoothed_next, x_predicted_next,
+             P_smoothed_next):
+    """One Rauch-Tung-Striebel backward step (textbook form, numpy).
+
+    ``C = P_k Phi^T P_{k+1|k}^-1``; ``x_k|N = x_k + C (x_{k+1|N} - x_{k+1|k})``;
+    ``P_k|N = P_k + C (P_{k+1|N} - P_{k+1|k}) C^T``. Returns (x_k|N, P_k|N).
+    """
+    C = np.linalg.solve(P_predicted_next, Phi_next @ P_filtered).T
+    x = x_filtered + C @ (x_smoothed_next - x_predicted_next)
+    P = P_filtered + C @ (P_smoothed_next - P_predicted_next) @ C.T
+    return x, 0.5 * (P + P.T)

@@ -1,0 +1,414 @@
+"""The forward filter's compiled loop: strapdown mechanization + error-state EKF with closed-loop feedback.
+
+The second of the two compiled loops (the first is :mod:`vanpos.ins.strapdown`, which this one calls
+per IMU sample). Between covariance propagations the loop only mechanizes the compensated increments
+and accumulates the integrals the error model needs (``sum C_nb dt``, ``sum C_nb diag(dv_b)``,
+``sum C_nb diag(dtheta_b)``, ``sum C_nb dv_b``); at a measurement, or after ``max_interval`` seconds,
+it builds ``A = F dt`` from them, ``Phi = expm(A)`` to third order, and propagates the covariance once.
+Each measurement is processed at its own time stamp: the navigation state is interpolated between the
+two IMU samples around it, and the correction is fed back at the later sample. Every propagation is an
+*epoch* the smoother uses: the loop records P before and after the update, Phi and the applied
+correction there.
+
+Error-state conventions are those of :mod:`vanpos.filter.layout` (error = filter minus truth, phi
+angle in n). The Jacobians are the phi-angle model of Shin (2005) in the form KF-GINS uses, checked
+against finite differences of the mechanization in the tests.
+
+Measurement kinds: :data:`POSITION` (antenna lla, lever arm), :data:`VELOCITY` (antenna NED velocity,
+lever arm), :data:`ZERO_VELOCITY` (IMU point at rest), :data:`HEADING` (heading of the body x axis,
+e.g. from twin antennas; ``value[0]`` [rad], variance ``cov[0, 0]``).
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from vanpos import earth
+from vanpos.filter.kalman import chi2_gate, discrete_noise, innovation_statistics, joseph_update, predict, \
+    transition_from_rate
+from vanpos.filter.layout import FIRST_ESTIMATE, N_PHYSICAL
+from vanpos.ins.strapdown import gravity, radii, step
+
+POSITION, VELOCITY, ZERO_VELOCITY, HEADING = 0, 1, 2, 3
+KIND_NAMES = ("position", "velocity", "zero_velocity", "heading")
+N_ESTIMATES = N_PHYSICAL - FIRST_ESTIMATE
+"""Estimates the filter holds: bg, ba [SI], sg, sa [-], correlated GNSS position error NED [m]."""
+_NP = N_PHYSICAL
+USED, REJECTED, NOT_REACHED = 1, 0, -1
+_RATE = earth.RATE
+
+
+@njit(cache=True, inline="always")
+def _dcm(q, C):
+    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+    C[0, 0] = 1.0 - 2.0 * (qy * qy + qz * qz)
+    C[0, 1] = 2.0 * (qx * qy - qw * qz)
+    C[0, 2] = 2.0 * (qx * qz + qw * qy)
+    C[1, 0] = 2.0 * (qx * qy + qw * qz)
+    C[1, 1] = 1.0 - 2.0 * (qx * qx + qz * qz)
+    C[1, 2] = 2.0 * (qy * qz - qw * qx)
+    C[2, 0] = 2.0 * (qx * qz - qw * qy)
+    C[2, 1] = 2.0 * (qy * qz + qw * qx)
+    C[2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
+
+
+@njit(cache=True, inline="always")
+def _set_skew(M, r, c, x, y, z, scale):
+    """M[r:r+3, c:c+3] += scale * [v x]."""
+    M[r, c + 1] -= scale * z
+    M[r, c + 2] += scale * y
+    M[r + 1, c] += scale * z
+    M[r + 1, c + 2] -= scale * x
+    M[r + 2, c] -= scale * y
+    M[r + 2, c + 1] += scale * x
+
+
+@njit(cache=True)
+def error_rate_matrix(lat, h, vn, ve, vd, sum_C, sum_Cdv, sum_Cdth, sum_dvn, dt, tau, A):
+    """``A = F dt`` (N_PHYSICAL, N_PHYSICAL) of the physical error state over an interval of length ``dt``.
+
+    The navigation-dependent terms use the state at the interval end; the attitude-dependent ones the
+    accumulated integrals (``sum_C = sum C_nb dt``, ``sum_Cdv = sum C_nb diag(dv_b)``, ``sum_Cdth =
+    sum C_nb diag(dtheta_b)``, ``sum_dvn = sum C_nb dv_b``). ``tau`` (N_PHYSICAL,): correlation times
+(inf = none).
+    """
+    A[:, :] = 0.0
+    rm, rn = radii(lat, h)
+    sl, cl = math.sin(lat), math.cos(lat)
+    tl = sl / cl
+    w = _RATE
+    g = gravity(lat, h)
+    rm_min, rn_min = radii(lat, 0.0)
+    # position
+    A[0, 0] = -vd / rm * dt
+    A[0, 2] = vn / rm * dt
+    A[1, 0] = ve * tl / rn * dt
+    A[1, 1] = -(vd + vn * tl) / rn * dt
+    A[1, 2] = ve / rn * dt
+    A[0, 3] = dt
+    A[1, 4] = dt
+    A[2, 5] = dt
+    # velocity
+    A[3, 0] = (-2.0 * ve * w * cl / rm - ve * ve / (rm * rn * cl * cl)) * dt
+    A[3, 2] = (vn * vd / (rm * rm) - ve * ve * tl / (rn * rn)) * dt
+    A[4, 0] = (2.0 * w * (vn * cl - vd * sl) / rm + vn * ve / (rm * rn * cl * cl)) * dt
+    A[4, 2] = (ve * vd + vn * ve * tl) / (rn * rn) * dt
+    A[5, 0] = 2.0 * w * ve * sl / rm * dt
+    A[5, 2] = (-ve * ve / (rn * rn) - vn * vn / (rm * rm) + 2.0 * g / (math.sqrt(rm_min * rn_min) + h)) * dt
+    A[3, 3] = vd / rm * dt
+    A[3, 4] = -2.0 * (w * sl + ve * tl / rn) * dt
+    A[3, 5] = vn / rm * dt
+    A[4, 3] = (2.0 * w * sl + ve * tl / rn) * dt
+    A[4, 4] = (vd + vn * tl) / rn * dt
+    A[4, 5] = (2.0 * w * cl + ve / rn) * dt
+    A[5, 3] = -2.0 * vn / rm * dt
+    A[5, 4] = -2.0 * (w * cl + ve / rn) * dt
+    _set_skew(A, 3, 6, sum_dvn[0], sum_dvn[1], sum_dvn[2], 1.0)
+    for i in range(3):
+        for j in range(3):
+            A[3 + i, 12 + j] = sum_C[i, j]
+            A[3 + i, 18 + j] = sum_Cdv[i, j]
+            A[6 + i, 9 + j] = -sum_C[i, j]
+            A[6 + i, 15 + j] = -sum_Cdth[i, j]
+    # attitude
+    A[6, 0] = -w * sl / rm * dt
+    A[6, 2] = ve / (rn * rn) * dt
+    A[7, 2] = -vn / (rm * rm) * dt
+    A[8, 0] = (-w * cl / rm - ve / (rm * rn * cl * cl)) * dt
+    A[8, 2] = -ve * tl / (rn * rn) * dt
+    A[6, 4] = dt / rn
+    A[7, 3] = -dt / rm
+    A[8, 4] = -tl / rn * dt
+    win_n, win_e, win_d = w * cl + ve / rn, -vn / rm, -w * sl - ve * tl / rn
+    _set_skew(A, 6, 6, win_n, win_e, win_d, -dt)
+    for i in range(FIRST_ESTIMATE, _NP):
+        if math.isfinite(tau[i]):
+            A[i, i] = -dt / tau[i]
+
+
+@njit(cache=True)
+def measurement_model(kind, lla, v_n, C_nb, lever_b, omega_ib_b, value, gnss_error, z, H):
+    """Predicted-minus-measured ``z`` (3,) and its Jacobian ``H`` (3, N_PHYSICAL) w.r.t. the physical error.
+
+    ``lla``, ``v_n``, ``C_nb``: the filter's navigation state at the measurement time; ``lever_b``: IMU
+    to antenna in b [m]; ``omega_ib_b``: body rate [rad/s]; ``value``: the measurement (lla for
+    :data:`POSITION`, NED velocity for :data:`VELOCITY`, ignored for :data:`ZERO_VELOCITY`, heading
+    [rad] in ``value[0]`` for :data:`HEADING`); ``gnss_error`` (3,): the estimated correlated GNSS
+    position error NED [m], taken off a position measurement.
+    """
+    H[:, :] = 0.0
+    lx, ly, lz = lever_b[0], lever_b[1], lever_b[2]
+    ln = C_nb @ lever_b
+    lat, h = lla[0], lla[2]
+    rm, rn = radii(lat, h)
+    if kind == POSITION:
+        z[0] = (lat + ln[0] / rm - value[0]) * rm
+        z[1] = (lla[1] + ln[1] / (rn * math.cos(lat)) - value[1]) * rn * math.cos(lat)
+        z[2] = -(h - ln[2] - value[2])
+        for i in range(3):
+            z[i] += gnss_error[i]
+            H[i, i] = 1.0
+            H[i, 21 + i] = -1.0
+        _set_skew(H, 0, 6, ln[0], ln[1], ln[2], 1.0)
+    elif kind == VELOCITY:
+        wx, wy, wz = omega_ib_b[0], omega_ib_b[1], omega_ib_b[2]
+        wl = np.array([wy * lz - wz * ly, wz * lx - wx * lz, wx * ly - wy * lx])  # omega_ib_b x lever_b
+        wl_n = C_nb @ wl
+        sl, cl = math.sin(lat), math.cos(lat)
+        win = np.array([_RATE * cl + v_n[1] / rn, -v_n[0] / rm, -_RATE * sl - v_n[1] * sl / (cl * rn)])
+        cross = np.array([win[1] * ln[2] - win[2] * ln[1], win[2] * ln[0] - win[0] * ln[2],
+                          win[0] * ln[1] - win[1] * ln[0]])
+        for i in range(3):
+            z[i] = v_n[i] + wl_n[i] - cross[i] - value[i]
+            H[i, 3 + i] = 1.0
+        _set_skew(H, 0, 6, wl_n[0], wl_n[1], wl_n[2], 1.0)
+        # - [win x][ln x] phi
+        Wx = np.zeros((3, 3))
+        Lx = np.zeros((3, 3))
+        _set_skew(Wx, 0, 0, win[0], win[1], win[2], 1.0)
+        _set_skew(Lx, 0, 0, ln[0], ln[1], ln[2], 1.0)
+        WL = Wx @ Lx
+        # d(C (omega x l)) / d(delta omega) = -C [l x]
+        lb = np.zeros((3, 3))
+        _set_skew(lb, 0, 0, lx, ly, lz, 1.0)
+        CL = C_nb @ lb
+        for i in range(3):
+            for j in range(3):
+                H[i, 6 + j] -= WL[i, j]
+                H[i, 9 + j] = -CL[i, j]
+                H[i, 15 + j] = -CL[i, j] * omega_ib_b[j]
+    elif kind == ZERO_VELOCITY:
+        for i in range(3):
+            z[i] = v_n[i]
+            H[i, 3 + i] = 1.0
+    else:
+        # heading = atan2(C10, C00); its error is -(E^-1 phi)[2] with E the z-y-x Euler-rate matrix.
+        heading = math.atan2(C_nb[1, 0], C_nb[0, 0])
+        pitch = -math.asin(max(-1.0, min(1.0, C_nb[2, 0])))
+        d = heading - value[0]
+        z[0] = math.atan2(math.sin(d), math.cos(d))
+        z[1] = 0.0
+        z[2] = 0.0
+        tp = math.tan(pitch)
+        H[0, 6] = -tp * math.cos(heading)
+        H[0, 7] = -tp * math.sin(heading)
+        H[0, 8] = -1.0
+
+
+@njit(cache=True)
+def apply_correction(state, estimates, dx):
+    """Feed the physical error estimate ``dx`` (N_PHYSICAL,) back: state (10,), estimates (15,) in place.
+
+    The truth is the filter's value minus the error: position and velocity are shifted, the attitude
+    rotated by ``phi`` in n (``C_nb <- exp([phi x]) C_nb``), the residual sensor (and GNSS) errors
+    added to the estimates that compensate the raw increments (and the GNSS positions).
+    """
+    rm, rn = radii(state[0], state[2])
+    state[0] -= dx[0] / rm
+    state[1] -= dx[1] / (rn * math.cos(state[0]))
+    state[2] += dx[2]
+    for i in range(3):
+        state[3 + i] -= dx[3 + i]
+    px, py, pz = dx[6], dx[7], dx[8]
+    angle = math.sqrt(px * px + py * py + pz * pz)
+    if angle > 0.0:
+        s = math.sin(0.5 * angle) / angle
+        aw, ax, ay, az = math.cos(0.5 * angle), s * px, s * py, s * pz
+        qw, qx, qy, qz = state[6], state[7], state[8], state[9]
+        nw = aw * qw - ax * qx - ay * qy - az * qz
+        nx = aw * qx + ax * qw + ay * qz - az * qy
+        ny = aw * qy - ax * qz + ay * qw + az * qx
+        nz = aw * qz + ax * qy - ay * qx + az * qw
+        norm = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+        state[6], state[7], state[8], state[9] = nw / norm, nx / norm, ny / norm, nz / norm
+    for i in range(N_ESTIMATES):
+        estimates[i] += dx[FIRST_ESTIMATE + i]
+
+
+@njit(cache=True, inline="always")
+def _compensate(raw, bias, scale, dt, out):
+    for i in range(3):
+        out[i] = (raw[i] - bias[i] * dt) / (1.0 + scale[i])
+
+
+@njit(cache=True)
+def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, vertical_reset,
+                m_time, m_kind, m_value, m_cov, m_lever, m_rows, m_gate, max_interval,
+                states_out, ep_k, ep_Pm, ep_Pp, ep_Phi, ep_dx, ep_sensor, m_innov, m_nis, m_status):
+    """The forward pass over all IMU samples; fills the output arrays and returns the epoch count.
+
+    Inputs: IMU ``time`` (N,), raw increments (N, 3); initial ``state0`` (10,), estimates ``sensor0``
+    (15,: bg, ba [SI], sg, sa [-], GNSS error [m]); ``P0`` (n, n) for the ``active`` (n,) physical
+    states; ``q_psd``, ``tau`` (N_PHYSICAL,); measurements sorted by ``m_time`` (M,) with ``m_kind``, ``m_value`` (M, 3),
+    ``m_cov`` (M, 3, 3), ``m_lever`` (M, 3), ``m_rows`` (M, 3) rows to use, ``m_gate`` (M,) chi-square
+    thresholds. Outputs: ``states_out`` (N, 10); per epoch (E_max,) sample index, P before/after the
+    update, Phi from the previous epoch, physical correction (N_PHYSICAL,), estimates after the update;
+    per measurement the innovation, NIS and status (:data:`USED`, :data:`REJECTED`, :data:`NOT_REACHED`).
+    """
+    n_samples = time.shape[0]
+    n = active.shape[0]
+    n_meas = m_time.shape[0]
+    state = state0.copy()
+    prev = state0.copy()
+    sensor = sensor0.copy()
+    P = P0.copy()
+    C = np.empty((3, 3))
+    sum_C = np.zeros((3, 3))
+    sum_Cdv = np.zeros((3, 3))
+    sum_Cdth = np.zeros((3, 3))
+    sum_dvn = np.zeros(3)
+    A = np.zeros((_NP, _NP))
+    Ar = np.zeros((n, n))
+    Phi = np.zeros((n, n))
+    Qc = np.zeros((n, n))
+    dth_c = np.empty(3)
+    dv_c = np.empty(3)
+    dth_p = np.empty(3)
+    dv_p = np.empty(3)
+    z = np.empty(3)
+    H = np.zeros((3, _NP))
+    dxp = np.zeros(_NP)
+    dx_total = np.zeros(_NP)
+    lla = np.empty(3)
+    v_n = np.empty(3)
+    q = np.empty(4)
+    omega = np.empty(3)
+    interp = np.empty(10)
+    for j in range(n_meas):
+        m_status[j] = NOT_REACHED
+        m_nis[j] = np.nan
+    states_out[0, :] = state
+    ep_k[0] = 0
+    ep_Pm[0] = P
+    ep_Pp[0] = P
+    ep_Phi[0] = np.eye(n)
+    ep_dx[0, :] = 0.0
+    ep_sensor[0, :] = sensor
+    e = 1
+    j = 0
+    while j < n_meas and m_time[j] <= time[0]:
+        j += 1
+    acc_dt = 0.0
+    for k in range(1, n_samples):
+        dt = time[k] - time[k - 1]
+        _compensate(dtheta[k], sensor[0:3], sensor[6:9], dt, dth_c)
+        _compensate(dv[k], sensor[3:6], sensor[9:12], dt, dv_c)
+        if k == 1:
+            dth_p[:] = dth_c
+            dv_p[:] = dv_c
+        _dcm(state[6:10], C)
+        for r in range(3):
+            for c in range(3):
+                sum_C[r, c] += C[r, c] * dt
+                sum_Cdv[r, c] += C[r, c] * dv_c[c]
+                sum_Cdth[r, c] += C[r, c] * dth_c[c]
+                sum_dvn[r] += C[r, c] * dv_c[c]
+        acc_dt += dt
+        step(state, prev, dth_c, dv_c, dth_p, dv_p, dt)
+        dth_p[:] = dth_c
+        dv_p[:] = dv_c
+        due = j < n_meas and m_time[j] <= time[k]
+        if due or acc_dt >= max_interval - 1e-9 or k == n_samples - 1:
+            error_rate_matrix(state[0], state[2], state[3], state[4], state[5], sum_C, sum_Cdv, sum_Cdth,
+                              sum_dvn, acc_dt, tau, A)
+            for r in range(n):
+                for c in range(n):
+                    Ar[r, c] = A[active[r], active[c]]
+            transition_from_rate(Ar, Phi)
+            # Continuous noise in n: velocity and attitude noise rotated by the mean C_nb.
+            Qc[:, :] = 0.0
+            for r in range(n):
+                pr = active[r]
+                if pr >= 9:
+                    Qc[r, r] = q_psd[pr] * acc_dt
+            for blk in (3, 6):
+                for r in range(n):
+                    pr = active[r] - blk
+                    if pr < 0 or pr > 2:
+                        continue
+                    for c in range(n):
+                        pc = active[c] - blk
+                        if pc < 0 or pc > 2:
+                            continue
+                        total = 0.0
+                        for a in range(3):
+                            total += sum_C[pr, a] * sum_C[pc, a] * q_psd[blk + a]
+                        Qc[r, c] = total / acc_dt
+            Qd = discrete_noise(Phi, Qc)
+            predict(P, Phi, Qd)
+            for i in range(FIRST_ESTIMATE, _NP):
+                if math.isfinite(tau[i]):  # a Gauss-Markov estimate decays with its process
+                    sensor[i - FIRST_ESTIMATE] *= math.exp(-acc_dt / tau[i])
+            ep_Pm[e] = P
+            dx_total[:] = 0.0
+            while j < n_meas and m_time[j] <= time[k]:
+                alpha = (m_time[j] - time[k - 1]) / dt
+                alpha = min(max(alpha, 0.0), 1.0)
+                for i in range(10):
+                    interp[i] = prev[i] + alpha * (state[i] - prev[i])
+                norm = math.sqrt(interp[6] ** 2 + interp[7] ** 2 + interp[8] ** 2 + interp[9] ** 2)
+                for i in range(3):
+                    lla[i] = interp[i]
+                    v_n[i] = interp[3 + i]
+                    omega[i] = dth_c[i] / dt
+                for i in range(4):
+                    q[i] = interp[6 + i] / norm
+                _dcm(q, C)
+                kind = m_kind[j]
+                measurement_model(kind, lla, v_n, C, m_lever[j], omega, m_value[j], sensor[12:15], z, H)
+                if vertical_reset and kind != HEADING and m_rows[j, 2] == 0:
+                    # The paper's vertical channel: height / down velocity set from the GNSS directly.
+                    idx = 2 if kind == POSITION else 5
+                    sign = 1.0 if kind == POSITION else -1.0
+                    state[idx] += sign * z[2]
+                    prev[idx] += sign * z[2]
+                m = 0
+                for r in range(3):
+                    m += m_rows[j, r]
+                Hr = np.zeros((m, n))
+                R = np.zeros((m, m))
+                zr = np.zeros(m)
+                a = 0
+                for r in range(3):
+                    if m_rows[j, r]:
+                        zr[a] = z[r]
+                        for c in range(n):
+                            Hr[a, c] = H[r, active[c]]
+                        b = 0
+                        for s in range(3):
+                            if m_rows[j, s]:
+                                R[a, b] = m_cov[j, r, s]
+                                b += 1
+                        a += 1
+                S, nis = innovation_statistics(P, Hr, R, zr)
+                for r in range(3):
+                    m_innov[j, r] = z[r]
+                m_nis[j] = nis
+                if chi2_gate(nis, m_gate[j]):
+                    dx = joseph_update(P, Hr, R, S, zr)
+                    dxp[:] = 0.0
+                    for c in range(n):
+                        dxp[active[c]] = dx[c]
+                    apply_correction(state, sensor, dxp)
+                    sensor_dummy = sensor.copy()
+                    apply_correction(prev, sensor_dummy, dxp)
+                    for i in range(_NP):
+                        dx_total[i] += dxp[i]
+                    m_status[j] = USED
+                else:
+                    m_status[j] = REJECTED
+                j += 1
+            ep_k[e] = k
+            ep_Pp[e] = P
+            ep_Phi[e] = Phi
+            ep_dx[e, :] = dx_total
+            ep_sensor[e, :] = sensor
+            e += 1
+            sum_C[:, :] = 0.0
+            sum_Cdv[:, :] = 0.0
+            sum_Cdth[:, :] = 0.0
+            sum_dvn[:] = 0.0
+            acc_dt = 0.0
+        states_out[k, :] = state
+    return e

@@ -1,0 +1,122 @@
+"""The filter's sensor-error model, in SI units, built from datasheet figures or an IMU grade.
+
+This is the *model* (what the filter assumes), apart from the simulator's truth
+(:mod:`vanpos.sim.imu_errors`). Per triad:
+
+* white rate noise of root-PSD ``arw`` [rad/sqrt(s)] / ``vrw`` [(m/s)/sqrt(s)], plus the quantisation
+  noise of a rate output (``resolution^2 / 12`` per sample);
+* bias: initial sigma = turn-on bias and instability together; it then drifts as a random walk whose
+  PSD ``2 sigma^2 / tau`` is that of the Gauss-Markov instability at short times (the paper models the
+  biases as random walks); a finite ``bias_tau`` instead makes the *whole* bias Gauss-Markov;
+* scale factor: a random constant with initial sigma ``scale_factor``, optionally a slow random walk.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vanpos import units
+from vanpos.errors import VanposInputError
+from vanpos.filter.layout import BLOCKS, N_PHYSICAL
+
+
+@dataclass(frozen=True)
+class TriadModel:
+    """One triad's error model (SI)."""
+
+    noise_density: float
+    bias_sd: float
+    bias_walk: float
+    """Root-PSD of the bias random walk [unit/s/sqrt(s)]."""
+    scale_factor_sd: float
+    scale_factor_walk: float = 0.0
+    bias_tau: float = np.inf
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """The IMU error model of the filter: ``gyro`` and ``accel`` triads."""
+
+    gyro: TriadModel
+    accel: TriadModel
+
+    @classmethod
+    def from_grade(cls, grade, rate_hz):
+        """From a :class:`vanpos.sim.imu_errors.ImuGrade` (datasheet figures) at IMU rate ``rate_hz``."""
+
+        def triad(s):
+            quant_psd = s.resolution ** 2 / 12.0 / rate_hz if not grade.quantization_carry else 0.0
+            walk = np.sqrt(2.0 * s.bias_instability ** 2 / s.bias_correlation_time)
+            return TriadModel(np.sqrt(s.noise_density ** 2 + quant_psd), np.hypot(s.bias, s.bias_instability),
+                              walk, s.scale_factor)
+
+        return cls(triad(grade.gyro), triad(grade.accel))
+
+    @classmethod
+    def from_datasheet(cls, *, arw_deg_per_sqrt_h, vrw_mps_per_sqrt_h, gyro_bias_deg_per_h, accel_bias_mg,
+                       gyro_bias_instability_deg_per_h, accel_bias_instability_ug, bias_correlation_time_s,
+                       gyro_scale_factor_ppm, accel_scale_factor_ppm):
+        """From datasheet units (the unit is in each keyword's name)."""
+        for key, value in locals().items():
+            if key != "cls" and not (np.isfinite(value) and value >= 0):
+                raise VanposInputError(f"expected a non-negative number, got {value}", field=key)
+        if not bias_correlation_time_s > 0:
+            raise VanposInputError("expected a positive correlation time", field="bias_correlation_time_s")
+        tau = bias_correlation_time_s
+        gbi = gyro_bias_instability_deg_per_h * units.DEG_PER_H
+        abi = accel_bias_instability_ug * units.UG
+        gyro = TriadModel(arw_deg_per_sqrt_h * units.DEG_PER_SQRT_H,
+                          np.hypot(gyro_bias_deg_per_h * units.DEG_PER_H, gbi), np.sqrt(2 * gbi ** 2 / tau),
+                          gyro_scale_factor_ppm * units.PPM)
+        accel = TriadModel(vrw_mps_per_sqrt_h * units.MPS_PER_SQRT_H, np.hypot(accel_bias_mg * units.MG, abi),
+                           np.sqrt(2 * abi ** 2 / tau), accel_scale_factor_ppm * units.PPM)
+        return cls(gyro, accel)
+
+    def continuous_psd(self):
+        """(N_PHYSICAL,) PSD driving each physical error state (velocity and attitude in body axes)."""
+        q = np.zeros(N_PHYSICAL)
+        q[BLOCKS["vel"]:BLOCKS["vel"] + 3] = self.accel.noise_density ** 2
+        q[BLOCKS["att"]:BLOCKS["att"] + 3] = self.gyro.noise_density ** 2
+        q[BLOCKS["bg"]:BLOCKS["bg"] + 3] = self.gyro.bias_walk ** 2
+        q[BLOCKS["ba"]:BLOCKS["ba"] + 3] = self.accel.bias_walk ** 2
+        q[BLOCKS["sg"]:BLOCKS["sg"] + 3] = self.gyro.scale_factor_walk ** 2
+        q[BLOCKS["sa"]:BLOCKS["sa"] + 3] = self.accel.scale_factor_walk ** 2
+        return q
+
+    def correlation_times(self):
+        """(N_PHYSICAL,) correlation time of each physical state (inf: random walk or constant)."""
+        tau = np.full(N_PHYSICAL, np.inf)
+        tau[BLOCKS["bg"]:BLOCKS["bg"] + 3] = self.gyro.bias_tau
+        tau[BLOCKS["ba"]:BLOCKS["ba"] + 3] = self.accel.bias_tau
+        return tau
+
+    def sensor_sd(self):
+        """(12,) initial sigma of bg, ba, sg, sa."""
+        return np.repeat([self.gyro.bias_sd, self.accel.bias_sd, self.gyro.scale_factor_sd,
+                          self.accel.scale_factor_sd], 3)
+
+
+@dataclass(frozen=True)
+class GnssErrorModel:
+    """Time-correlated GNSS position error: first-order Gauss-Markov per NED axis.
+
+    ``sd_ned`` (3,) [m] is the correlated part's sigma, ``tau`` [s] its correlation time. The
+    solution's reported covariance is taken as the total; the filter uses the rest as white noise.
+    """
+
+    sd_ned: tuple
+    tau: float
+
+    def __post_init__(self):
+        sd = np.asarray(self.sd_ned, dtype=float)
+        if sd.shape != (3,) or not np.all(np.isfinite(sd)) or np.any(sd < 0):
+            raise VanposInputError(f"expected three non-negative sigmas, got {self.sd_ned}", field="gnss sd_ned")
+        if not self.tau > 0:
+            raise VanposInputError(f"expected a positive correlation time, got {self.tau}", field="gnss tau")
+
+    def apply(self, q, tau):
+        """Fill the ``gnss`` block of the PSD and correlation-time vectors (N_PHYSICAL,) in place."""
+        sd = np.asarray(self.sd_ned, dtype=float)
+        block = slice(BLOCKS["gnss"], BLOCKS["gnss"] + 3)
+        q[block] = 2.0 * sd ** 2 / self.tau
+        tau[block] = self.tau

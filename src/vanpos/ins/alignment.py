@@ -1,0 +1,78 @@
+"""Coarse alignment while parked: levelling from the mean specific force, heading from two antennas.
+
+The fine alignment (a Kalman filter on zero velocity) is :func:`vanpos.filter.alignment.fine_align`;
+it starts from what these give.
+"""
+
+import numpy as np
+
+from vanpos import geodesy, rotation
+from vanpos.containers import GnssSolution, ImuData
+from vanpos.errors import VanposInputError
+
+
+def coarse_level(imu: ImuData, start, stop):
+    """Roll and pitch [rad] from the mean specific force over IMU rows ``start:stop`` (parked).
+
+    At rest ``f_b = C_bn [0, 0, -g]``, so ``roll = atan2(-f_y, -f_z)`` and
+    ``pitch = atan2(f_x, sqrt(f_y^2 + f_z^2))``. An accelerometer bias ``b`` tilts the result by
+    ``b / g``: levelling cannot tell the two apart, which the sigmas of the fine alignment say.
+    Returns (roll, pitch, sd_noise) with ``sd_noise`` the sigma from the white noise alone [rad].
+    """
+    if stop - start < 2:
+        raise VanposInputError("levelling needs at least two IMU samples in the static window", field="static window")
+    dv = imu.dv_b[start + 1:stop]
+    dt = np.sum(imu.dt[start + 1:stop])
+    f = dv.sum(axis=0) / dt
+    roll = np.arctan2(-f[1], -f[2])
+    pitch = np.arctan2(f[0], np.hypot(f[1], f[2]))
+    g = np.linalg.norm(f)
+    rates = dv / imu.dt[start + 1:stop, None]
+    sd_noise = float(np.std(rates[:, :2], axis=0).max() / np.sqrt(len(rates)) / g)
+    return float(roll), float(pitch), sd_noise
+
+
+def baseline_headings(primary: GnssSolution, secondary: GnssSolution, lever_primary_b, lever_secondary_b,
+                      roll, pitch):
+    """Heading [rad] of the body x axis at each common epoch from two antennas (the paper's eq. 1).
+
+    Eq. 1, ``heading = atan2(dE, dN)`` of the baseline secondary -> primary, holds when the antennas
+    lie on the body x axis of a level vehicle; here the baseline ``l_p - l_s`` (body frame) is first
+    levelled with ``roll`` and ``pitch`` so that any mounting works. Returns (time (K,), heading (K,)).
+    """
+    common, ia, ib = np.intersect1d(primary.time, secondary.time, return_indices=True)
+    if len(common) == 0:
+        raise VanposInputError("the two antennas have no common epochs", field="gnss")
+    d_n = geodesy.lla_difference_ned(primary.lla[ia], secondary.lla[ib])
+    base_b = np.asarray(lever_primary_b, dtype=float) - np.asarray(lever_secondary_b, dtype=float)
+    level = rotation.mat_from_rph(np.array([roll, pitch, 0.0])) @ base_b
+    if np.hypot(level[0], level[1]) < 0.1:
+        raise VanposInputError("the antenna baseline is shorter than 0.1 m horizontally", field="lever arms")
+    heading = np.arctan2(d_n[:, 1], d_n[:, 0]) - np.arctan2(level[1], level[0])
+    return common, rotation.wrap_pi(heading)
+
+
+def mean_heading(heading):
+    """Circular mean [rad] and the sigma of that mean [rad] (scatter / sqrt(K)) of headings (K,)."""
+    c, s = np.mean(np.cos(heading)), np.mean(np.sin(heading))
+    mean = np.arctan2(s, c)
+    scatter = rotation.wrap_pi(heading - mean)
+    return float(mean), float(np.std(scatter) / np.sqrt(max(len(heading) - 1, 1)))
+
+
+def course_heading(gnss: GnssSolution, min_speed_mps=3.0):
+    """Heading [rad] from the GNSS course at the first epoch faster than ``min_speed_mps``.
+
+    Holds for a vehicle that does not slip sideways; returns (time, heading, sd) with the sigma from
+    the velocity's horizontal sigma over the speed.
+    """
+    if gnss.v_n is None:
+        raise VanposInputError("the GNSS solution has no velocity: no course heading", field="gnss velocity")
+    speed = np.hypot(gnss.v_n[:, 0], gnss.v_n[:, 1])
+    moving = np.flatnonzero(speed >= min_speed_mps)
+    if len(moving) == 0:
+        raise VanposInputError(f"the vehicle never moves faster than {min_speed_mps} m/s: no course heading",
+                               field="gnss velocity")
+    i = moving[0]
+    sd_v = np.sqrt(0.5 * (gnss.cov_v_ned[i, 0, 0] + gnss.cov_v_ned[i, 1, 1]))
+    return float(gnss.time[i]), float(np.arctan2(gnss.v_n[i, 1], gnss.v_n[i, 0])), float(sd_v / speed[i])
