@@ -98,7 +98,7 @@ def cmd_demo(args):
 
     summary = run_demo(args.out, args.seed, progress=_progress)
     print(format_table(summary))
-    print(f"wrote {args.out}/ (summary.json, truth.csv, pure_ins.csv, pure_ins.png, the simulated data set) "
+    print(f"wrote {args.out}/ (report.html, summary.json, trajectory CSVs, plots, the simulated data set) "
           f"in {summary['wall_time_s']:.1f} s")
     return 0
 

@@ -1,9 +1,16 @@
-"""``vanpos demo``: the paper's experiment on built-in simulated data, with no input files.
+"""``vanpos demo``: the paper's experiment (its section 4.1) on built-in simulated data, no input files.
 
-So far it runs the simulation and the pure-INS leg of the paper's section 4.1 (figures 6-7); the
-alignment, the integrated filters and the smoother join it as they are built. It writes to ``out``:
-the simulated data set (``imu.csv``, ``gnss_*.pos``, ``odometer.csv``, ``truth.csv``, ``dataset.json``),
-``pure_ins.csv``, ``pure_ins.png`` and ``summary.json`` holding every figure printed.
+Steps: simulate the ``4s-van`` scenario; align while parked (levelling, twin-antenna heading, fine
+alignment on zero velocity — the paper's table 3); pure INS from the alignment (figures 6-7); the
+forward filter with the paper's 19 states and with 21 (vertical channel in the filter, plus the
+correlated GNSS error the scenario declares); the RTS smoother over the 21-state run. It writes to
+``out``: the simulated data set (``imu.csv``, ``gnss_*.pos``, ``odometer.csv``, ``truth.csv``,
+``dataset.json``), ``pure_ins.csv``, ``forward_paper19.csv``, ``forward_full21.csv``,
+``smoothed_full21.csv``, PNG plots, ``report.html`` and ``summary.json`` holding every figure printed.
+
+Statistics are over the navigation period (from the end of the alignment to the end of the data) and,
+separately, after the first 90 deg turn: before it the tilt cannot be told from the horizontal
+accelerometer bias (see :mod:`vanpos.filter.alignment`).
 """
 
 import json
@@ -13,22 +20,35 @@ from pathlib import Path
 import numpy as np
 
 from vanpos.errors import VanposInputError
+from vanpos.filter import NoiseModel
+from vanpos.filter.integration import Antenna, integrate
+from vanpos.filter.noise import GnssErrorModel
+from vanpos.filter.smoother import smooth
 from vanpos.geodesy import lla_difference_ned
 from vanpos.ins import mechanize
 from vanpos.io.atomic import atomic_open
 from vanpos.io.trajectory_csv import write_trajectory_csv
-from vanpos.rotation import attitude_error
+from vanpos.rotation import attitude_error, wrap_pi
 from vanpos.sim import load_scenario, simulate, write_dataset
+from vanpos.sim.imu_errors import grade
+from vanpos.sim.scenario import build_segments
 
 PAPER_TABLE_2 = {"roll": (0.0128, 0.0580), "pitch": (0.0292, 0.0583), "yaw": (0.1682, 0.3471)}
 """The paper's integrated attitude error, mean and sigma [deg]."""
+PAPER_TABLE_3 = {"roll": 0.12, "pitch": -4.14, "heading": 132.27, "sd": 0.02}
+"""The paper's van alignment (real data): roll, pitch, heading [deg] and the sigma of roll/pitch."""
+STEPS = 7
 
 
-def error_statistics(traj, truth):
-    """Attitude error mean / sigma / RMS [deg] per axis and position RMS [m] of ``traj`` against ``truth``."""
+def error_statistics(traj, truth, select=None):
+    """Attitude error mean / sigma / RMS [deg] per axis and position RMS [m] of ``traj`` against ``truth``.
+
+    ``select``: a boolean mask over ``traj``'s samples (default all).
+    """
     idx = np.searchsorted(truth.time, traj.time)
-    att = np.degrees(attitude_error(traj.rph, truth.rph[idx]))
-    pos = lla_difference_ned(traj.lla, truth.lla[idx])
+    select = np.ones(len(traj), bool) if select is None else select
+    att = np.degrees(attitude_error(traj.rph, truth.rph[idx]))[select]
+    pos = lla_difference_ned(traj.lla, truth.lla[idx])[select]
     stats = {}
     for i, name in enumerate(("roll", "pitch", "yaw")):
         stats[name] = {"mean_deg": float(att[:, i].mean()), "sd_deg": float(att[:, i].std()),
@@ -38,51 +58,174 @@ def error_statistics(traj, truth):
     return stats
 
 
+def consistency(traj, truth, select):
+    """Fraction of samples with |error| <= 3 sigma, and RMS(error / sigma), per component."""
+    idx = np.searchsorted(truth.time, traj.time)
+    errors = {"position": lla_difference_ned(traj.lla, truth.lla[idx]),
+              "velocity": traj.v_n - truth.v_n[idx],
+              "attitude": attitude_error(traj.rph, truth.rph[idx])}
+    sigmas = {"position": traj.sd_ned, "velocity": traj.sd_v_n, "attitude": traj.sd_rph}
+    names = {"position": ("north", "east", "down"), "velocity": ("north", "east", "down"),
+             "attitude": ("roll", "pitch", "heading")}
+    out = {}
+    for key, err in errors.items():
+        sd = sigmas[key][select]
+        e = err[select]
+        out[key] = {n: {"inside_3sd": float(np.mean(np.abs(e[:, i]) <= 3 * sd[:, i])),
+                        "rms_normalised": float(np.sqrt(np.mean((e[:, i] / sd[:, i]) ** 2)))}
+                    for i, n in enumerate(names[key])}
+    return out
+
+
+def first_turn_time(truth, after):
+    """GPS time at which the vehicle has turned by 90 deg from its heading at ``after``.
+
+    Until then the tilt and the horizontal accelerometer bias are one observable quantity; the
+    statistics "after the first turn" start here.
+    """
+    i0 = int(np.searchsorted(truth.time, after))
+    turned = np.abs(wrap_pi(truth.rph[i0:, 2] - truth.rph[i0, 2])) >= np.radians(89.9)
+    return float(truth.time[i0 + int(np.argmax(turned))]) if np.any(turned) else float(truth.time[-1])
+
+
+def static_windows(scenario, gps_time0):
+    """(start, end) GPS-second windows of the scenario's static segments (the operator's log)."""
+    segments = build_segments(scenario)
+    return [(gps_time0 + segments.start[i], gps_time0 + segments.start[i] + segments.duration[i])
+            for i, seg in enumerate(scenario.segments) if seg.kind == "static"]
+
+
 def run_demo(out="vanpos-demo", seed=1, progress=print):
     """Run the demo into folder ``out``; returns the summary dict (also written as summary.json)."""
     out = Path(out)
     started = time.perf_counter()
     scenario = load_scenario("4s-van")
-    progress(f"1/3 simulating '4s-van' (seed {seed})")
+    progress(f"1/{STEPS} simulating '4s-van' (seed {seed})")
     ds = simulate(scenario, np.random.default_rng(seed), seed=seed)
     write_dataset(ds, out)
     truth = ds.truth
-    progress("2/3 pure INS from the true initial state")
-    drive = truth.time >= truth.time[0] + 230.0  # the paper's figures start when the van moves
-    start = int(np.argmax(drive))
-    nav = mechanize(ds.imu, truth.lla[start], truth.v_n[start], truth.rph[start], start=start)
-    write_trajectory_csv(out / "pure_ins.csv", nav)
-    summary = {
-        "scenario": "4s-van", "seed": seed,
-        "paper_table_2_integrated": {k: {"mean_deg": m, "sd_deg": s} for k, (m, s) in PAPER_TABLE_2.items()},
-        "pure_ins": error_statistics(nav, truth),
-    }
-    progress("3/3 plots and summary")
-    try:
-        from vanpos.report.plots import plot_against_truth
+    imu = ds.imu
+    noise = NoiseModel.from_grade(grade(scenario.imu.grade), imu.rate_hz)
+    gnss_error = GnssErrorModel(tuple(scenario.gnss.sd_correlated_ned_m), scenario.gnss.correlation_time_s)
+    antennas = [Antenna(a.name, ds.gnss[a.name], a.lever_imu_to_antenna_b) for a in scenario.gnss.antennas]
+    windows = static_windows(scenario, truth.time[0])
 
-        plot_against_truth(truth, {"pure INS": nav}, out / "pure_ins.png", title="4s-van: pure INS (paper figs. 6-7)")
+    progress(f"2/{STEPS} alignment and forward filter, 21 states (+3 correlated GNSS error)")
+    full = integrate(imu, antennas, windows, noise, "full21", gnss_error, run_smoother=False)
+    alignment = full.alignment
+    nav_start = alignment.time
+    turn = first_turn_time(truth, nav_start)
+    progress(f"3/{STEPS} RTS smoother over the 21-state run")
+    smoothed = smooth(full.forward)
+    progress(f"4/{STEPS} forward filter, the paper's 19 states")
+    paper = integrate(imu, antennas, windows, noise, "paper19", None, run_smoother=False)
+    progress(f"5/{STEPS} pure INS from the fine alignment")
+    start = int(np.searchsorted(imu.time, nav_start))
+    pure = mechanize(imu, alignment.lla, np.zeros(3), alignment.rph, start=start)
+
+    progress(f"6/{STEPS} statistics and trajectory files")
+    runs = {"pure INS": pure, "forward paper19": paper.forward.trajectory,
+            "forward full21": full.forward.trajectory, "smoothed full21": smoothed}
+    files = {"pure INS": "pure_ins.csv", "forward paper19": "forward_paper19.csv",
+             "forward full21": "forward_full21.csv", "smoothed full21": "smoothed_full21.csv"}
+    for label, traj in runs.items():
+        write_trajectory_csv(out / files[label], traj)
+    i_align = int(np.searchsorted(truth.time, nav_start))
+    align_err = np.degrees(attitude_error(alignment.rph, truth.rph[i_align]))
+    static0 = smoothed.time <= windows[0][1]
+    summary = {
+        "scenario": "4s-van", "seed": seed, "imu_grade": scenario.imu.grade,
+        "navigation_period_gps_s": [nav_start, float(truth.time[-1])], "first_turn_gps_s": turn,
+        "paper_table_2_integrated": {k: {"mean_deg": m, "sd_deg": s} for k, (m, s) in PAPER_TABLE_2.items()},
+        "paper_table_3": PAPER_TABLE_3,
+        "alignment": {**alignment.as_dict(),
+                      "error_deg": dict(zip(("roll", "pitch", "heading"), align_err.tolist())),
+                      "smoothed_error_rms_deg": dict(zip(("roll", "pitch", "heading"), np.sqrt(np.mean(
+                          np.degrees(attitude_error(smoothed.rph[static0], truth.rph[:len(smoothed)][static0])) ** 2,
+                          axis=0)).tolist())),
+                      "true_accel_bias_mg": (ds.imu_errors.accel.bias_history[i_align] / 9.80665e-3).tolist(),
+                      "true_gyro_bias_deg_per_h": (np.degrees(ds.imu_errors.gyro.bias_history[i_align]) * 3600).tolist()},
+        "runs": {}, "files": files,
+    }
+    for label, traj in runs.items():
+        nav = traj.time >= nav_start
+        entry = {"navigation_period": error_statistics(traj, truth, nav),
+                 "from_first_turn": error_statistics(traj, truth, traj.time >= turn)}
+        if traj.sd_ned is not None:
+            entry["consistency_from_first_turn"] = consistency(traj, truth, traj.time >= turn)
+            entry["consistency_navigation_period"] = consistency(traj, truth, nav)
+        summary["runs"][label] = entry
+    for label, result in (("forward paper19", paper), ("forward full21", full)):
+        summary["runs"][label]["measurements"] = result.forward.measurement_summary()
+        summary["runs"][label]["rejected"] = result.forward.rejected()
+    summary["sensor_errors"] = sensor_error_table(smoothed, full.forward.trajectory, ds.imu_errors, truth)
+
+    progress(f"7/{STEPS} plots and report")
+    try:
+        from vanpos.report import demo_report
+
+        summary["plots"] = demo_report.plots(out, truth, runs, ds.imu_errors, windows)
     except VanposInputError as exc:  # matplotlib missing: keep the numbers, say why there is no plot
         summary["plot_error"] = str(exc)
-        progress(f"no plot: {exc}")
+        summary["plots"] = []
+        progress(f"no plots: {exc}")
     summary["wall_time_s"] = time.perf_counter() - started
+    from vanpos.report.demo_report import write_html
+
+    write_html(out / "report.html", summary, format_table(summary))
     with atomic_open(out / "summary.json") as handle:
         json.dump(summary, handle, indent=2)
     return summary
 
 
+def sensor_error_table(smoothed, forward, imu_errors, truth):
+    """Estimated (forward and smoothed, at the end) against true sensor errors, datasheet units."""
+    g_true = imu_errors.gyro.bias_history[len(smoothed) - 1]
+    a_true = imu_errors.accel.bias_history[len(smoothed) - 1]
+    conv = {"gyro_bias_deg_per_h": (slice(0, 3), np.degrees(1.0) * 3600, g_true),
+            "accel_bias_mg": (slice(3, 6), 1 / 9.80665e-3, a_true),
+            "gyro_scale_factor_ppm": (slice(6, 9), 1e6, imu_errors.gyro.scale_factor),
+            "accel_scale_factor_ppm": (slice(9, 12), 1e6, imu_errors.accel.scale_factor)}
+    out = {}
+    for key, (sl, scale, true) in conv.items():
+        out[key] = {"true_at_end": (np.asarray(true) * scale).tolist(),
+                    "forward_at_end": (forward.extra["sensor"][-1, sl] * scale).tolist(),
+                    "smoothed_at_end": (smoothed.extra["sensor"][-1, sl] * scale).tolist(),
+                    "smoothed_sd": (smoothed.extra["sd_sensor"][-1, sl] * scale).tolist()}
+    return out
+
+
 def format_table(summary):
-    """The printed table: attitude error mean / sigma / RMS per run, beside the paper's table 2."""
-    lines = [f"{'run':<22}{'':>4}{'roll [deg]':>12}{'pitch [deg]':>13}{'yaw [deg]':>12}{'horiz. RMS [m]':>16}"]
+    """The printed tables: alignment (like the paper's table 3) and attitude errors beside table 2."""
+    al = summary["alignment"]
+    lines = [f"fine alignment over {al['duration_s']:.0f} s parked (heading: {al['heading_source']})",
+             f"{'':<24}{'roll [deg]':>12}{'pitch [deg]':>13}{'heading [deg]':>15}"]
+    for label, key in (("coarse", "coarse_deg"), ("fine", "fine_deg"), ("fine sigma", "sd_deg"),
+                       ("fine error vs truth", "error_deg"), ("smoothed error RMS", "smoothed_error_rms_deg")):
+        v = al[key]
+        lines.append(f"{label:<24}{v['roll']:>12.4f}{v['pitch']:>13.4f}{v['heading']:>15.4f}")
+    p3 = summary["paper_table_3"]
+    lines.append(f"{'paper table 3 (van)':<24}{p3['roll']:>12.2f}{p3['pitch']:>13.2f}{p3['heading']:>15.2f}"
+                 f"   sigma {p3['sd']}")
+    lines.append("")
+    lines.append(f"attitude error [deg] and position RMS [m]; navigation period, then (rms) after the first turn")
+    lines.append(f"{'run':<18}{'':>5}{'roll':>10}{'pitch':>10}{'yaw':>10}{'horiz. RMS':>12}{'down RMS':>10}")
     paper = summary["paper_table_2_integrated"]
     for stat in ("mean_deg", "sd_deg"):
-        lines.append(f"{'paper table 2':<22}{stat.split('_')[0]:>4}" + "".join(
-            f"{paper[k][stat]:>{w}.4f}" for k, w in (("roll", 12), ("pitch", 13), ("yaw", 12))))
-    run = summary["pure_ins"]
-    for stat in ("mean_deg", "sd_deg", "rms_deg"):
-        line = f"{'pure INS':<22}{stat.split('_')[0]:>4}" + "".join(
-            f"{run[k][stat]:>{w}.4f}" for k, w in (("roll", 12), ("pitch", 13), ("yaw", 12)))
-        if stat == "rms_deg":
-            line += f"{run['position_rms_m']['horizontal']:>16.1f}"
-        lines.append(line)
+        lines.append(f"{'paper table 2':<18}{stat.split('_')[0]:>5}" + "".join(
+            f"{paper[k][stat]:>10.4f}" for k in ("roll", "pitch", "yaw")))
+    rms = {k: np.hypot(*paper[k].values()) for k in ("roll", "pitch", "yaw")}
+    lines.append(f"{'paper table 2':<18}{'rms':>5}" + "".join(f"{rms[k]:>10.4f}" for k in ("roll", "pitch", "yaw")))
+    for label, entry in summary["runs"].items():
+        run = entry["navigation_period"]
+        late = entry["from_first_turn"]
+        for stat in ("mean_deg", "sd_deg", "rms_deg"):
+            line = f"{label:<18}{stat.split('_')[0]:>5}" + "".join(
+                f"{run[k][stat]:>10.4f}" for k in ("roll", "pitch", "yaw"))
+            if stat == "rms_deg":
+                pos = run["position_rms_m"]
+                line += f"{pos['horizontal']:>12.3f}{pos['down']:>10.3f}"
+            lines.append(line)
+        lines.append(f"{'':<18}{'(rms)':>5}" + "".join(f"{late[k]['rms_deg']:>10.4f}" for k in ("roll", "pitch", "yaw"))
+                     + f"{late['position_rms_m']['horizontal']:>12.3f}{late['position_rms_m']['down']:>10.3f}")
     return "\n".join(lines)
