@@ -79,15 +79,36 @@ def test_demo_writes_its_files_and_prints_the_table(tmp_path, capsys):
 
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out), "--seed", "2"]) == 0
-    printed = capsys.readouterr().out
-    assert "paper table 2" in printed and "pure INS" in printed
+    captured = capsys.readouterr()
+    printed = captured.out
+    assert "paper table 2" in printed and "smoothed full21" in printed
+    assert "7/7" in captured.err  # progress
     summary = json.loads((out / "summary.json").read_text())
-    # Every printed figure is in summary.json; pure INS diverges by degrees and kilometres.
-    assert f"{summary['pure_ins']['yaw']['rms_deg']:.4f}" in printed
-    assert summary["pure_ins"]["yaw"]["rms_deg"] > 1.0
-    assert summary["pure_ins"]["position_rms_m"]["horizontal"] > 1000.0
-    for name in ("truth.csv", "pure_ins.csv", "pure_ins.png", "imu.csv", "dataset.json"):
+    runs = summary["runs"]
+    # Every printed figure is in summary.json.
+    for label in ("pure INS", "forward paper19", "forward full21", "smoothed full21"):
+        assert f"{runs[label]['navigation_period']['yaw']['rms_deg']:.4f}" in printed, label
+    # Pure INS diverges by degrees and kilometres; the integration stays at decimetres.
+    assert runs["pure INS"]["navigation_period"]["yaw"]["rms_deg"] > 1.0
+    assert runs["pure INS"]["navigation_period"]["position_rms_m"]["horizontal"] > 1000.0
+    assert runs["forward full21"]["navigation_period"]["position_rms_m"]["horizontal"] < 0.5
+    assert runs["smoothed full21"]["navigation_period"]["yaw"]["rms_deg"] < \
+        runs["forward full21"]["navigation_period"]["yaw"]["rms_deg"]
+    for name in ("truth.csv", "pure_ins.csv", "forward_paper19.csv", "forward_full21.csv", "smoothed_full21.csv",
+                 "report.html", "track.png", "attitude.png", "errors_smoothed_full21.png", "sensor_errors.png",
+                 "imu.csv", "dataset.json"):
         assert (out / name).stat().st_size > 0, name
+    html = (out / "report.html").read_text()
+    for name in summary["plots"]:
+        assert f"src='{name}'" in html
+    smoothed = read_trajectory_csv(out / "smoothed_full21.csv", gps_week=summary_week(out))
+    assert np.all(smoothed.sd_rph > 0) and np.all(np.isfinite(smoothed.sd_ned))
+
+
+def summary_week(out):
+    import json
+
+    return json.loads((out / "dataset.json").read_text())["gps_week"]
 
 
 def test_bad_simulate_options_are_one_line_errors(tmp_path, capsys):

@@ -23,7 +23,7 @@ from vanpos.io.odometer_csv import read_odometer_csv, write_odometer_csv
 from vanpos.io.rtklib_pos import read_pos, write_pos
 from vanpos.io.trajectory_csv import read_trajectory_csv, write_trajectory_csv
 from vanpos.sim.gnss import simulate_gnss
-from vanpos.sim.imu_errors import ImuErrors, grade
+from vanpos.sim.imu_errors import ImuErrors, ImuGrade, grade
 from vanpos.sim.odometer import simulate_odometer
 from vanpos.sim.scenario import Scenario
 from vanpos.timescale import week_tow
@@ -48,11 +48,13 @@ def imu_sample_times(duration, rate_hz):
 
 def simulate(scenario: Scenario, rng: np.random.Generator, imu_rate_hz=None, imu_grade=None,
              seed=None) -> SimulatedDataset:
-    """Simulate ``scenario``; ``imu_rate_hz`` and ``imu_grade`` (a preset name) override the file's."""
+    """Simulate ``scenario``; ``imu_rate_hz`` and ``imu_grade`` (a preset name or an
+    :class:`~vanpos.sim.imu_errors.ImuGrade`) override the file's."""
     rate = scenario.imu.rate_hz if imu_rate_hz is None else float(imu_rate_hz)
     if not rate > 0:
         raise VanposInputError(f"expected a positive IMU rate, got {imu_rate_hz}", field="imu rate")
-    imu_grade = grade(scenario.imu.grade if imu_grade is None else imu_grade)
+    if not isinstance(imu_grade, ImuGrade):
+        imu_grade = grade(scenario.imu.grade if imu_grade is None else imu_grade)
     motion = scenario.motion()
     t = imu_sample_times(motion.duration, rate)
     gps_time0 = scenario.gps_time0

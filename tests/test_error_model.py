@@ -1,0 +1,111 @@
+"""The filter's linear error model against finite differences of the nonlinear mechanization.
+
+A nominal state is made from the truth by a known error (error = nominal minus truth, phi angle:
+``C_nb(nominal) = exp(-[phi x]) C_nb(true)``) and both are propagated through the strapdown kernel;
+the difference after a few seconds must match ``Phi dx0``, block by block. Likewise the
+measurement Jacobians against differences of the measurement functions.
+"""
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+from scipy.spatial.transform import Rotation
+
+from vanpos.filter import kernel
+from vanpos.filter.layout import BLOCKS, N_PHYSICAL
+from vanpos.geodesy import lla_difference_ned
+from vanpos.ins.strapdown import initial_state, integrate_states
+from vanpos.sim import simulate
+
+SCALES = {"pos": 1.0, "vel": 0.1, "att": 1e-3, "bg": 1e-4, "ba": 0.05, "sg": 2e-3, "sa": 2e-3}
+FLOORS = {"pos": 2e-4, "vel": 2e-5, "att": 2e-7}
+
+
+@pytest.fixture(scope="module")
+def moving(short_scenario):
+    ds = simulate(short_scenario, np.random.default_rng(0), imu_grade="ideal")
+    k0 = int(np.searchsorted(ds.truth.time, ds.truth.time[0] + 18.5))  # entering the 120 deg turn
+    return ds, k0
+
+
+def _error(nominal, true):
+    """Physical navigation error (9,) of nominal state (10,) against the true one."""
+    C_true = Rotation.from_quat(true[6:10], scalar_first=True).as_matrix()
+    C_nom = Rotation.from_quat(nominal[6:10], scalar_first=True).as_matrix()
+    return np.concatenate([lla_difference_ned(nominal[0:3], true[0:3]), nominal[3:6] - true[3:6],
+                           Rotation.from_matrix(C_true @ C_nom.T).as_rotvec()])
+
+
+def _sums(states, dtheta, dv, dt):
+    C = Rotation.from_quat(states[:-1, 6:10], scalar_first=True).as_matrix()
+    return (np.sum(C * dt[:, :, None], axis=0), np.einsum("kij,kj->ij", C, dv), np.einsum("kij,kj->ij", C, dtheta),
+            np.einsum("kij,kj->i", C, dv))
+
+
+@pytest.mark.parametrize("block", list(SCALES))
+def test_transition_matches_the_perturbed_mechanization(moving, block):
+    ds, k0 = moving
+    imu, truth = ds.imu_ideal, ds.truth
+    rng = np.random.default_rng(BLOCKS[block])
+    dx0 = np.zeros(N_PHYSICAL)
+    dx0[BLOCKS[block]:BLOCKS[block] + 3] = rng.choice([-1.0, 1.0], 3) * rng.uniform(0.5, 1.0, 3) * SCALES[block]
+    true = initial_state(truth.lla[k0], truth.v_n[k0], truth.rph[k0])
+    nominal = true.copy()
+    kernel.apply_correction(nominal, np.zeros(kernel.N_ESTIMATES), -dx0)
+    Phi_total = np.eye(N_PHYSICAL)
+    tau = np.full(N_PHYSICAL, np.inf)
+    A = np.zeros((N_PHYSICAL, N_PHYSICAL))
+    k, step = k0, int(round(imu.rate_hz))
+    for _ in range(5):  # five one-second propagations, as the filter does between GNSS epochs
+        sl = slice(k, k + step + 1)
+        dt = np.diff(imu.time[sl])[:, None]
+        dth, dv = imu.dtheta_b[sl].copy(), imu.dv_b[sl].copy()
+        # the nominal run sees the residual sensor errors: compensated = true + b dt + s * true
+        dth_n = dth + dx0[9:12] * np.vstack([dt[:1], dt]) + dx0[15:18] * dth
+        dv_n = dv + dx0[12:15] * np.vstack([dt[:1], dt]) + dx0[18:21] * dv
+        true_run = integrate_states(imu.time[sl], dth, dv, true)
+        nom_run = integrate_states(imu.time[sl], dth_n, dv_n, nominal)
+        sums = _sums(nom_run, dth_n[1:], dv_n[1:], dt)
+        end = nom_run[-1]
+        kernel.error_rate_matrix(end[0], end[2], end[3], end[4], end[5], *sums, float(dt.sum()), tau, A)
+        Phi_total = expm(A) @ Phi_total
+        true, nominal, k = true_run[-1], nom_run[-1], k + step
+    predicted = (Phi_total @ dx0)[:9]
+    actual = _error(nominal, true)
+    for name in ("pos", "vel", "att"):
+        sl = slice(BLOCKS[name], BLOCKS[name] + 3)
+        tol = 0.03 * np.max(np.abs(actual[sl])) + FLOORS[name]
+        assert np.all(np.abs(predicted[sl] - actual[sl]) <= tol), (name, predicted[sl], actual[sl])
+
+
+@pytest.mark.parametrize("kind", [kernel.POSITION, kernel.VELOCITY, kernel.HEADING])
+def test_measurement_jacobian_matches_differences(moving, kind):
+    ds, k0 = moving
+    truth = ds.truth
+    rng = np.random.default_rng(kind)
+    true = initial_state(truth.lla[k0], truth.v_n[k0], truth.rph[k0])
+    lever = np.array([1.0, 0.2, -1.5])
+    omega = ds.imu_ideal.dtheta_b[k0] / ds.imu_ideal.dt[k0]
+    value = np.zeros(3) if kind != kernel.POSITION else truth.lla[k0] + [1e-7, -1e-7, 0.3]
+    if kind == kernel.HEADING:
+        value[0] = truth.rph[k0, 2] + 0.01
+    C_true = Rotation.from_quat(true[6:10], scalar_first=True).as_matrix()
+    z_true, H = np.zeros(3), np.zeros((3, N_PHYSICAL))
+    gnss_err = np.zeros(3)
+    kernel.measurement_model(kind, true[0:3], true[3:6], C_true, lever, omega, value, gnss_err, z_true, H)
+    for block in ("pos", "vel", "att", "bg", "sg", "gnss"):
+        dx = np.zeros(N_PHYSICAL)
+        scale = {"pos": 0.5, "vel": 0.05, "att": 2e-3, "bg": 2e-3, "sg": 1e-2, "gnss": 0.3}[block]
+        dx[BLOCKS[block]:BLOCKS[block] + 3] = rng.normal(0.0, scale, 3)
+        nominal = true.copy()
+        kernel.apply_correction(nominal, np.zeros(kernel.N_ESTIMATES), -dx)
+        C_nom = Rotation.from_quat(nominal[6:10], scalar_first=True).as_matrix()
+        omega_nom = omega + dx[9:12] + dx[15:18] * omega
+        # the GNSS error state: the measurement holds b, the filter's estimate is b - dx (residual dx)
+        z_nom = np.zeros(3)
+        kernel.measurement_model(kind, nominal[0:3], nominal[3:6], C_nom, lever, omega_nom, value,
+                                 -dx[21:24], z_nom, np.zeros((3, N_PHYSICAL)))
+        rows = 1 if kind == kernel.HEADING else 3
+        actual = (z_nom - z_true)[:rows]
+        predicted = (H @ dx)[:rows]
+        assert np.allclose(predicted, actual, rtol=0.02, atol=1e-3 * scale + 1e-9), (block, predicted, actual)

@@ -1,0 +1,176 @@
+"""The integrated filter on simulation, scored against truth: accuracy, honesty (3 sigma, NEES), gating,
+the paper's vertical reset, the propagation interval, and the fine alignment."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+from scipy.stats import chi2
+
+from vanpos.containers import GnssSolution, ImuData
+from vanpos.demo import consistency, static_windows
+from vanpos.filter import NoiseModel
+from vanpos.filter.integration import Antenna, integrate
+from vanpos.filter.layout import BLOCKS, layout
+from vanpos.filter.noise import GnssErrorModel
+from vanpos.filter.smoother import smooth_epochs
+from vanpos.geodesy import lla_difference_ned
+from vanpos.rotation import attitude_error, mat_from_rph, rph_from_mat
+from vanpos.sim import simulate
+from vanpos.sim.imu_errors import grade
+
+
+def _setup(scenario, seed, imu_grade=None):
+    ds = simulate(scenario, np.random.default_rng(seed), imu_grade=imu_grade)
+    noise = NoiseModel.from_grade(grade(scenario.imu.grade), ds.imu.rate_hz)
+    gnss_error = GnssErrorModel(tuple(scenario.gnss.sd_correlated_ned_m), scenario.gnss.correlation_time_s)
+    antennas = [Antenna(a.name, ds.gnss[a.name], a.lever_imu_to_antenna_b) for a in scenario.gnss.antennas]
+    return ds, noise, gnss_error, antennas, static_windows(scenario, ds.truth.time[0])
+
+
+def _nav_error(traj_lla, traj_v, traj_q, truth, k):
+    C_true = mat_from_rph(truth.rph[k])
+    C = Rotation.from_quat(traj_q, scalar_first=True).as_matrix()
+    return np.concatenate([lla_difference_ned(traj_lla, truth.lla[k]), traj_v - truth.v_n[k],
+                           Rotation.from_matrix(C_true @ C.T).as_rotvec()])
+
+
+def test_nees_over_seeds_inside_the_chi2_band(short_van_scenario):
+    """Average NEES of position, velocity and attitude (9 dof) over 12 seeds, forward and smoothed."""
+    seeds = range(12)
+    nav = list(range(9))
+    forward_nees, smoothed_nees = [], []
+    for seed in seeds:
+        ds, noise, gnss_error, antennas, windows = _setup(short_van_scenario, seed)
+        result = integrate(ds.imu, antennas, windows, noise, "full21", gnss_error)
+        fwd = result.forward
+        t_end = windows[-1][0] - 5.0  # still driving, after the turns
+        e = int(np.searchsorted(fwd.imu.time[fwd.epoch_k], t_end))
+        k = fwd.epoch_k[e]
+        err = _nav_error(fwd.states[k, 0:3], fwd.states[k, 3:6], fwd.states[k, 6:10], ds.truth, k)
+        forward_nees.append(err @ np.linalg.solve(fwd.P_plus[e][np.ix_(nav, nav)], err))
+        _, Ps = smooth_epochs(fwd)
+        e = int(np.searchsorted(fwd.imu.time[fwd.epoch_k], windows[0][1] + 100.0))  # mid-drive
+        k = fwd.epoch_k[e]
+        sm = result.smoothed
+        err = _nav_error(sm.lla[k], sm.v_n[k], sm.extra["q_nb"][k], ds.truth, k)
+        smoothed_nees.append(err @ np.linalg.solve(Ps[e][np.ix_(nav, nav)], err))
+    n = len(seeds)
+    low, high = chi2.ppf([0.025, 0.975], 9 * n) / n
+    assert low <= np.mean(forward_nees) <= high, (np.mean(forward_nees), low, high, forward_nees)
+    assert low <= np.mean(smoothed_nees) <= high, (np.mean(smoothed_nees), low, high, smoothed_nees)
+
+
+@pytest.fixture(scope="module")
+def van_run(short_van_scenario):
+    ds, noise, gnss_error, antennas, windows = _setup(short_van_scenario, 3)
+    return ds, windows, integrate(ds.imu, antennas, windows, noise, "full21", gnss_error)
+
+
+def test_errors_inside_three_sigma_after_the_first_turn(van_run):
+    ds, windows, result = van_run
+    turn = windows[0][1] + 40.0
+    for traj in (result.forward.trajectory, result.smoothed):
+        cons = consistency(traj, ds.truth, traj.time >= turn)
+        for quantity, components in cons.items():
+            for name, c in components.items():
+                assert c["inside_3sd"] >= 0.95, (quantity, name, c)
+
+
+def test_smoother_beats_the_forward_filter_and_estimates_sensor_errors(van_run):
+    ds, windows, result = van_run
+    truth = ds.truth
+    nav = truth.time >= windows[0][1]
+    rms = {}
+    for label, traj in (("forward", result.forward.trajectory), ("smoothed", result.smoothed)):
+        att = attitude_error(traj.rph, truth.rph)[nav]
+        rms[label] = np.sqrt(np.mean(att ** 2, axis=0))
+    assert np.all(rms["smoothed"] < rms["forward"])
+    assert np.all(np.degrees(rms["smoothed"]) < [0.05, 0.05, 0.3])
+    # the horizontal accelerometer biases are found to a tenth of their turn-on sigma
+    est = result.smoothed.extra["sensor"][-1, 3:5]
+    true = ds.imu_errors.accel.bias_history[-1, :2]
+    assert np.all(np.abs(est - true) < 0.1 * grade("vg600ca").accel.bias)
+
+
+def test_outliers_are_rejected_and_reported(short_van_scenario):
+    ds, noise, gnss_error, antennas, windows = _setup(short_van_scenario, 4)
+    g = antennas[0].gnss
+    lla = g.lla.copy()
+    bad = np.array([100, 150, 200])
+    lla[bad, 0] += 30.0 / 6.37e6  # 30 m north
+    antennas[0] = Antenna(antennas[0].name, GnssSolution(g.time, lla, g.cov_ned, g.v_n, g.cov_v_ned),
+                          antennas[0].lever_imu_to_antenna_b)
+    result = integrate(ds.imu, antennas, windows, noise, "full21", gnss_error, run_smoother=False)
+    rejected = [r for r in result.forward.rejected() if r["source"] == "primary position"]
+    assert sorted(r["time"] for r in rejected) == pytest.approx(sorted(g.time[bad]))
+    assert all(r["nis"] > 100 for r in rejected)
+    pos = lla_difference_ned(result.forward.trajectory.lla, ds.truth.lla)
+    assert np.max(np.abs(pos[:, 0])) < 1.5
+    summary = result.forward.measurement_summary()["primary position"]
+    assert summary["rejected"] == 3 and summary["used"] == len(g.time) - 3 - summary["outside_data"]
+
+
+def test_paper19_resets_the_vertical_channel_from_gnss(short_van_scenario):
+    ds, noise, _, antennas, windows = _setup(short_van_scenario, 5)
+    result = integrate(ds.imu, antennas, windows, noise, "paper19", None, run_smoother=True)
+    assert result.forward.layout.n == 19 and layout("paper19").block("pos").tolist() == [0, 1]
+    traj = result.forward.trajectory
+    # the height follows the DGPS height: its error is the GNSS vertical error, and so is its sigma
+    down = lla_difference_ned(traj.lla, ds.truth.lla)[:, 2]
+    sd_gnss = np.sqrt(0.5 ** 2 + 0.2 ** 2)
+    assert np.sqrt(np.mean(down ** 2)) < 1.5 * sd_gnss
+    assert np.allclose(traj.sd_ned[:, 2], sd_gnss)
+    assert np.all(np.isfinite(result.smoothed.sd_ned))
+
+
+def test_propagation_interval_does_not_change_the_result(short_van_scenario):
+    ds, noise, gnss_error, antennas, windows = _setup(short_van_scenario, 6)
+    runs = {dt: integrate(ds.imu, antennas, windows, noise, "full21", gnss_error, max_interval_s=dt)
+            for dt in (1.0, 0.02)}
+    coarse, fine = runs[1.0].smoothed, runs[0.02].smoothed
+    att = np.degrees(attitude_error(coarse.rph, fine.rph))
+    pos = lla_difference_ned(coarse.lla, fine.lla)
+    assert np.max(np.abs(att[:, :2])) < 0.005 and np.max(np.abs(att[:, 2])) < 0.02
+    assert np.max(np.abs(pos)) < 0.01
+    assert np.allclose(coarse.sd_rph[:, :2], fine.sd_rph[:, :2], rtol=0.05)
+    assert np.allclose(coarse.sd_ned, fine.sd_ned, rtol=0.05)
+
+
+def _rotated(ds, scenario, C_bs):
+    """The data set as seen by an IMU mounted with rotation C_bs (old body -> new axes C_bs^T)."""
+    R = C_bs.T
+    imu = ImuData(ds.imu.time, ds.imu.dtheta_b @ R.T, ds.imu.dv_b @ R.T)
+    antennas = [Antenna(a.name, ds.gnss[a.name], R @ a.lever_imu_to_antenna_b) for a in scenario.gnss.antennas]
+    rph_true = rph_from_mat(mat_from_rph(ds.truth.rph) @ C_bs)
+    return imu, antennas, rph_true
+
+
+@pytest.mark.parametrize("accel_bias", [False, True])
+def test_fine_alignment_of_a_tilted_imu(short_van_scenario, accel_bias):
+    """Parked 60 s with the IMU tilted as the paper's van (roll 0.12, pitch -4.14 deg) and turned.
+
+    Without a turn-on accelerometer bias the fine alignment levels to better than the paper's 0.02 deg;
+    with one the tilt error is the bias over g, and the reported sigma says so.
+    """
+    base = grade("vg600ca")
+    g = base if accel_bias else replace(base, accel=replace(base.accel, bias=0.0))
+    ds = simulate(short_van_scenario, np.random.default_rng(7), imu_grade=g)
+    noise = NoiseModel.from_grade(g, ds.imu.rate_hz)
+    C_bs = mat_from_rph(np.radians([0.12, -4.14, 30.0]))
+    imu, antennas, rph_true = _rotated(ds, short_van_scenario, C_bs)
+    windows = static_windows(short_van_scenario, ds.truth.time[0])
+    gnss_error = GnssErrorModel((0.1, 0.1, 0.2), 60.0)
+    result = integrate(imu, antennas, windows, noise, "full21", gnss_error, run_smoother=False)
+    al = result.alignment
+    k = int(np.searchsorted(ds.truth.time, al.time))
+    err = np.degrees(attitude_error(al.rph, rph_true[k]))
+    sd = np.degrees(al.sd_rph)
+    assert np.all(np.abs(err) <= 3 * sd), (err, sd)
+    assert abs(np.degrees(rph_true[k, 2]) - np.degrees(al.coarse_rph[2])) < 0.5  # eq. 1 with the tilt
+    if accel_bias:
+        level = np.degrees(base.accel.bias / 9.8)
+        assert np.all((0.5 * level < sd[:2]) & (sd[:2] < 1.5 * level))
+    else:
+        assert np.all(np.abs(err[:2]) <= 0.02) and np.all(sd[:2] <= 0.02), (err, sd)

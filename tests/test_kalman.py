@@ -1,0 +1,112 @@
+"""Kalman algebra against textbook formulas, and the closed-loop RTS smoother against the textbook RTS."""
+
+from types import SimpleNamespace
+
+import numpy as np
+from scipy.linalg import expm
+
+from vanpos.filter.kalman import chi2_gate, innovation_statistics, joseph_update, predict, rts_step, \
+    transition_from_rate
+from vanpos.filter.smoother import smooth_epochs
+
+
+def test_transition_matches_the_matrix_exponential(rng):
+    A = rng.normal(0.0, 0.05, (6, 6))
+    out = np.empty((6, 6))
+    errors = []
+    for scale in (1.0, 0.5):
+        transition_from_rate(scale * A, out)
+        errors.append(np.linalg.norm(out - expm(scale * A), 2))
+        norm = np.linalg.norm(scale * A, 2)
+        assert errors[-1] <= norm ** 4 / 24 * np.exp(norm)  # the Taylor remainder bound
+    assert 12 < errors[0] / errors[1] < 20  # fourth order: halving A divides the error by ~16
+
+
+def test_joseph_update_equals_the_textbook_update(rng):
+    n, m = 5, 2
+    L = rng.normal(size=(n, n))
+    P = L @ L.T + np.eye(n)
+    H = rng.normal(size=(m, n))
+    R = np.diag([0.3, 0.5])
+    z = rng.normal(size=m)
+    S, nis = innovation_statistics(P, H, R, z)
+    K = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
+    expected_P = (np.eye(n) - K @ H) @ P
+    assert np.isclose(nis, z @ np.linalg.solve(H @ P @ H.T + R, z))
+    P_new = P.copy()
+    dx = joseph_update(P_new, H, R, S, z)
+    assert np.allclose(dx, K @ z)
+    assert np.allclose(P_new, expected_P)
+    assert chi2_gate(nis, np.inf) and not chi2_gate(np.nan, np.inf) and not chi2_gate(nis, nis * 0.5)
+
+
+def _linear_problem(rng, steps=60):
+    """Constant-velocity target in 1-D with a drifting bias, position measured every 3rd step."""
+    dt = 0.5
+    Phi = np.array([[1.0, dt, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.98]])
+    Q = np.diag([1e-4, 2e-3, 1e-3])
+    H = np.array([[1.0, 0.0, 1.0]])
+    R = np.array([[0.04]])
+    truth = np.zeros((steps, 3))
+    truth[0] = [0.0, 1.0, 0.3]
+    for k in range(1, steps):
+        truth[k] = Phi @ truth[k - 1] + rng.multivariate_normal(np.zeros(3), Q)
+    z = truth @ H.T + rng.normal(0.0, 0.2, (steps, 1))
+    measured = np.arange(steps) % 3 == 0
+    return Phi, Q, H, R, truth, z, measured
+
+
+def test_closed_loop_smoother_equals_the_textbook_rts(rng):
+    Phi, Q, H, R, truth, z, measured = _linear_problem(rng)
+    steps = len(truth)
+    P0 = np.diag([1.0, 0.5, 0.2])
+    # Textbook: open-loop filter on the state, then the RTS recursion.
+    x = np.zeros(3)
+    P = P0.copy()
+    xf, Pf, xp, Pp = [], [], [], []
+    for k in range(steps):
+        if k > 0:
+            x = Phi @ x
+            P = Phi @ P @ Phi.T + Q
+        xp.append(x.copy())
+        Pp.append(P.copy())
+        if measured[k]:
+            S = H @ P @ H.T + R
+            K = P @ H.T @ np.linalg.inv(S)
+            x = x + K @ (z[k] - H @ x)
+            P = (np.eye(3) - K @ H) @ P
+        xf.append(x.copy())
+        Pf.append(P.copy())
+    xs, Ps = [xf[-1]], [Pf[-1]]
+    for k in range(steps - 2, -1, -1):
+        x_k, P_k = rts_step(Pf[k], Pp[k + 1], Phi, xf[k], xs[0], xp[k + 1], Ps[0])
+        xs.insert(0, x_k)
+        Ps.insert(0, P_k)
+    # Closed loop: a nominal state carries the estimate; the filter's error state is reset after each
+    # correction (error = nominal - truth, correction dx = K (prediction - measurement), nominal -= dx).
+    nominal = np.zeros(3)
+    P = P0.copy()
+    nominals, P_minus, P_plus, dxs = [], [], [], []
+    for k in range(steps):
+        if k > 0:
+            nominal = Phi @ nominal
+            predict(P, Phi, Q)
+        P_minus.append(P.copy())
+        dx = np.zeros(3)
+        if measured[k]:
+            S, _ = innovation_statistics(P, H, R, H @ nominal - z[k])
+            dx = joseph_update(P, H, R, S, H @ nominal - z[k])
+            nominal = nominal - dx
+        nominals.append(nominal.copy())
+        P_plus.append(P.copy())
+        dxs.append(dx)
+    result = SimpleNamespace(layout=SimpleNamespace(active=(0, 1, 2), n=3), dx=np.array(dxs),
+                             epoch_k=np.arange(steps), P_minus=np.array(P_minus), P_plus=np.array(P_plus),
+                             Phi=np.broadcast_to(Phi, (steps, 3, 3)))
+    err, P_s = smooth_epochs(result)
+    smoothed = np.array(nominals) - err
+    assert np.allclose(np.array(nominals), np.array(xf), atol=1e-10)
+    assert np.allclose(smoothed, np.array(xs), atol=1e-9)
+    assert np.allclose(P_s, np.array(Ps), atol=1e-10)
+    # and the smoother helps: smaller error than the filter against the truth
+    assert np.sqrt(np.mean((smoothed - truth) ** 2)) < np.sqrt(np.mean((np.array(xf) - truth) ** 2))
