@@ -12,12 +12,14 @@ from scipy.linalg import expm
 from scipy.spatial.transform import Rotation
 
 from vanpos.filter import kernel
-from vanpos.filter.layout import BLOCKS, N_PHYSICAL
+from vanpos.filter.layout import BLOCKS, MISALIGNMENT_PAIRS, N_PHYSICAL, block_slice
 from vanpos.geodesy import lla_difference_ned
 from vanpos.ins.strapdown import initial_state, integrate_states
+from vanpos.rotation import mat_from_rph
 from vanpos.sim import simulate
 
-SCALES = {"pos": 1.0, "vel": 0.1, "att": 1e-3, "bg": 1e-4, "ba": 0.05, "sg": 2e-3, "sa": 2e-3}
+SCALES = {"pos": 1.0, "vel": 0.1, "att": 1e-3, "bg": 1e-4, "ba": 0.05, "sg": 2e-3, "sa": 2e-3, "mg": 2e-3,
+          "ma": 2e-3}
 FLOORS = {"pos": 2e-4, "vel": 2e-5, "att": 2e-7}
 
 
@@ -38,8 +40,16 @@ def _error(nominal, true):
 
 def _sums(states, dtheta, dv, dt):
     C = Rotation.from_quat(states[:-1, 6:10], scalar_first=True).as_matrix()
-    return (np.sum(C * dt[:, :, None], axis=0), np.einsum("kij,kj->ij", C, dv), np.einsum("kij,kj->ij", C, dtheta),
+    return (np.sum(C * dt[:, :, None], axis=0), np.einsum("kri,kj->rij", C, dv), np.einsum("kri,kj->rij", C, dtheta),
             np.einsum("kij,kj->i", C, dv))
+
+
+def _residual(x, scale, mis):
+    """Sensor output error of residual scale factors (3,) and misalignments (6,) on true increments (K, 3)."""
+    M = np.diag(scale)
+    for (i, j), m in zip(MISALIGNMENT_PAIRS, mis):
+        M[i, j] = m
+    return x @ M.T
 
 
 @pytest.mark.parametrize("block", list(SCALES))
@@ -48,7 +58,9 @@ def test_transition_matches_the_perturbed_mechanization(moving, block):
     imu, truth = ds.imu_ideal, ds.truth
     rng = np.random.default_rng(BLOCKS[block])
     dx0 = np.zeros(N_PHYSICAL)
-    dx0[BLOCKS[block]:BLOCKS[block] + 3] = rng.choice([-1.0, 1.0], 3) * rng.uniform(0.5, 1.0, 3) * SCALES[block]
+    sl = block_slice(block)
+    size = sl.stop - sl.start
+    dx0[sl] = rng.choice([-1.0, 1.0], size) * rng.uniform(0.5, 1.0, size) * SCALES[block]
     true = initial_state(truth.lla[k0], truth.v_n[k0], truth.rph[k0])
     nominal = true.copy()
     kernel.apply_correction(nominal, np.zeros(kernel.N_ESTIMATES), -dx0)
@@ -61,8 +73,9 @@ def test_transition_matches_the_perturbed_mechanization(moving, block):
         dt = np.diff(imu.time[sl])[:, None]
         dth, dv = imu.dtheta_b[sl].copy(), imu.dv_b[sl].copy()
         # the nominal run sees the residual sensor errors: compensated = true + b dt + s * true
-        dth_n = dth + dx0[9:12] * np.vstack([dt[:1], dt]) + dx0[15:18] * dth
-        dv_n = dv + dx0[12:15] * np.vstack([dt[:1], dt]) + dx0[18:21] * dv
+        dt_rows = np.vstack([dt[:1], dt])
+        dth_n = dth + dx0[block_slice("bg")] * dt_rows + _residual(dth, dx0[block_slice("sg")], dx0[block_slice("mg")])
+        dv_n = dv + dx0[block_slice("ba")] * dt_rows + _residual(dv, dx0[block_slice("sa")], dx0[block_slice("ma")])
         true_run = integrate_states(imu.time[sl], dth, dv, true)
         nom_run = integrate_states(imu.time[sl], dth_n, dv_n, nominal)
         sums = _sums(nom_run, dth_n[1:], dv_n[1:], dt)
@@ -78,7 +91,7 @@ def test_transition_matches_the_perturbed_mechanization(moving, block):
         assert np.all(np.abs(predicted[sl] - actual[sl]) <= tol), (name, predicted[sl], actual[sl])
 
 
-@pytest.mark.parametrize("kind", [kernel.POSITION, kernel.VELOCITY, kernel.HEADING])
+@pytest.mark.parametrize("kind", [kernel.POSITION, kernel.VELOCITY, kernel.HEADING, kernel.BASELINE])
 def test_measurement_jacobian_matches_differences(moving, kind):
     ds, k0 = moving
     truth = ds.truth
@@ -89,23 +102,29 @@ def test_measurement_jacobian_matches_differences(moving, kind):
     value = np.zeros(3) if kind != kernel.POSITION else truth.lla[k0] + [1e-7, -1e-7, 0.3]
     if kind == kernel.HEADING:
         value[0] = truth.rph[k0, 2] + 0.01
+    if kind == kernel.BASELINE:
+        lever = np.array([1.5, -0.4, 0.3])  # a baseline off the body x axis, tilted
+        u = mat_from_rph(truth.rph[k0]) @ lever
+        value[0] = np.arctan2(u[1], u[0]) - 0.01
     C_true = Rotation.from_quat(true[6:10], scalar_first=True).as_matrix()
     z_true, H = np.zeros(3), np.zeros((3, N_PHYSICAL))
     gnss_err = np.zeros(3)
     kernel.measurement_model(kind, true[0:3], true[3:6], C_true, lever, omega, value, gnss_err, z_true, H)
-    for block in ("pos", "vel", "att", "bg", "sg", "gnss"):
+    for block in ("pos", "vel", "att", "bg", "sg", "mg", "gnss"):
         dx = np.zeros(N_PHYSICAL)
-        scale = {"pos": 0.5, "vel": 0.05, "att": 2e-3, "bg": 2e-3, "sg": 1e-2, "gnss": 0.3}[block]
-        dx[BLOCKS[block]:BLOCKS[block] + 3] = rng.normal(0.0, scale, 3)
+        scale = {"pos": 0.5, "vel": 0.05, "att": 2e-3, "bg": 2e-3, "sg": 1e-2, "mg": 1e-2, "gnss": 0.3}[block]
+        sl = block_slice(block)
+        dx[sl] = rng.normal(0.0, scale, sl.stop - sl.start)
         nominal = true.copy()
         kernel.apply_correction(nominal, np.zeros(kernel.N_ESTIMATES), -dx)
         C_nom = Rotation.from_quat(nominal[6:10], scalar_first=True).as_matrix()
-        omega_nom = omega + dx[9:12] + dx[15:18] * omega
+        omega_nom = omega + dx[block_slice("bg")] + _residual(omega[None], dx[block_slice("sg")],
+                                                              dx[block_slice("mg")])[0]
         # the GNSS error state: the measurement holds b, the filter's estimate is b - dx (residual dx)
         z_nom = np.zeros(3)
         kernel.measurement_model(kind, nominal[0:3], nominal[3:6], C_nom, lever, omega_nom, value,
                                  -dx[21:24], z_nom, np.zeros((3, N_PHYSICAL)))
-        rows = 1 if kind == kernel.HEADING else 3
+        rows = 1 if kind in (kernel.HEADING, kernel.BASELINE) else 3
         actual = (z_nom - z_true)[:rows]
         predicted = (H @ dx)[:rows]
         assert np.allclose(predicted, actual, rtol=0.02, atol=1e-3 * scale + 1e-9), (block, predicted, actual)

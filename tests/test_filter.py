@@ -11,12 +11,13 @@ from scipy.stats import chi2
 from vanpos.containers import GnssSolution, ImuData
 from vanpos.demo import consistency, static_windows
 from vanpos.filter import NoiseModel
-from vanpos.filter.integration import Antenna, integrate
+from vanpos.filter.alignment import fine_align
+from vanpos.filter.integration import Antenna, alignment_heading, integrate
 from vanpos.filter.layout import BLOCKS, layout
 from vanpos.filter.noise import GnssErrorModel
 from vanpos.filter.smoother import smooth_epochs
 from vanpos.geodesy import lla_difference_ned
-from vanpos.rotation import attitude_error, mat_from_rph, rph_from_mat
+from vanpos.rotation import attitude_error, mat_from_rph, rph_from_mat, wrap_pi
 from vanpos.sim import simulate
 from vanpos.sim.imu_errors import grade
 
@@ -114,7 +115,7 @@ def test_outliers_are_rejected_and_reported(short_van_scenario):
 
 def test_paper19_resets_the_vertical_channel_from_gnss(short_van_scenario):
     ds, noise, _, antennas, windows = _setup(short_van_scenario, 5)
-    result = integrate(ds.imu, antennas, windows, noise, "paper19", None, run_smoother=True)
+    result = integrate(ds.imu, antennas, windows, noise, "paper19", None, misalignment=False, run_smoother=True)
     assert result.forward.layout.n == 19 and layout("paper19").block("pos").tolist() == [0, 1]
     traj = result.forward.trajectory
     # the height follows the DGPS height: its error is the GNSS vertical error, and so is its sigma
@@ -147,30 +148,34 @@ def _rotated(ds, scenario, C_bs):
     return imu, antennas, rph_true
 
 
-@pytest.mark.parametrize("accel_bias", [False, True])
-def test_fine_alignment_of_a_tilted_imu(short_van_scenario, accel_bias):
-    """Parked 60 s with the IMU tilted as the paper's van (roll 0.12, pitch -4.14 deg) and turned.
+@pytest.mark.parametrize("accel_errors", [False, True])
+def test_fine_alignment_of_a_tilted_imu(van_scenario, accel_errors):
+    """The 230 s parked start of 4s-van with the IMU tilted as the paper's van (roll 0.12, pitch
+    -4.14 deg) and turned 30 deg in its mount.
 
-    Without a turn-on accelerometer bias the fine alignment levels to better than the paper's 0.02 deg;
-    with one the tilt error is the bias over g, and the reported sigma says so.
+    Without the accelerometer errors that look like a tilt while parked (turn-on bias, axis
+    misalignment, scale factor on the tilted axes) the fine alignment levels to better than the
+    paper's 0.02 deg; with them the tilt error is their sum over g, and the reported sigma says so.
     """
     base = grade("vg600ca")
-    g = base if accel_bias else replace(base, accel=replace(base.accel, bias=0.0))
-    ds = simulate(short_van_scenario, np.random.default_rng(7), imu_grade=g)
+    g = base if accel_errors else replace(base, accel=replace(base.accel, bias=0.0, misalignment=0.0,
+                                                               scale_factor=0.0))
+    ds = simulate(van_scenario, np.random.default_rng(7), imu_grade=g)
     noise = NoiseModel.from_grade(g, ds.imu.rate_hz)
     C_bs = mat_from_rph(np.radians([0.12, -4.14, 30.0]))
-    imu, antennas, rph_true = _rotated(ds, short_van_scenario, C_bs)
-    windows = static_windows(short_van_scenario, ds.truth.time[0])
-    gnss_error = GnssErrorModel((0.1, 0.1, 0.2), 60.0)
-    result = integrate(imu, antennas, windows, noise, "full21", gnss_error, run_smoother=False)
-    al = result.alignment
+    imu, antennas, rph_true = _rotated(ds, van_scenario, C_bs)
+    window = static_windows(van_scenario, ds.truth.time[0])[0]
+    heading, sd_heading, heading_meas, source = alignment_heading(imu, antennas, window)
+    al = fine_align(imu, antennas[0].gnss, antennas[0].lever_imu_to_antenna_b, window, noise, heading,
+                    sd_heading, heading_meas, source, "full21", GnssErrorModel((0.1, 0.1, 0.2), 60.0),
+                    misalignment=noise.has_misalignment)
     k = int(np.searchsorted(ds.truth.time, al.time))
     err = np.degrees(attitude_error(al.rph, rph_true[k]))
     sd = np.degrees(al.sd_rph)
     assert np.all(np.abs(err) <= 3 * sd), (err, sd)
-    assert abs(np.degrees(rph_true[k, 2]) - np.degrees(al.coarse_rph[2])) < 0.5  # eq. 1 with the tilt
-    if accel_bias:
+    assert abs(np.degrees(wrap_pi(rph_true[k, 2] - al.coarse_rph[2]))) < 0.3  # eq. 1 with the tilt
+    if accel_errors:
         level = np.degrees(base.accel.bias / 9.8)
-        assert np.all((0.5 * level < sd[:2]) & (sd[:2] < 1.5 * level))
+        assert np.all((0.8 * level < sd[:2]) & (sd[:2] < 1.5 * level))
     else:
         assert np.all(np.abs(err[:2]) <= 0.02) and np.all(sd[:2] <= 0.02), (err, sd)

@@ -64,6 +64,7 @@ def initial_conditions(imu: ImuData, start, stop, gnss: GnssSolution, lever_imu_
     start, moved from the antenna to the IMU.
     """
     roll, pitch, sd_noise = coarse_level(imu, start, stop)
+    f_b = imu.dv_b[start + 1:stop].sum(axis=0) / np.sum(imu.dt[start + 1:stop])
     rph = np.array([roll, pitch, heading])
     i = int(np.argmin(np.abs(gnss.time - imu.time[start])))
     if abs(gnss.time[i] - imu.time[start]) > 5.0:
@@ -77,16 +78,17 @@ def initial_conditions(imu: ImuData, start, stop, gnss: GnssSolution, lever_imu_
     g = earth.gravity(gnss.lla[i][0], gnss.lla[i][2])
     T = np.vstack([C_nb[1], -C_nb[0]]) / g
     return InitialConditions(lla, np.zeros(3), rph, sd_pos, np.full(3, 0.05),
-                             np.array([sd_noise, sd_noise, sd_heading]), level_from_accel=T)
+                             np.array([sd_noise, sd_noise, sd_heading]), level_from_accel=T, parked_f_b=f_b)
 
 
 def fine_align(imu: ImuData, gnss: GnssSolution, lever_imu_to_antenna_b, window, noise: NoiseModel, heading,
-               sd_heading, heading_measurements=None, heading_source="given", state_layout="full21",
-               gnss_error: GnssErrorModel | None = None, zero_velocity_sd_mps=0.01) -> AlignmentResult:
+               sd_heading, baseline_measurements=None, heading_source="given", state_layout="full21",
+               gnss_error: GnssErrorModel | None = None, misalignment=False,
+               zero_velocity_sd_mps=0.01) -> AlignmentResult:
     """Fine alignment over the static ``window`` (start, end) [GPS s].
 
-    Measurements: zero velocity at 10 Hz, the GNSS position, and ``heading_measurements``
-    ((time, heading, sd) arrays, e.g. from two antennas) where given.
+    Measurements: zero velocity at 10 Hz, the GNSS position, and ``baseline_measurements``
+    ((time, azimuth, sd, baseline_b) from two antennas) where given.
     """
     start = int(np.searchsorted(imu.time, window[0]))
     stop = int(np.searchsorted(imu.time, window[1], side="right"))
@@ -97,11 +99,12 @@ def fine_align(imu: ImuData, gnss: GnssSolution, lever_imu_to_antenna_b, window,
     meas = Measurements.empty()
     meas.add_gnss("alignment", gnss, lever_imu_to_antenna_b, velocity=False)
     meas.add_zero_velocity(imu.time[start:stop], [window], sd_mps=zero_velocity_sd_mps)
-    if heading_measurements is not None:
-        t, h, sd = heading_measurements
+    if baseline_measurements is not None:
+        t, azimuth, sd, baseline_b = baseline_measurements
         sel = (t > imu.time[start]) & (t <= imu.time[stop - 1])
-        meas.add_heading("alignment heading", t[sel], np.asarray(h)[sel], np.broadcast_to(sd, np.shape(t))[sel])
-    fwd = run_forward(imu, init, meas, noise, state_layout, gnss_error, start=start, stop=stop)
+        meas.add_baseline("alignment baseline", t[sel], np.asarray(azimuth)[sel],
+                          np.broadcast_to(sd, np.shape(t))[sel], baseline_b)
+    fwd = run_forward(imu, init, meas, noise, state_layout, gnss_error, misalignment, start=start, stop=stop)
     traj = fwd.trajectory
     return AlignmentResult(float(traj.time[-1]), traj.lla[-1], traj.rph[-1], traj.sd_rph[-1],
                            traj.extra["sensor"][-1], traj.extra["sd_sensor"][-1], init.rph, heading_source,

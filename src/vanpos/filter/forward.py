@@ -15,7 +15,8 @@ from vanpos import rotation
 from vanpos.containers import GnssSolution, ImuData, Trajectory
 from vanpos.errors import VanposInputError
 from vanpos.filter import kernel
-from vanpos.filter.layout import BLOCKS, FIRST_ESTIMATE, N_PHYSICAL, StateLayout, layout as get_layout
+from vanpos.filter.layout import BLOCKS, FIRST_ESTIMATE, MISALIGNMENT_PAIRS, N_PHYSICAL, StateLayout, \
+    block_slice, layout as get_layout
 from vanpos.filter.noise import GnssErrorModel, NoiseModel
 from vanpos.ins.strapdown import initial_state
 
@@ -84,6 +85,18 @@ class Measurements:
         self._append(name, time, kernel.HEADING, value, cov, np.zeros(3), (1, 0, 0))
         return self
 
+    def add_baseline(self, name, time, azimuth, sd, baseline_b):
+        """Azimuth [rad] of a twin-antenna baseline ``baseline_b`` (secondary -> primary, b, [m])."""
+        time = np.asarray(time, dtype=float)
+        n = len(time)
+        value = np.zeros((n, 3))
+        value[:, 0] = azimuth
+        cov = np.zeros((n, 3, 3))
+        cov[:, 0, 0] = np.broadcast_to(np.asarray(sd, dtype=float) ** 2, n)
+        cov[:, 1, 1] = cov[:, 2, 2] = 1.0
+        self._append(name, time, kernel.BASELINE, value, cov, np.asarray(baseline_b, dtype=float), (1, 0, 0))
+        return self
+
     def add_zero_velocity(self, imu_time, windows, sd_mps=0.01, rate_hz=10.0):
         """Zero-velocity updates every ``1 / rate_hz`` s inside each (start, end) window [GPS s]."""
         for start, end in windows:
@@ -115,22 +128,31 @@ class InitialConditions:
     """(12,) their sigmas (default: the noise model's)."""
 
     level_from_accel: np.ndarray | None = None
-    """(2, 3) ``T`` when the tilt came from levelling: ``phi_ne = T b_a + noise``, so the initial
-    attitude and accelerometer-bias errors are correlated (``sd_att`` then holds the noise part)."""
+    """(2, 3) ``T`` when the tilt came from levelling: ``phi_ne = T df_b + noise`` with ``df_b`` the
+    accelerometer error at the parked specific force, so the initial attitude and the accelerometer
+    bias, scale-factor and misalignment errors are correlated (``sd_att`` then holds the noise part)."""
+    parked_f_b: np.ndarray | None = None
+    """(3,) the mean specific force levelled on [m/s^2] (needed with ``level_from_accel``)."""
 
     def covariance(self, state_layout: StateLayout, noise: NoiseModel, gnss_error: GnssErrorModel | None):
         """Initial P (n, n) of ``state_layout``."""
         gnss_sd = np.zeros(3) if gnss_error is None else np.asarray(gnss_error.sd_ned, dtype=float)
         sd = np.concatenate([self.sd_pos_ned, self.sd_vel_ned, self.sd_att,
-                             noise.sensor_sd() if self.sd_sensor is None else self.sd_sensor, gnss_sd])
+                             noise.sensor_sd() if self.sd_sensor is None else self.sd_sensor, gnss_sd,
+                             noise.misalignment_sd()])
         P = np.diag(sd ** 2)
         if self.level_from_accel is not None:
-            att = slice(BLOCKS["att"], BLOCKS["att"] + 2)
-            ba = slice(BLOCKS["ba"], BLOCKS["ba"] + 3)
-            T = self.level_from_accel
-            P[att, att] += T @ P[ba, ba] @ T.T
-            P[att, ba] = T @ P[ba, ba]
-            P[ba, att] = P[att, ba].T
+            # df_b = b_a + diag(f_b) s_a + M_a f_b: its Jacobian J over the physical vector.
+            f = np.zeros(3) if self.parked_f_b is None else np.asarray(self.parked_f_b, dtype=float)
+            J = np.zeros((3, N_PHYSICAL))
+            J[:, block_slice("ba")] = np.eye(3)
+            J[:, block_slice("sa")] = np.diag(f)
+            for p, (i, j) in enumerate(MISALIGNMENT_PAIRS):
+                J[i, BLOCKS["ma"] + p] = f[j]
+            L = np.zeros((N_PHYSICAL, N_PHYSICAL))
+            L[BLOCKS["att"]:BLOCKS["att"] + 2] = self.level_from_accel @ J
+            # phi_ne = L x_sensor + noise: the sensor rows are independent, so P <- P + L P L^T + cross terms
+            P = P + L @ P @ L.T + L @ P + P @ L.T
         active = list(state_layout.active)
         return P[np.ix_(active, active)]
 
@@ -142,8 +164,8 @@ class ForwardResult:
     ``trajectory``: at the IMU rate with sigmas; ``extra["sensor"]`` (N, 12) estimates of bg, ba, sg, sa
     and ``extra["sd_sensor"]``. ``states`` (N, 10) the filter's navigation states. Per epoch (E,):
     ``epoch_k`` sample index, ``P_minus`` / ``P_plus`` (E, n, n), ``Phi`` (E, n, n) from the previous
-    epoch, ``dx`` (E, N_PHYSICAL) correction applied, ``sensor`` (E, 15) estimates after it (bg, ba, sg,
-    sa, GNSS error). ``measurements``
+    epoch, ``dx`` (E, N_PHYSICAL) correction applied, ``sensor`` (E, N_ESTIMATES) estimates after it
+    (bg, ba, sg, sa, GNSS error, misalignments: the physical order from ``bg`` on). ``measurements``
     with ``status`` / ``nis`` / ``innovation`` per measurement.
     """
 
@@ -198,17 +220,24 @@ def gate_thresholds(measurements: Measurements, probability):
 
 
 def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurements, noise: NoiseModel,
-                state_layout="full21", gnss_error: GnssErrorModel | None = None, start=0, stop=None,
-                gate_probability=DEFAULT_GATE_PROBABILITY, max_interval_s=DEFAULT_MAX_INTERVAL_S) -> ForwardResult:
+                state_layout="full21", gnss_error: GnssErrorModel | None = None, misalignment=False, start=0,
+                stop=None, gate_probability=DEFAULT_GATE_PROBABILITY,
+                max_interval_s=DEFAULT_MAX_INTERVAL_S) -> ForwardResult:
     """Run the forward filter over ``imu`` rows ``start:stop`` (the initial state is at ``start``).
 
-    ``gnss_error``: a correlated GNSS position error to estimate (adds the layout's ``gnss`` block).
-    With a vertical-reset layout (``paper19``) the vertical rows of position and velocity measurements
-    reset the vertical channel instead of entering the filter.
+    ``gnss_error``: a correlated GNSS position error to estimate (adds the layout's ``gnss`` block);
+    ``misalignment``: estimate the sensor axes' misalignment (adds ``mg`` and ``ma``, sigmas from the
+    noise model). With a vertical-reset layout (``paper19``) the vertical rows of position and
+    velocity measurements reset the vertical channel instead of entering the filter.
     """
     state_layout = get_layout(state_layout)
     if gnss_error is not None:
-        state_layout = state_layout.with_gnss_error()
+        state_layout = state_layout.with_blocks("gnss")
+    if misalignment:
+        if not noise.has_misalignment:
+            raise VanposInputError("misalignment estimation needs a misalignment sigma in the noise model",
+                                   field="misalignment")
+        state_layout = state_layout.with_blocks("mg", "ma")
     stop = len(imu) if stop is None else stop
     if stop - start < 2:
         raise VanposInputError("the filter needs at least two IMU samples", field="imu")
@@ -222,7 +251,8 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
     n = state_layout.n
     span = time[-1] - time[0]
     # An epoch per sample with measurements, per max_interval without, plus the first and last.
-    e_max = min(n_meas + int(span / max_interval_s) + 3, n_samples + 1)
+    inside = meas.time[(meas.time > time[0]) & (meas.time <= time[-1])]
+    e_max = len(np.unique(np.searchsorted(time, inside))) + int(span / max_interval_s) + 3
     states = np.empty((n_samples, 10))
     ep_k = np.empty(e_max, np.int64)
     ep_Pm = np.empty((e_max, n, n))
@@ -239,15 +269,25 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
     q_psd, tau = noise.continuous_psd(), noise.correlation_times()
     if gnss_error is not None:
         gnss_error.apply(q_psd, tau)
+    # Parked where zero-velocity measurements run (each covers the interval to the next one).
+    parked = np.zeros(n_samples, np.bool_)
+    zupt = meas.time[meas.kind == kernel.ZERO_VELOCITY]
+    if len(zupt) > 1:
+        gaps = np.diff(zupt)
+        step = np.median(gaps)
+        starts = np.concatenate([[0], np.flatnonzero(gaps > 1.5 * step) + 1])
+        ends = np.concatenate([np.flatnonzero(gaps > 1.5 * step), [len(zupt) - 1]])
+        for a, b in zip(starts, ends):
+            parked[(time >= zupt[a]) & (time <= zupt[b])] = True
     rows = meas.rows.copy()
     if state_layout.vertical_reset:
-        rows[meas.kind != kernel.HEADING, 2] = 0
+        rows[(meas.kind != kernel.HEADING) & (meas.kind != kernel.BASELINE), 2] = 0
     count = kernel.run_forward(
         time, np.ascontiguousarray(imu.dtheta_b[start:stop]), np.ascontiguousarray(imu.dv_b[start:stop]),
         state0, estimates, init.covariance(state_layout, noise, gnss_error),
         np.asarray(state_layout.active, np.int64), q_psd, tau,
         state_layout.vertical_reset, meas.time, meas.kind, meas.value, meas.cov, meas.lever_b,
-        rows, gate_thresholds(meas, gate_probability), float(max_interval_s),
+        rows, gate_thresholds(meas, gate_probability), float(max_interval_s), parked,
         states, ep_k, ep_Pm, ep_Pp, ep_Phi, ep_dx, ep_sensor, innovation, nis, status)
     result = ForwardResult(state_layout, noise, imu, start, states, ep_k[:count], ep_Pm[:count], ep_Pp[:count],
                            ep_Phi[:count], ep_dx[:count], ep_sensor[:count], meas, status, nis, innovation)
@@ -295,7 +335,7 @@ def physical_covariance_parts(P, state_layout):
 
 def build_trajectory(time, states, var, att_cov, sensor, state_layout, vertical_sd=None):
     """Trajectory from navigation states (N, 10), physical variances (N, N_PHYSICAL), attitude covariance
-    (N, 3, 3) and estimates (N, 15)."""
+    (N, 3, 3) and estimates (N, N_ESTIMATES)."""
     q = states[:, 6:10]
     rph = rotation.rph_from_quat(q)
     sd = np.sqrt(np.maximum(var, 0.0))
@@ -308,9 +348,11 @@ def build_trajectory(time, states, var, att_cov, sensor, state_layout, vertical_
     traj.extra["q_nb"] = q
     traj.extra["sensor"] = sensor[:, :12]
     traj.extra["sd_sensor"] = sd[:, FIRST_ESTIMATE:FIRST_ESTIMATE + 12]
-    if state_layout.has_gnss_error:
-        traj.extra["gnss_error"] = sensor[:, 12:15]
-        traj.extra["sd_gnss_error"] = sd[:, BLOCKS["gnss"]:BLOCKS["gnss"] + 3]
+    for block, key in (("gnss", "gnss_error"), ("mg", "gyro_misalignment"), ("ma", "accel_misalignment")):
+        if state_layout.has(block):
+            sl = block_slice(block)
+            traj.extra[key] = sensor[:, sl.start - FIRST_ESTIMATE:sl.stop - FIRST_ESTIMATE]
+            traj.extra["sd_" + key] = sd[:, sl]
     return traj
 
 

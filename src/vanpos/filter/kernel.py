@@ -16,7 +16,9 @@ against finite differences of the mechanization in the tests.
 
 Measurement kinds: :data:`POSITION` (antenna lla, lever arm), :data:`VELOCITY` (antenna NED velocity,
 lever arm), :data:`ZERO_VELOCITY` (IMU point at rest), :data:`HEADING` (heading of the body x axis,
-e.g. from twin antennas; ``value[0]`` [rad], variance ``cov[0, 0]``).
+``value[0]`` [rad], variance ``cov[0, 0]``), :data:`BASELINE` (azimuth of a twin-antenna baseline,
+``atan2(dE, dN)`` of ``C_nb l``, with the baseline ``l`` in b passed as the lever arm: the paper's eq. 1
+without assuming the antennas on the body x axis of a level vehicle).
 """
 
 import math
@@ -27,14 +29,19 @@ from numba import njit
 from vanpos import earth
 from vanpos.filter.kalman import chi2_gate, discrete_noise, innovation_statistics, joseph_update, predict, \
     transition_from_rate
-from vanpos.filter.layout import FIRST_ESTIMATE, N_PHYSICAL
+from vanpos.filter.layout import BLOCKS, FIRST_ESTIMATE, MISALIGNMENT_PAIRS, N_PHYSICAL
 from vanpos.ins.strapdown import gravity, radii, step
 
-POSITION, VELOCITY, ZERO_VELOCITY, HEADING = 0, 1, 2, 3
-KIND_NAMES = ("position", "velocity", "zero_velocity", "heading")
+POSITION, VELOCITY, ZERO_VELOCITY, HEADING, BASELINE = 0, 1, 2, 3, 4
+KIND_NAMES = ("position", "velocity", "zero_velocity", "heading", "baseline_azimuth")
 N_ESTIMATES = N_PHYSICAL - FIRST_ESTIMATE
-"""Estimates the filter holds: bg, ba [SI], sg, sa [-], correlated GNSS position error NED [m]."""
+"""Estimates the filter holds: bg, ba [SI], sg, sa [-], correlated GNSS position error NED [m],
+gyro and accelerometer misalignment [-] (the physical order from ``bg`` on)."""
 _NP = N_PHYSICAL
+_GNSS = BLOCKS["gnss"]
+_MG = BLOCKS["mg"]
+_MA = BLOCKS["ma"]
+_PAIRS = np.array(MISALIGNMENT_PAIRS, dtype=np.int64)
 USED, REJECTED, NOT_REACHED = 1, 0, -1
 _RATE = earth.RATE
 
@@ -65,13 +72,13 @@ def _set_skew(M, r, c, x, y, z, scale):
 
 
 @njit(cache=True)
-def error_rate_matrix(lat, h, vn, ve, vd, sum_C, sum_Cdv, sum_Cdth, sum_dvn, dt, tau, A):
+def error_rate_matrix(lat, h, vn, ve, vd, sum_C, sum_Gdv, sum_Gdth, sum_dvn, dt, tau, A):
     """``A = F dt`` (N_PHYSICAL, N_PHYSICAL) of the physical error state over an interval of length ``dt``.
 
     The navigation-dependent terms use the state at the interval end; the attitude-dependent ones the
-    accumulated integrals (``sum_C = sum C_nb dt``, ``sum_Cdv = sum C_nb diag(dv_b)``, ``sum_Cdth =
-    sum C_nb diag(dtheta_b)``, ``sum_dvn = sum C_nb dv_b``). ``tau`` (N_PHYSICAL,): correlation times
-(inf = none).
+    accumulated integrals (``sum_C = sum C_nb dt``, ``sum_Gdv[r, i, j] = sum C_nb[r, i] dv_b[j]``,
+    ``sum_Gdth`` the same with ``dtheta_b``, ``sum_dvn = sum C_nb dv_b``). ``tau`` (N_PHYSICAL,):
+    correlation times (inf = none).
     """
     A[:, :] = 0.0
     rm, rn = radii(lat, h)
@@ -105,12 +112,16 @@ def error_rate_matrix(lat, h, vn, ve, vd, sum_C, sum_Cdv, sum_Cdth, sum_dvn, dt,
     A[5, 3] = -2.0 * vn / rm * dt
     A[5, 4] = -2.0 * (w * cl + ve / rn) * dt
     _set_skew(A, 3, 6, sum_dvn[0], sum_dvn[1], sum_dvn[2], 1.0)
-    for i in range(3):
+    for r in range(3):
         for j in range(3):
-            A[3 + i, 12 + j] = sum_C[i, j]
-            A[3 + i, 18 + j] = sum_Cdv[i, j]
-            A[6 + i, 9 + j] = -sum_C[i, j]
-            A[6 + i, 15 + j] = -sum_Cdth[i, j]
+            A[3 + r, 12 + j] = sum_C[r, j]
+            A[3 + r, 18 + j] = sum_Gdv[r, j, j]
+            A[6 + r, 9 + j] = -sum_C[r, j]
+            A[6 + r, 15 + j] = -sum_Gdth[r, j, j]
+        for p in range(6):
+            i, j = _PAIRS[p, 0], _PAIRS[p, 1]
+            A[3 + r, _MA + p] = sum_Gdv[r, i, j]
+            A[6 + r, _MG + p] = -sum_Gdth[r, i, j]
     # attitude
     A[6, 0] = -w * sl / rm * dt
     A[6, 2] = ve / (rn * rn) * dt
@@ -149,7 +160,7 @@ def measurement_model(kind, lla, v_n, C_nb, lever_b, omega_ib_b, value, gnss_err
         for i in range(3):
             z[i] += gnss_error[i]
             H[i, i] = 1.0
-            H[i, 21 + i] = -1.0
+            H[i, _GNSS + i] = -1.0
         _set_skew(H, 0, 6, ln[0], ln[1], ln[2], 1.0)
     elif kind == VELOCITY:
         wx, wy, wz = omega_ib_b[0], omega_ib_b[1], omega_ib_b[2]
@@ -178,10 +189,24 @@ def measurement_model(kind, lla, v_n, C_nb, lever_b, omega_ib_b, value, gnss_err
                 H[i, 6 + j] -= WL[i, j]
                 H[i, 9 + j] = -CL[i, j]
                 H[i, 15 + j] = -CL[i, j] * omega_ib_b[j]
+            for p in range(6):
+                H[i, _MG + p] = -CL[i, _PAIRS[p, 0]] * omega_ib_b[_PAIRS[p, 1]]
     elif kind == ZERO_VELOCITY:
         for i in range(3):
             z[i] = v_n[i]
             H[i, 3 + i] = 1.0
+    elif kind == BASELINE:
+        # azimuth of u = C_nb l; the filter's u is u + u x phi, so dz = (d azimuth / du) [u x] phi.
+        horiz2 = ln[0] * ln[0] + ln[1] * ln[1]
+        d = math.atan2(ln[1], ln[0]) - value[0]
+        z[0] = math.atan2(math.sin(d), math.cos(d))
+        z[1] = 0.0
+        z[2] = 0.0
+        g0, g1 = -ln[1] / horiz2, ln[0] / horiz2
+        # (d azimuth / du) (u x phi), expanded
+        H[0, 6] = g1 * ln[2]
+        H[0, 7] = -g0 * ln[2]
+        H[0, 8] = g0 * ln[1] - g1 * ln[0]
     else:
         # heading = atan2(C10, C00); its error is -(E^-1 phi)[2] with E the z-y-x Euler-rate matrix.
         heading = math.atan2(C_nb[1, 0], C_nb[0, 0])
@@ -198,7 +223,7 @@ def measurement_model(kind, lla, v_n, C_nb, lever_b, omega_ib_b, value, gnss_err
 
 @njit(cache=True)
 def apply_correction(state, estimates, dx):
-    """Feed the physical error estimate ``dx`` (N_PHYSICAL,) back: state (10,), estimates (15,) in place.
+    """Feed the physical error estimate ``dx`` (N_PHYSICAL,) back: state (10,), estimates in place.
 
     The truth is the filter's value minus the error: position and velocity are shifted, the attitude
     rotated by ``phi`` in n (``C_nb <- exp([phi x]) C_nb``), the residual sensor (and GNSS) errors
@@ -227,22 +252,33 @@ def apply_correction(state, estimates, dx):
 
 
 @njit(cache=True, inline="always")
-def _compensate(raw, bias, scale, dt, out):
-    for i in range(3):
-        out[i] = (raw[i] - bias[i] * dt) / (1.0 + scale[i])
+def _compensate(raw, bias, scale, mis, dt, out):
+    """Invert the sensor model: ``out = (I + S + M)^-1 (raw - b dt)`` (Cramer's rule, 3 x 3)."""
+    u0, u1, u2 = raw[0] - bias[0] * dt, raw[1] - bias[1] * dt, raw[2] - bias[2] * dt
+    a00, a01, a02 = 1.0 + scale[0], mis[0], mis[1]
+    a10, a11, a12 = mis[2], 1.0 + scale[1], mis[3]
+    a20, a21, a22 = mis[4], mis[5], 1.0 + scale[2]
+    c00 = a11 * a22 - a12 * a21
+    c01 = a12 * a20 - a10 * a22
+    c02 = a10 * a21 - a11 * a20
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    out[0] = (u0 * c00 + a01 * (a12 * u2 - u1 * a22) + a02 * (u1 * a21 - a11 * u2)) / det
+    out[1] = (a00 * (u1 * a22 - a12 * u2) + u0 * c01 + a02 * (a10 * u2 - u1 * a20)) / det
+    out[2] = (a00 * (a11 * u2 - u1 * a21) + a01 * (u1 * a20 - a10 * u2) + u0 * c02) / det
 
 
 @njit(cache=True)
 def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, vertical_reset,
-                m_time, m_kind, m_value, m_cov, m_lever, m_rows, m_gate, max_interval,
+                m_time, m_kind, m_value, m_cov, m_lever, m_rows, m_gate, max_interval, parked,
                 states_out, ep_k, ep_Pm, ep_Pp, ep_Phi, ep_dx, ep_sensor, m_innov, m_nis, m_status):
     """The forward pass over all IMU samples; fills the output arrays and returns the epoch count.
 
     Inputs: IMU ``time`` (N,), raw increments (N, 3); initial ``state0`` (10,), estimates ``sensor0``
-    (15,: bg, ba [SI], sg, sa [-], GNSS error [m]); ``P0`` (n, n) for the ``active`` (n,) physical
+    (:data:`N_ESTIMATES`,: bg, ba [SI], sg, sa [-], GNSS error [m], misalignments [-]); ``P0`` (n, n) for the ``active`` (n,) physical
     states; ``q_psd``, ``tau`` (N_PHYSICAL,); measurements sorted by ``m_time`` (M,) with ``m_kind``, ``m_value`` (M, 3),
     ``m_cov`` (M, 3, 3), ``m_lever`` (M, 3), ``m_rows`` (M, 3) rows to use, ``m_gate`` (M,) chi-square
-    thresholds. Outputs: ``states_out`` (N, 10); per epoch (E_max,) sample index, P before/after the
+    thresholds; ``parked`` (N,) true where the vehicle is known to stand still (zero-velocity windows).
+    Outputs: ``states_out`` (N, 10); per epoch (E_max,) sample index, P before/after the
     update, Phi from the previous epoch, physical correction (N_PHYSICAL,), estimates after the update;
     per measurement the innovation, NIS and status (:data:`USED`, :data:`REJECTED`, :data:`NOT_REACHED`).
     """
@@ -255,8 +291,8 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
     P = P0.copy()
     C = np.empty((3, 3))
     sum_C = np.zeros((3, 3))
-    sum_Cdv = np.zeros((3, 3))
-    sum_Cdth = np.zeros((3, 3))
+    sum_Gdv = np.zeros((3, 3, 3))
+    sum_Gdth = np.zeros((3, 3, 3))
     sum_dvn = np.zeros(3)
     A = np.zeros((_NP, _NP))
     Ar = np.zeros((n, n))
@@ -290,10 +326,21 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
     while j < n_meas and m_time[j] <= time[0]:
         j += 1
     acc_dt = 0.0
+    # First-estimate Jacobian while parked: the error model keeps the linearisation of the first
+    # epoch of each parked stretch. Relinearising at the corrected states there would rotate the
+    # unobservable tilt / accelerometer-bias direction and invent information the data do not hold.
+    fr_C = np.zeros((3, 3))
+    fr_Gdv = np.zeros((3, 3, 3))
+    fr_Gdth = np.zeros((3, 3, 3))
+    fr_dvn = np.zeros(3)
+    fr_lat, fr_h = 0.0, 0.0
+    frozen = False
     for k in range(1, n_samples):
         dt = time[k] - time[k - 1]
-        _compensate(dtheta[k], sensor[0:3], sensor[6:9], dt, dth_c)
-        _compensate(dv[k], sensor[3:6], sensor[9:12], dt, dv_c)
+        _compensate(dtheta[k], sensor[0:3], sensor[6:9], sensor[_MG - FIRST_ESTIMATE:_MG - FIRST_ESTIMATE + 6],
+                    dt, dth_c)
+        _compensate(dv[k], sensor[3:6], sensor[9:12], sensor[_MA - FIRST_ESTIMATE:_MA - FIRST_ESTIMATE + 6],
+                    dt, dv_c)
         if k == 1:
             dth_p[:] = dth_c
             dv_p[:] = dv_c
@@ -301,17 +348,43 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
         for r in range(3):
             for c in range(3):
                 sum_C[r, c] += C[r, c] * dt
-                sum_Cdv[r, c] += C[r, c] * dv_c[c]
-                sum_Cdth[r, c] += C[r, c] * dth_c[c]
                 sum_dvn[r] += C[r, c] * dv_c[c]
+                for axis in range(3):
+                    sum_Gdv[r, c, axis] += C[r, c] * dv_c[axis]
+                    sum_Gdth[r, c, axis] += C[r, c] * dth_c[axis]
         acc_dt += dt
         step(state, prev, dth_c, dv_c, dth_p, dv_p, dt)
         dth_p[:] = dth_c
         dv_p[:] = dv_c
         due = j < n_meas and m_time[j] <= time[k]
         if due or acc_dt >= max_interval - 1e-9 or k == n_samples - 1:
-            error_rate_matrix(state[0], state[2], state[3], state[4], state[5], sum_C, sum_Cdv, sum_Cdth,
-                              sum_dvn, acc_dt, tau, A)
+            if parked[k] and parked[k - 1] and frozen:
+                error_rate_matrix(fr_lat, fr_h, 0.0, 0.0, 0.0, fr_C * acc_dt, fr_Gdv * acc_dt, fr_Gdth * acc_dt,
+                                  fr_dvn * acc_dt, acc_dt, tau, A)
+            else:
+                error_rate_matrix(state[0], state[2], state[3], state[4], state[5], sum_C, sum_Gdv, sum_Gdth,
+                                  sum_dvn, acc_dt, tau, A)
+                frozen = bool(parked[k])
+                if frozen:
+                    # Parked, the true rate and specific force are known: Earth rate and gravity.
+                    # (The measured ones would put their noise into the model, and noise there
+                    # reads as excitation that separates what cannot be separated.)
+                    fr_lat, fr_h = state[0], state[2]
+                    _dcm(state[6:10], C)
+                    g = gravity(fr_lat, fr_h)
+                    w_n = np.array([_RATE * math.cos(fr_lat), 0.0, -_RATE * math.sin(fr_lat)])
+                    f_n = np.array([0.0, 0.0, -g])
+                    f_b = C.T @ f_n
+                    w_b = C.T @ w_n
+                    fr_C[:, :] = C
+                    fr_dvn[:] = f_n
+                    for r in range(3):
+                        for c in range(3):
+                            for axis in range(3):
+                                fr_Gdv[r, c, axis] = C[r, c] * f_b[axis]
+                                fr_Gdth[r, c, axis] = C[r, c] * w_b[axis]
+                    error_rate_matrix(fr_lat, fr_h, 0.0, 0.0, 0.0, fr_C * acc_dt, fr_Gdv * acc_dt,
+                                      fr_Gdth * acc_dt, fr_dvn * acc_dt, acc_dt, tau, A)
             for r in range(n):
                 for c in range(n):
                     Ar[r, c] = A[active[r], active[c]]
@@ -356,8 +429,9 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
                     q[i] = interp[6 + i] / norm
                 _dcm(q, C)
                 kind = m_kind[j]
-                measurement_model(kind, lla, v_n, C, m_lever[j], omega, m_value[j], sensor[12:15], z, H)
-                if vertical_reset and kind != HEADING and m_rows[j, 2] == 0:
+                measurement_model(kind, lla, v_n, C, m_lever[j], omega, m_value[j],
+                                  sensor[_GNSS - FIRST_ESTIMATE:_GNSS - FIRST_ESTIMATE + 3], z, H)
+                if vertical_reset and kind <= ZERO_VELOCITY and m_rows[j, 2] == 0:
                     # The paper's vertical channel: height / down velocity set from the GNSS directly.
                     idx = 2 if kind == POSITION else 5
                     sign = 1.0 if kind == POSITION else -1.0
@@ -406,8 +480,8 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
             ep_sensor[e, :] = sensor
             e += 1
             sum_C[:, :] = 0.0
-            sum_Cdv[:, :] = 0.0
-            sum_Cdth[:, :] = 0.0
+            sum_Gdv[:, :, :] = 0.0
+            sum_Gdth[:, :, :] = 0.0
             sum_dvn[:] = 0.0
             acc_dt = 0.0
         states_out[k, :] = state

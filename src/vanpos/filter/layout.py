@@ -15,12 +15,18 @@ ba     3        residual accelerometer bias [m/s^2]
 sg     3        residual gyro scale-factor error [-]
 sa     3        residual accelerometer scale-factor error [-]
 gnss   3        residual correlated GNSS position error (Gauss-Markov), NED [m]
+mg     6        residual gyro axis misalignment, off-diagonal elements ``m_ij`` [-]
+ma     6        residual accelerometer axis misalignment [-]
 =====  =======  ==========================================================================
 
+A misalignment element ``m_ij`` adds ``m_ij x_j`` to sensor ``i`` (``x`` the true rate or specific
+force); the six are ordered (x,y) (x,z) (y,x) (y,z) (z,x) (z,y).
+
 ``paper19`` is the paper's model: no vertical position and velocity errors (the vertical channel is
-reset from DGPS), 21 - 2 = 19 states. ``full21`` keeps them. Either can carry the ``gnss`` block
-besides (:meth:`StateLayout.with_gnss_error`) when the GNSS positions have a declared correlated error:
-a filter that treats time-correlated errors as white becomes overconfident.
+reset from DGPS), 21 - 2 = 19 states. ``full21`` keeps them. Either can carry extension blocks
+(:meth:`StateLayout.with_blocks`): ``gnss`` when the GNSS positions have a declared correlated error,
+``mg`` and ``ma`` when the sensor axes are not known to be orthogonal — a filter that treats a
+time-correlated or systematic error as white noise, or ignores it, becomes overconfident.
 """
 
 from dataclasses import dataclass
@@ -29,14 +35,23 @@ import numpy as np
 
 from vanpos.errors import VanposInputError
 
-BLOCKS = {"pos": 0, "vel": 3, "att": 6, "bg": 9, "ba": 12, "sg": 15, "sa": 18, "gnss": 21}
-"""Start of each 3-element block in the physical error vector."""
-N_PHYSICAL = 24
+BLOCKS = {"pos": 0, "vel": 3, "att": 6, "bg": 9, "ba": 12, "sg": 15, "sa": 18, "gnss": 21, "mg": 24, "ma": 30}
+"""Start of each block in the physical error vector."""
+SIZES = {"mg": 6, "ma": 6}
+"""Block sizes other than 3."""
+N_PHYSICAL = 36
+MISALIGNMENT_PAIRS = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))
+"""(sensor i, axis j) of the six misalignment elements of a block."""
 FIRST_ESTIMATE = 9
 """Physical states from here on are estimates the filter holds (sensor errors, GNSS error), not
 corrections to the navigation state."""
 AXES = {"pos": "ned", "vel": "ned", "att": "ned", "bg": "xyz", "ba": "xyz", "sg": "xyz", "sa": "xyz",
-        "gnss": "ned"}
+        "gnss": "ned", "mg": ("xy", "xz", "yx", "yz", "zx", "zy"), "ma": ("xy", "xz", "yx", "yz", "zx", "zy")}
+
+
+def block_slice(name):
+    """Slice of block ``name`` in the physical error vector."""
+    return slice(BLOCKS[name], BLOCKS[name] + SIZES.get(name, 3))
 POS_D = BLOCKS["pos"] + 2
 VEL_D = BLOCKS["vel"] + 2
 
@@ -70,20 +85,26 @@ class StateLayout:
 
     def block(self, name):
         """State indices (k,) of block ``name`` that this layout carries."""
-        start = BLOCKS[name]
-        idx = self.index[start:start + 3]
+        idx = self.index[block_slice(name)]
         return idx[idx >= 0]
 
-    def with_gnss_error(self):
-        """The same layout with the correlated GNSS position error block added."""
-        if BLOCKS["gnss"] in self.active:
-            return self
-        return StateLayout(self.name, self.active + tuple(range(BLOCKS["gnss"], BLOCKS["gnss"] + 3)),
-                           self.vertical_reset)
+    def with_blocks(self, *names):
+        """The same layout with extension blocks ``names`` (``gnss``, ``mg``, ``ma``) added."""
+        active = set(self.active)
+        for name in names:
+            sl = block_slice(name)
+            active.update(range(sl.start, sl.stop))
+        return StateLayout(self.name, tuple(sorted(active)), self.vertical_reset)
+
+    def has(self, name):
+        """Whether this layout carries block ``name``."""
+        return BLOCKS[name] in self.active
 
     @property
-    def has_gnss_error(self):
-        return BLOCKS["gnss"] in self.active
+    def description(self):
+        """e.g. ``full21 + gnss (3) + mg (6) + ma (6) = 36 states``."""
+        extra = [f"{b} ({SIZES.get(b, 3)})" for b in ("gnss", "mg", "ma") if self.has(b)]
+        return " + ".join([self.name] + extra) + f" = {self.n} states"
 
     @property
     def names(self):

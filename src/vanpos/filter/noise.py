@@ -8,7 +8,9 @@ This is the *model* (what the filter assumes), apart from the simulator's truth
 * bias: initial sigma = turn-on bias and instability together; it then drifts as a random walk whose
   PSD ``2 sigma^2 / tau`` is that of the Gauss-Markov instability at short times (the paper models the
   biases as random walks); a finite ``bias_tau`` instead makes the *whole* bias Gauss-Markov;
-* scale factor: a random constant with initial sigma ``scale_factor``, optionally a slow random walk.
+* scale factor: a random constant with initial sigma ``scale_factor``, optionally a slow random walk;
+* axis misalignment (non-orthogonality): six random constants per triad with sigma ``misalignment``,
+  estimated when the layout carries the ``mg`` / ``ma`` blocks.
 """
 
 from dataclasses import dataclass
@@ -17,7 +19,7 @@ import numpy as np
 
 from vanpos import units
 from vanpos.errors import VanposInputError
-from vanpos.filter.layout import BLOCKS, N_PHYSICAL
+from vanpos.filter.layout import BLOCKS, N_PHYSICAL, block_slice
 
 
 @dataclass(frozen=True)
@@ -31,6 +33,7 @@ class TriadModel:
     scale_factor_sd: float
     scale_factor_walk: float = 0.0
     bias_tau: float = np.inf
+    misalignment_sd: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -48,14 +51,15 @@ class NoiseModel:
             quant_psd = s.resolution ** 2 / 12.0 / rate_hz if not grade.quantization_carry else 0.0
             walk = np.sqrt(2.0 * s.bias_instability ** 2 / s.bias_correlation_time)
             return TriadModel(np.sqrt(s.noise_density ** 2 + quant_psd), np.hypot(s.bias, s.bias_instability),
-                              walk, s.scale_factor)
+                              walk, s.scale_factor, misalignment_sd=s.misalignment)
 
         return cls(triad(grade.gyro), triad(grade.accel))
 
     @classmethod
     def from_datasheet(cls, *, arw_deg_per_sqrt_h, vrw_mps_per_sqrt_h, gyro_bias_deg_per_h, accel_bias_mg,
                        gyro_bias_instability_deg_per_h, accel_bias_instability_ug, bias_correlation_time_s,
-                       gyro_scale_factor_ppm, accel_scale_factor_ppm):
+                       gyro_scale_factor_ppm, accel_scale_factor_ppm, gyro_misalignment_mrad=0.0,
+                       accel_misalignment_mrad=0.0):
         """From datasheet units (the unit is in each keyword's name)."""
         for key, value in locals().items():
             if key != "cls" and not (np.isfinite(value) and value >= 0):
@@ -67,9 +71,10 @@ class NoiseModel:
         abi = accel_bias_instability_ug * units.UG
         gyro = TriadModel(arw_deg_per_sqrt_h * units.DEG_PER_SQRT_H,
                           np.hypot(gyro_bias_deg_per_h * units.DEG_PER_H, gbi), np.sqrt(2 * gbi ** 2 / tau),
-                          gyro_scale_factor_ppm * units.PPM)
+                          gyro_scale_factor_ppm * units.PPM, misalignment_sd=gyro_misalignment_mrad * 1e-3)
         accel = TriadModel(vrw_mps_per_sqrt_h * units.MPS_PER_SQRT_H, np.hypot(accel_bias_mg * units.MG, abi),
-                           np.sqrt(2 * abi ** 2 / tau), accel_scale_factor_ppm * units.PPM)
+                           np.sqrt(2 * abi ** 2 / tau), accel_scale_factor_ppm * units.PPM,
+                           misalignment_sd=accel_misalignment_mrad * 1e-3)
         return cls(gyro, accel)
 
     def continuous_psd(self):
@@ -95,6 +100,14 @@ class NoiseModel:
         return np.repeat([self.gyro.bias_sd, self.accel.bias_sd, self.gyro.scale_factor_sd,
                           self.accel.scale_factor_sd], 3)
 
+    def misalignment_sd(self):
+        """(12,) initial sigma of the gyro and accelerometer misalignment elements."""
+        return np.repeat([self.gyro.misalignment_sd, self.accel.misalignment_sd], 6)
+
+    @property
+    def has_misalignment(self):
+        return self.gyro.misalignment_sd > 0 or self.accel.misalignment_sd > 0
+
 
 @dataclass(frozen=True)
 class GnssErrorModel:
@@ -117,6 +130,6 @@ class GnssErrorModel:
     def apply(self, q, tau):
         """Fill the ``gnss`` block of the PSD and correlation-time vectors (N_PHYSICAL,) in place."""
         sd = np.asarray(self.sd_ned, dtype=float)
-        block = slice(BLOCKS["gnss"], BLOCKS["gnss"] + 3)
+        block = block_slice("gnss")
         q[block] = 2.0 * sd ** 2 / self.tau
         tau[block] = self.tau

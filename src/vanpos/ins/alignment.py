@@ -32,6 +32,18 @@ def coarse_level(imu: ImuData, start, stop):
     return float(roll), float(pitch), sd_noise
 
 
+def baseline_azimuths(primary: GnssSolution, secondary: GnssSolution):
+    """Azimuth [rad] of the baseline secondary -> primary, ``atan2(dE, dN)``, at each common epoch.
+
+    Returns (time (K,), azimuth (K,)).
+    """
+    common, ia, ib = np.intersect1d(primary.time, secondary.time, return_indices=True)
+    if len(common) == 0:
+        raise VanposInputError("the two antennas have no common epochs", field="gnss")
+    d_n = geodesy.lla_difference_ned(primary.lla[ia], secondary.lla[ib])
+    return common, np.arctan2(d_n[:, 1], d_n[:, 0])
+
+
 def baseline_headings(primary: GnssSolution, secondary: GnssSolution, lever_primary_b, lever_secondary_b,
                       roll, pitch):
     """Heading [rad] of the body x axis at each common epoch from two antennas (the paper's eq. 1).
@@ -40,16 +52,12 @@ def baseline_headings(primary: GnssSolution, secondary: GnssSolution, lever_prim
     lie on the body x axis of a level vehicle; here the baseline ``l_p - l_s`` (body frame) is first
     levelled with ``roll`` and ``pitch`` so that any mounting works. Returns (time (K,), heading (K,)).
     """
-    common, ia, ib = np.intersect1d(primary.time, secondary.time, return_indices=True)
-    if len(common) == 0:
-        raise VanposInputError("the two antennas have no common epochs", field="gnss")
-    d_n = geodesy.lla_difference_ned(primary.lla[ia], secondary.lla[ib])
+    common, azimuth = baseline_azimuths(primary, secondary)
     base_b = np.asarray(lever_primary_b, dtype=float) - np.asarray(lever_secondary_b, dtype=float)
     level = rotation.mat_from_rph(np.array([roll, pitch, 0.0])) @ base_b
     if np.hypot(level[0], level[1]) < 0.1:
         raise VanposInputError("the antenna baseline is shorter than 0.1 m horizontally", field="lever arms")
-    heading = np.arctan2(d_n[:, 1], d_n[:, 0]) - np.arctan2(level[1], level[0])
-    return common, rotation.wrap_pi(heading)
+    return common, rotation.wrap_pi(azimuth - np.arctan2(level[1], level[0]))
 
 
 def mean_heading(heading):
