@@ -49,7 +49,8 @@ def test_nees_over_seeds_inside_the_chi2_band(short_van_scenario):
         t_end = windows[-1][0] - 5.0  # still driving, after the turns
         e = int(np.searchsorted(fwd.imu.time[fwd.epoch_k], t_end))
         k = fwd.epoch_k[e]
-        err = _nav_error(fwd.states[k, 0:3], fwd.states[k, 3:6], fwd.states[k, 6:10], ds.truth, k)
+        tr = fwd.trajectory
+        err = _nav_error(tr.lla[k], tr.v_n[k], tr.extra["q_nb"][k], ds.truth, k)
         forward_nees.append(err @ np.linalg.solve(fwd.P_plus[e][np.ix_(nav, nav)], err))
         _, Ps = smooth_epochs(fwd)
         e = int(np.searchsorted(fwd.imu.time[fwd.epoch_k], windows[0][1] + 100.0))  # mid-drive

@@ -102,7 +102,8 @@ def test_closed_loop_smoother_equals_the_textbook_rts(rng):
         dxs.append(dx)
     result = SimpleNamespace(layout=SimpleNamespace(active=(0, 1, 2), n=3), dx=np.array(dxs),
                              epoch_k=np.arange(steps), P_minus=np.array(P_minus), P_plus=np.array(P_plus),
-                             Phi=np.broadcast_to(Phi, (steps, 3, 3)))
+                             Phi_top=np.ascontiguousarray(np.broadcast_to(Phi, (steps, 3, 3))),
+                             Phi_diag=np.ones((steps, 3)))
     err, P_s = smooth_epochs(result)
     smoothed = np.array(nominals) - err
     assert np.allclose(np.array(nominals), np.array(xf), atol=1e-10)
@@ -110,3 +111,24 @@ def test_closed_loop_smoother_equals_the_textbook_rts(rng):
     assert np.allclose(P_s, np.array(Ps), atol=1e-10)
     # and the smoother helps: smaller error than the filter against the truth
     assert np.sqrt(np.mean((smoothed - truth) ** 2)) < np.sqrt(np.mean((np.array(xf) - truth) ** 2))
+
+
+def test_structured_prediction_equals_the_dense_one(rng):
+    from vanpos.filter.kalman import discrete_noise, predict_structured, transition_from_rate_structured
+
+    n, m = 12, 5
+    A = np.zeros((n, n))
+    A[:m] = rng.normal(0.0, 0.05, (m, n))
+    A[np.arange(m, n), np.arange(m, n)] = -rng.uniform(0.0, 0.01, n - m)
+    dense, structured = np.empty((n, n)), np.empty((n, n))
+    transition_from_rate(A, dense)
+    transition_from_rate_structured(A, m, structured)
+    assert np.allclose(dense, structured, atol=1e-15)
+    L = rng.normal(size=(n, n))
+    P = L @ L.T
+    Q = np.diag(rng.uniform(0.0, 1e-3, n))
+    Q[:3, :3] += 1e-4
+    expected = P.copy()
+    predict(expected, dense, discrete_noise(dense, Q))
+    predict_structured(P, structured, Q, m)
+    assert np.allclose(P, expected, rtol=1e-12, atol=1e-14)

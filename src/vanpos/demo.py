@@ -2,8 +2,10 @@
 
 Steps: simulate the ``4s-van`` scenario; align while parked (levelling, twin-antenna heading, fine
 alignment on zero velocity — the paper's table 3); pure INS from the alignment (figures 6-7); the
-forward filter with the paper's 19 states and with 21 (vertical channel in the filter, plus the
-correlated GNSS error the scenario declares); the RTS smoother over the 21-state run. It writes to
+forward filter with the paper's 19 states and with 21 (vertical channel in the filter) extended by
+the correlated GNSS error the scenario declares and the sensor-axis misalignment the IMU grade
+declares (3 + 12 states: without them the filter is overconfident — the plain 21-state run is
+reported beside it); the RTS smoother over the extended 21-state run. It writes to
 ``out``: the simulated data set (``imu.csv``, ``gnss_*.pos``, ``odometer.csv``, ``truth.csv``,
 ``dataset.json``), ``pure_ins.csv``, ``forward_paper19.csv``, ``forward_full21.csv``,
 ``smoothed_full21.csv``, PNG plots, ``report.html`` and ``summary.json`` holding every figure printed.
@@ -110,26 +112,28 @@ def run_demo(out="vanpos-demo", seed=1, progress=print):
     antennas = [Antenna(a.name, ds.gnss[a.name], a.lever_imu_to_antenna_b) for a in scenario.gnss.antennas]
     windows = static_windows(scenario, truth.time[0])
 
-    progress(f"2/{STEPS} alignment and forward filter, 21 states (+3 correlated GNSS error)")
-    full = integrate(imu, antennas, windows, noise, "full21", gnss_error, run_smoother=False)
+    progress(f"2/{STEPS} alignment and forward filter, full21 + GNSS error + misalignment")
+    full = integrate(imu, antennas, windows, noise, "full21", gnss_error, misalignment=True, run_smoother=False)
     alignment = full.alignment
     nav_start = alignment.time
     turn = first_turn_time(truth, nav_start)
     progress(f"3/{STEPS} RTS smoother over the 21-state run")
     smoothed = smooth(full.forward)
-    progress(f"4/{STEPS} forward filter, the paper's 19 states")
-    paper = integrate(imu, antennas, windows, noise, "paper19", None, run_smoother=False)
+    progress(f"4/{STEPS} forward filters: the paper's 19 states, and the plain 21")
+    paper = integrate(imu, antennas, windows, noise, "paper19", None, misalignment=False, run_smoother=False)
+    plain = integrate(imu, antennas, windows, noise, "full21", None, misalignment=False, run_smoother=False)
     progress(f"5/{STEPS} pure INS from the fine alignment")
     start = int(np.searchsorted(imu.time, nav_start))
     pure = mechanize(imu, alignment.lla, np.zeros(3), alignment.rph, start=start)
 
     progress(f"6/{STEPS} statistics and trajectory files")
     runs = {"pure INS": pure, "forward paper19": paper.forward.trajectory,
-            "forward full21": full.forward.trajectory, "smoothed full21": smoothed}
+            "forward full21": full.forward.trajectory, "smoothed full21": smoothed,
+            "forward 21 only": plain.forward.trajectory}
     files = {"pure INS": "pure_ins.csv", "forward paper19": "forward_paper19.csv",
              "forward full21": "forward_full21.csv", "smoothed full21": "smoothed_full21.csv"}
-    for label, traj in runs.items():
-        write_trajectory_csv(out / files[label], traj)
+    for label, name in files.items():
+        write_trajectory_csv(out / name, runs[label])
     i_align = int(np.searchsorted(truth.time, nav_start))
     align_err = np.degrees(attitude_error(alignment.rph, truth.rph[i_align]))
     static0 = smoothed.time <= windows[0][1]
@@ -146,6 +150,10 @@ def run_demo(out="vanpos-demo", seed=1, progress=print):
                       "true_accel_bias_mg": (ds.imu_errors.accel.bias_history[i_align] / 9.80665e-3).tolist(),
                       "true_gyro_bias_deg_per_h": (np.degrees(ds.imu_errors.gyro.bias_history[i_align]) * 3600).tolist()},
         "runs": {}, "files": files,
+        "states": {"forward paper19": paper.forward.layout.description,
+                   "forward full21": full.forward.layout.description,
+                   "smoothed full21": full.forward.layout.description,
+                   "forward 21 only": plain.forward.layout.description},
     }
     for label, traj in runs.items():
         nav = traj.time >= nav_start
@@ -155,7 +163,7 @@ def run_demo(out="vanpos-demo", seed=1, progress=print):
             entry["consistency_from_first_turn"] = consistency(traj, truth, traj.time >= turn)
             entry["consistency_navigation_period"] = consistency(traj, truth, nav)
         summary["runs"][label] = entry
-    for label, result in (("forward paper19", paper), ("forward full21", full)):
+    for label, result in (("forward paper19", paper), ("forward full21", full), ("forward 21 only", plain)):
         summary["runs"][label]["measurements"] = result.forward.measurement_summary()
         summary["runs"][label]["rejected"] = result.forward.rejected()
     summary["sensor_errors"] = sensor_error_table(smoothed, full.forward.trajectory, ds.imu_errors, truth)
@@ -189,9 +197,9 @@ def sensor_error_table(smoothed, forward, imu_errors, truth):
     out = {}
     for key, (sl, scale, true) in conv.items():
         out[key] = {"true_at_end": (np.asarray(true) * scale).tolist(),
-                    "forward_at_end": (forward.extra["sensor"][-1, sl] * scale).tolist(),
+                    "forward_at_end": (forward.extra["epoch_sensor"][-1, sl] * scale).tolist(),
                     "smoothed_at_end": (smoothed.extra["sensor"][-1, sl] * scale).tolist(),
-                    "smoothed_sd": (smoothed.extra["sd_sensor"][-1, sl] * scale).tolist()}
+                    "smoothed_sd": (smoothed.extra["epoch_sd_sensor"][-1, sl] * scale).tolist()}
     return out
 
 

@@ -107,5 +107,5 @@ def fine_align(imu: ImuData, gnss: GnssSolution, lever_imu_to_antenna_b, window,
     fwd = run_forward(imu, init, meas, noise, state_layout, gnss_error, misalignment, start=start, stop=stop)
     traj = fwd.trajectory
     return AlignmentResult(float(traj.time[-1]), traj.lla[-1], traj.rph[-1], traj.sd_rph[-1],
-                           traj.extra["sensor"][-1], traj.extra["sd_sensor"][-1], init.rph, heading_source,
+                           traj.extra["epoch_sensor"][-1], traj.extra["epoch_sd_sensor"][-1], init.rph, heading_source,
                            float(traj.time[-1] - traj.time[0]), fwd)

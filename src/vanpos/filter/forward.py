@@ -161,23 +161,25 @@ class InitialConditions:
 class ForwardResult:
     """What the forward pass produced.
 
-    ``trajectory``: at the IMU rate with sigmas; ``extra["sensor"]`` (N, 12) estimates of bg, ba, sg, sa
-    and ``extra["sd_sensor"]``. ``states`` (N, 10) the filter's navigation states. Per epoch (E,):
-    ``epoch_k`` sample index, ``P_minus`` / ``P_plus`` (E, n, n), ``Phi`` (E, n, n) from the previous
-    epoch, ``dx`` (E, N_PHYSICAL) correction applied, ``sensor`` (E, N_ESTIMATES) estimates after it
-    (bg, ba, sg, sa, GNSS error, misalignments: the physical order from ``bg`` on). ``measurements``
-    with ``status`` / ``nis`` / ``innovation`` per measurement.
+    ``trajectory``: at the IMU rate with sigmas; the estimates of bg, ba, sg, sa and their sigmas per
+    epoch in ``extra["epoch_sensor"]`` / ``extra["epoch_sd_sensor"]`` at ``extra["epoch_time"]``.
+    Per epoch (E,): ``epoch_k`` sample index; ``P_minus`` / ``P_plus`` (E, n, n) before / after the
+    update; the transition from the previous epoch as its navigation rows ``Phi_top`` (E, n_nav, n)
+    and its diagonal ``Phi_diag`` (E, n) (its other rows are diagonal); ``dx`` (E, N_PHYSICAL) the
+    correction applied; ``sensor`` (E, N_ESTIMATES) the estimates after it (bg, ba, sg, sa, GNSS error,
+    misalignments: the physical order from ``bg`` on). ``status`` / ``nis`` / ``innovation`` per
+    measurement of ``measurements``.
     """
 
     layout: StateLayout
     noise: NoiseModel
     imu: ImuData
     start: int
-    states: np.ndarray
     epoch_k: np.ndarray
     P_minus: np.ndarray
     P_plus: np.ndarray
-    Phi: np.ndarray
+    Phi_top: np.ndarray
+    Phi_diag: np.ndarray
     dx: np.ndarray
     sensor: np.ndarray
     measurements: Measurements
@@ -205,6 +207,26 @@ class ForwardResult:
                          "outside_data": int(np.sum(st == kernel.NOT_REACHED)),
                          "mean_nis_per_dof": float(np.mean(self.nis[used] / dof)) if np.any(used) else None}
         return out
+
+
+def _epoch_count(time, m_time, max_interval):
+    """The number of epochs the kernel will record: the first sample, each sample with measurements
+    due, each sample where ``max_interval`` has passed since the last epoch, and the last sample."""
+    inside = m_time[(m_time > time[0]) & (m_time <= time[-1])]
+    due = np.unique(np.searchsorted(time, inside))
+    due = np.append(due, len(time) - 1)
+    count, last = 1, 0
+    for k in due:
+        while True:  # triggers by max_interval before the next due sample
+            nxt = int(np.searchsorted(time, time[last] + max_interval - 1e-9))
+            if nxt >= k:
+                break
+            count += 1
+            last = nxt
+        if k > last:
+            count += 1
+            last = k
+    return count + 1
 
 
 def gate_thresholds(measurements: Measurements, probability):
@@ -237,7 +259,7 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
         if not noise.has_misalignment:
             raise VanposInputError("misalignment estimation needs a misalignment sigma in the noise model",
                                    field="misalignment")
-        state_layout = state_layout.with_blocks("mg", "ma")
+        state_layout = state_layout.with_blocks(*(("mg",) if misalignment == "gyro" else ("mg", "ma")))
     stop = len(imu) if stop is None else stop
     if stop - start < 2:
         raise VanposInputError("the filter needs at least two IMU samples", field="imu")
@@ -250,14 +272,14 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
     n_samples = len(time)
     n = state_layout.n
     span = time[-1] - time[0]
-    # An epoch per sample with measurements, per max_interval without, plus the first and last.
-    inside = meas.time[(meas.time > time[0]) & (meas.time <= time[-1])]
-    e_max = len(np.unique(np.searchsorted(time, inside))) + int(span / max_interval_s) + 3
-    states = np.empty((n_samples, 10))
+    e_max = _epoch_count(time, meas.time, max_interval_s)
+    lla, v_n, q_nb = np.empty((n_samples, 3)), np.empty((n_samples, 3)), np.empty((n_samples, 4))
     ep_k = np.empty(e_max, np.int64)
     ep_Pm = np.empty((e_max, n, n))
     ep_Pp = np.empty((e_max, n, n))
-    ep_Phi = np.empty((e_max, n, n))
+    n_nav = sum(1 for i in state_layout.active if i < FIRST_ESTIMATE)
+    ep_Phi = np.empty((e_max, n_nav, n))
+    ep_Phi_diag = np.empty((e_max, n))
     ep_dx = np.empty((e_max, N_PHYSICAL))
     ep_sensor = np.empty((e_max, kernel.N_ESTIMATES))
     innovation = np.zeros((n_meas, 3))
@@ -288,71 +310,66 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
         np.asarray(state_layout.active, np.int64), q_psd, tau,
         state_layout.vertical_reset, meas.time, meas.kind, meas.value, meas.cov, meas.lever_b,
         rows, gate_thresholds(meas, gate_probability), float(max_interval_s), parked,
-        states, ep_k, ep_Pm, ep_Pp, ep_Phi, ep_dx, ep_sensor, innovation, nis, status)
-    result = ForwardResult(state_layout, noise, imu, start, states, ep_k[:count], ep_Pm[:count], ep_Pp[:count],
-                           ep_Phi[:count], ep_dx[:count], ep_sensor[:count], meas, status, nis, innovation)
-    result.trajectory = _forward_trajectory(result)
+        lla, v_n, q_nb, ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_sensor, innovation, nis, status)
+    result = ForwardResult(state_layout, noise, imu, start, ep_k[:count], ep_Pm[:count], ep_Pp[:count],
+                           ep_Phi[:count], ep_Phi_diag[:count], ep_dx[:count], ep_sensor[:count], meas, status,
+                           nis, innovation)
+    result.trajectory = _forward_trajectory(result, lla, v_n, q_nb)
     return result
 
 
 def epoch_interpolation(epoch_k, n_samples):
-    """For each sample: the epoch before it ``e0`` (E index), the next ``e1`` and the weight of ``e1``.
+    """For each sample: the epoch at or before it ``e0``, the next epoch ``e1`` and the weight of ``e1``.
 
-    A sample that is an epoch has ``e0 == e1`` and weight 1 (its after-update values are used).
+    At a sample that is an epoch ``e0 == e1`` and the weight is 0 (its after-update values are used);
+    in between, ``value = (1 - w) after[e0] + w before[e1]``.
     """
     k = np.arange(n_samples)
-    e1 = np.searchsorted(epoch_k, k, side="left")
-    e1 = np.minimum(e1, len(epoch_k) - 1)
-    exact = epoch_k[e1] == k
-    e0 = np.where(exact, e1, np.maximum(e1 - 1, 0))
+    e0 = np.searchsorted(epoch_k, k, side="right") - 1
+    e1 = np.minimum(e0 + 1, len(epoch_k) - 1)
+    exact = epoch_k[e0] == k
+    e1[exact] = e0[exact]
     span = np.maximum(epoch_k[e1] - epoch_k[e0], 1)
-    weight = np.where(exact, 1.0, (k - epoch_k[e0]) / span)
-    return e0, e1, exact, weight
-
-
-def rph_sigma(att_cov, rph):
-    """Sigmas (N, 3) of roll, pitch, heading from the covariance (N, 3, 3) of phi in n at attitude ``rph``."""
-    pitch, heading = rph[:, 1], rph[:, 2]
-    E = np.zeros((len(rph), 3, 3))
-    E[:, 0, 0] = np.cos(heading) * np.cos(pitch)
-    E[:, 1, 0] = np.sin(heading) * np.cos(pitch)
-    E[:, 2, 0] = -np.sin(pitch)
-    E[:, 0, 1] = -np.sin(heading)
-    E[:, 1, 1] = np.cos(heading)
-    E[:, 2, 2] = 1.0
-    Einv = np.linalg.inv(E)
-    cov = Einv @ att_cov @ np.swapaxes(Einv, 1, 2)
-    return np.sqrt(np.maximum(np.diagonal(cov, axis1=1, axis2=2), 0.0))
+    weight = np.where(exact, 0.0, (k - epoch_k[e0]) / span)
+    return e0, e1, weight
 
 
 def physical_covariance_parts(P, state_layout):
-    """From (E, n, n): physical variances (E, N_PHYSICAL) (NaN where absent) and the attitude block (E, 3, 3)."""
+    """From (E, n, n): variances (E, 6) of position and velocity (NaN where absent) and the attitude
+    block (E, 3, 3)."""
     var = np.full((P.shape[0], N_PHYSICAL), np.nan)
     var[:, list(state_layout.active)] = np.diagonal(P, axis1=1, axis2=2)
     att = state_layout.block("att")
-    return var, P[:, att[:, None], att[None, :]]
+    return np.ascontiguousarray(var[:, :6]), np.ascontiguousarray(P[:, att[:, None], att[None, :]])
 
 
-def build_trajectory(time, states, var, att_cov, sensor, state_layout, vertical_sd=None):
-    """Trajectory from navigation states (N, 10), physical variances (N, N_PHYSICAL), attitude covariance
-    (N, 3, 3) and estimates (N, N_ESTIMATES)."""
-    q = states[:, 6:10]
-    rph = rotation.rph_from_quat(q)
+def epoch_extras(result, P, estimates):
+    """Per-epoch estimates and sigmas of the sensor errors and of every extension block."""
+    var = np.full((P.shape[0], N_PHYSICAL), np.nan)
+    var[:, list(result.layout.active)] = np.diagonal(P, axis1=1, axis2=2)
     sd = np.sqrt(np.maximum(var, 0.0))
-    sd_ned = sd[:, BLOCKS["pos"]:BLOCKS["pos"] + 3].copy()
-    sd_v = sd[:, BLOCKS["vel"]:BLOCKS["vel"] + 3].copy()
+    out = {"epoch_time": result.imu.time[result.start + result.epoch_k],
+           "epoch_sensor": estimates[:, :12].copy(), "epoch_sd_sensor": sd[:, FIRST_ESTIMATE:FIRST_ESTIMATE + 12]}
+    for block, key in (("gnss", "gnss_error"), ("mg", "gyro_misalignment"), ("ma", "accel_misalignment")):
+        if result.layout.has(block):
+            sl = block_slice(block)
+            out["epoch_" + key] = estimates[:, sl.start - FIRST_ESTIMATE:sl.stop - FIRST_ESTIMATE]
+            out["epoch_sd_" + key] = sd[:, sl]
+    return out
+
+
+def build_trajectory(time, lla, v_n, q_nb, var_after, var_before, att_after, att_before, e0, e1, w, state_layout,
+                     vertical_sd=None):
+    """Trajectory from navigation states (N, 3), (N, 3), (N, 4) and the epochs' position / velocity variances (E, 6)
+    and attitude covariances (E, 3, 3) after and before each update, interpolated to the samples."""
+    rph = rotation.rph_from_quat(q_nb)
+    n = len(time)
+    sd_ned, sd_v, sd_rph = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    kernel.sample_sigmas(var_after, var_before, att_after, att_before, e0, e1, w, rph, sd_ned, sd_v, sd_rph)
     if state_layout.vertical_reset and vertical_sd is not None:
         sd_ned[:, 2], sd_v[:, 2] = vertical_sd
-    traj = Trajectory(time, states[:, 0:3].copy(), states[:, 3:6].copy(), rph, sd_ned, sd_v,
-                      rph_sigma(att_cov, rph))
-    traj.extra["q_nb"] = q
-    traj.extra["sensor"] = sensor[:, :12]
-    traj.extra["sd_sensor"] = sd[:, FIRST_ESTIMATE:FIRST_ESTIMATE + 12]
-    for block, key in (("gnss", "gnss_error"), ("mg", "gyro_misalignment"), ("ma", "accel_misalignment")):
-        if state_layout.has(block):
-            sl = block_slice(block)
-            traj.extra[key] = sensor[:, sl.start - FIRST_ESTIMATE:sl.stop - FIRST_ESTIMATE]
-            traj.extra["sd_" + key] = sd[:, sl]
+    traj = Trajectory(time, lla, v_n, rph, sd_ned, sd_v, sd_rph)
+    traj.extra["q_nb"] = q_nb
     return traj
 
 
@@ -369,16 +386,16 @@ def _vertical_sd(result: ForwardResult, time):
     return out
 
 
-def _forward_trajectory(result: ForwardResult) -> Trajectory:
-    n_samples = len(result.states)
-    e0, e1, exact, w = epoch_interpolation(result.epoch_k, n_samples)
+def _forward_trajectory(result: ForwardResult, lla, v_n, q_nb) -> Trajectory:
+    n_samples = len(lla)
+    e0, e1, w = epoch_interpolation(result.epoch_k, n_samples)
     var_p, att_p = physical_covariance_parts(result.P_plus, result.layout)
     var_m, att_m = physical_covariance_parts(result.P_minus, result.layout)
     # Between epochs the variance grows from P+ (after the last update) to P- (before the next).
-    var = np.where(exact[:, None], var_p[e1], (1 - w)[:, None] * var_p[e0] + w[:, None] * var_m[e1])
-    att = np.where(exact[:, None, None], att_p[e1], (1 - w)[:, None, None] * att_p[e0] + w[:, None, None] * att_m[e1])
-    # The sensor estimates in effect at a sample: those after the last epoch at or before it.
-    last = np.searchsorted(result.epoch_k, np.arange(n_samples), side="right") - 1
-    sensor = result.sensor[last]
     time = result.imu.time[result.start:result.start + n_samples]
-    return build_trajectory(time, result.states, var, att, sensor, result.layout, _vertical_sd(result, time))
+    traj = build_trajectory(time, lla, v_n, q_nb, var_p, var_m, att_p, att_m, e0, e1, w, result.layout,
+                            _vertical_sd(result, time))
+    # The sensor estimates in effect at a sample are those after the last epoch at or before it:
+    # kept per epoch (extra["epoch_sensor"]), as are their sigmas.
+    traj.extra.update(epoch_extras(result, result.P_plus, result.sensor))
+    return traj

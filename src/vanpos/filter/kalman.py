@@ -36,6 +36,80 @@ def predict(P, Phi, Qd):
 
 
 @njit(cache=True)
+def transition_from_rate_structured(A, m, out):
+    """:func:`transition_from_rate` for ``A`` whose rows from ``m`` on hold only their diagonal.
+
+    The error model has that shape (navigation rows first, sensor and measurement-error states after
+    with at most a Gauss-Markov decay); the powers then cost O(m^2 n) instead of O(n^3).
+    """
+    n = A.shape[0]
+    A2 = np.zeros((n, n))
+    A3 = np.zeros((n, n))
+    for i in range(m):
+        for k in range(n):
+            a = A[i, k]
+            if a == 0.0:
+                continue
+            if k < m:
+                for j in range(n):
+                    A2[i, j] += a * A[k, j]
+            else:
+                A2[i, k] += a * A[k, k]
+    for i in range(m, n):
+        A2[i, i] = A[i, i] * A[i, i]
+    for i in range(m):
+        for k in range(n):
+            a = A[i, k]
+            if a == 0.0:
+                continue
+            if k < m:
+                for j in range(n):
+                    A3[i, j] += a * A2[k, j]
+            else:
+                A3[i, k] += a * A2[k, k]
+    for i in range(m, n):
+        A3[i, i] = A2[i, i] * A[i, i]
+    for i in range(n):
+        for j in range(n):
+            out[i, j] = A[i, j] + 0.5 * A2[i, j] + A3[i, j] / 6.0
+        out[i, i] += 1.0
+
+
+@njit(cache=True)
+def congruence_structured(Phi, P, m):
+    """``Phi P Phi^T`` for ``Phi`` whose rows from ``m`` on hold only their diagonal, in O(m n^2)."""
+    n = P.shape[0]
+    top = Phi[:m] @ P  # (m, n)
+    T = np.empty((n, n))
+    for i in range(m, n):
+        d = Phi[i, i]
+        for j in range(n):
+            T[i, j] = d * P[i, j]
+    T[:m] = top
+    out = np.empty((n, n))
+    out[:, :m] = T @ Phi[:m].T
+    for j in range(m, n):
+        d = Phi[j, j]
+        for i in range(n):
+            out[i, j] = T[i, j] * d
+    return out
+
+
+@njit(cache=True)
+def predict_structured(P, Phi, Qc_dt, m):
+    """``P <- Phi P Phi^T + Qd`` with the trapezoidal ``Qd`` of :func:`discrete_noise`, for the
+    structured ``Phi`` of :func:`transition_from_rate_structured`; in place, symmetrised."""
+    n = P.shape[0]
+    T = congruence_structured(Phi, P, m)
+    Q = congruence_structured(Phi, Qc_dt, m)
+    for i in range(n):
+        for j in range(i, n):
+            value = 0.5 * (T[i, j] + T[j, i]) + 0.25 * (Q[i, j] + Q[j, i] + Qc_dt[i, j] + Qc_dt[j, i])
+            P[i, j] = value
+            P[j, i] = value
+
+
+@njit(cache=True)
 def discrete_noise(Phi, Qc_dt):
     """Trapezoidal discrete process noise ``(Phi Q Phi^T + Q) / 2`` for ``Q = Qc dt`` (n, n)."""
     return 0.5 * (Phi @ Qc_dt @ Phi.T + Qc_dt)
@@ -58,11 +132,13 @@ def joseph_update(P, H, R, S, innovation):
     n = P.shape[0]
     PHt = P @ H.T
     K = np.linalg.solve(S, PHt.T).T  # S symmetric: K = P H^T S^-1
-    I_KH = np.eye(n) - K @ H
-    new = I_KH @ P @ I_KH.T + K @ R @ K.T
+    # (I - K H) P (I - K H)^T + K R K^T expanded: P - K (P H^T)^T - (P H^T) K^T + K S K^T, O(n^2 m).
+    KS = K @ S
     for i in range(n):
         for j in range(i, n):
-            value = 0.5 * (new[i, j] + new[j, i])
+            value = P[i, j]
+            for a in range(K.shape[1]):
+                value += -K[i, a] * PHt[j, a] - PHt[i, a] * K[j, a] + KS[i, a] * K[j, a]
             P[i, j] = value
             P[j, i] = value
     return K @ innovation

@@ -27,8 +27,8 @@ import numpy as np
 from numba import njit
 
 from vanpos import earth
-from vanpos.filter.kalman import chi2_gate, discrete_noise, innovation_statistics, joseph_update, predict, \
-    transition_from_rate
+from vanpos.filter.kalman import chi2_gate, innovation_statistics, joseph_update, predict_structured, \
+    transition_from_rate_structured
 from vanpos.filter.layout import BLOCKS, FIRST_ESTIMATE, MISALIGNMENT_PAIRS, N_PHYSICAL
 from vanpos.ins.strapdown import gravity, radii, step
 
@@ -267,10 +267,20 @@ def _compensate(raw, bias, scale, mis, dt, out):
     out[2] = (a00 * (a11 * u2 - u1 * a21) + a01 * (u1 * a20 - a10 * u2) + u0 * c02) / det
 
 
+@njit(cache=True, inline="always")
+def _store(state, out_lla, out_v, out_q, k):
+    for i in range(3):
+        out_lla[k, i] = state[i]
+        out_v[k, i] = state[3 + i]
+    for i in range(4):
+        out_q[k, i] = state[6 + i]
+
+
 @njit(cache=True)
 def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, vertical_reset,
                 m_time, m_kind, m_value, m_cov, m_lever, m_rows, m_gate, max_interval, parked,
-                states_out, ep_k, ep_Pm, ep_Pp, ep_Phi, ep_dx, ep_sensor, m_innov, m_nis, m_status):
+                out_lla, out_v, out_q, ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_sensor, m_innov, m_nis,
+                m_status):
     """The forward pass over all IMU samples; fills the output arrays and returns the epoch count.
 
     Inputs: IMU ``time`` (N,), raw increments (N, 3); initial ``state0`` (10,), estimates ``sensor0``
@@ -278,12 +288,17 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
     states; ``q_psd``, ``tau`` (N_PHYSICAL,); measurements sorted by ``m_time`` (M,) with ``m_kind``, ``m_value`` (M, 3),
     ``m_cov`` (M, 3, 3), ``m_lever`` (M, 3), ``m_rows`` (M, 3) rows to use, ``m_gate`` (M,) chi-square
     thresholds; ``parked`` (N,) true where the vehicle is known to stand still (zero-velocity windows).
-    Outputs: ``states_out`` (N, 10); per epoch (E_max,) sample index, P before/after the
-    update, Phi from the previous epoch, physical correction (N_PHYSICAL,), estimates after the update;
+    Outputs: the navigation states ``out_lla``, ``out_v`` (N, 3), ``out_q`` (N, 4); per epoch (E_max,) sample index, P before/after the
+    update, Phi from the previous epoch (its navigation rows (E, n_nav, n) and its diagonal (E, n): the
+    other rows are diagonal), physical correction (N_PHYSICAL,), estimates after the update;
     per measurement the innovation, NIS and status (:data:`USED`, :data:`REJECTED`, :data:`NOT_REACHED`).
     """
     n_samples = time.shape[0]
     n = active.shape[0]
+    n_nav = 0  # navigation states come first; the rest have only a diagonal in the error model
+    for i in range(n):
+        if active[i] < FIRST_ESTIMATE:
+            n_nav += 1
     n_meas = m_time.shape[0]
     state = state0.copy()
     prev = state0.copy()
@@ -314,11 +329,12 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
     for j in range(n_meas):
         m_status[j] = NOT_REACHED
         m_nis[j] = np.nan
-    states_out[0, :] = state
+    _store(state, out_lla, out_v, out_q, 0)
     ep_k[0] = 0
     ep_Pm[0] = P
     ep_Pp[0] = P
-    ep_Phi[0] = np.eye(n)
+    ep_Phi[0] = np.eye(n)[:n_nav]
+    ep_Phi_diag[0, :] = 1.0
     ep_dx[0, :] = 0.0
     ep_sensor[0, :] = sensor
     e = 1
@@ -388,7 +404,7 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
             for r in range(n):
                 for c in range(n):
                     Ar[r, c] = A[active[r], active[c]]
-            transition_from_rate(Ar, Phi)
+            transition_from_rate_structured(Ar, n_nav, Phi)
             # Continuous noise in n: velocity and attitude noise rotated by the mean C_nb.
             Qc[:, :] = 0.0
             for r in range(n):
@@ -408,8 +424,7 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
                         for a in range(3):
                             total += sum_C[pr, a] * sum_C[pc, a] * q_psd[blk + a]
                         Qc[r, c] = total / acc_dt
-            Qd = discrete_noise(Phi, Qc)
-            predict(P, Phi, Qd)
+            predict_structured(P, Phi, Qc, n_nav)
             for i in range(FIRST_ESTIMATE, _NP):
                 if math.isfinite(tau[i]):  # a Gauss-Markov estimate decays with its process
                     sensor[i - FIRST_ESTIMATE] *= math.exp(-acc_dt / tau[i])
@@ -475,7 +490,9 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
                 j += 1
             ep_k[e] = k
             ep_Pp[e] = P
-            ep_Phi[e] = Phi
+            ep_Phi[e] = Phi[:n_nav]
+            for i in range(n):
+                ep_Phi_diag[e, i] = Phi[i, i]
             ep_dx[e, :] = dx_total
             ep_sensor[e, :] = sensor
             e += 1
@@ -484,5 +501,65 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
             sum_Gdth[:, :, :] = 0.0
             sum_dvn[:] = 0.0
             acc_dt = 0.0
-        states_out[k, :] = state
+        _store(state, out_lla, out_v, out_q, k)
     return e
+
+
+@njit(cache=True)
+def sample_sigmas(var_after, var_before, att_after, att_before, e0, e1, w, rph, sd_pos, sd_vel, sd_rph):
+    """Sigmas at every sample from epoch covariances, interpolated as :func:`interpolate_rows`.
+
+    ``var_*`` (E, 6) position and velocity variances, ``att_*`` (E, 3, 3) covariance of phi; ``rph``
+    (N, 3) the attitude the roll / pitch / heading sigmas refer to. Fills ``sd_pos``, ``sd_vel``,
+    ``sd_rph`` (N, 3).
+    """
+    for k in range(e0.shape[0]):
+        a, b, wk = e0[k], e1[k], w[k]
+        for i in range(3):
+            sd_pos[k, i] = math.sqrt(max((1.0 - wk) * var_after[a, i] + wk * var_before[b, i], 0.0))
+            sd_vel[k, i] = math.sqrt(max((1.0 - wk) * var_after[a, 3 + i] + wk * var_before[b, 3 + i], 0.0))
+        ch, sh = math.cos(rph[k, 2]), math.sin(rph[k, 2])
+        cp, tp = math.cos(rph[k, 1]), math.tan(rph[k, 1])
+        # rows of d(roll, pitch, heading) / d phi for z-y-x angles
+        r0 = (ch / cp, sh / cp, 0.0)
+        r1 = (-sh, ch, 0.0)
+        r2 = (tp * ch, tp * sh, 1.0)
+        for out_i, row in ((0, r0), (1, r1), (2, r2)):
+            total = 0.0
+            for i in range(3):
+                for j in range(3):
+                    c = (1.0 - wk) * att_after[a, i, j] + wk * att_before[b, i, j]
+                    total += row[i] * c * row[j]
+            sd_rph[k, out_i] = math.sqrt(max(total, 0.0))
+
+
+@njit(cache=True)
+def smoothed_states(lla, v_n, q_nb, sensor_epochs, e0, e1, w, err_after, err_before, out_lla, out_v, out_q,
+                    out_sensor):
+    """Apply the smoothed error, interpolated between epochs, to every forward state.
+
+    ``lla``, ``v_n`` (N, 3), ``q_nb`` (N, 4) the forward states; ``sensor_epochs`` (E, N_ESTIMATES)
+    the estimates after each epoch;
+    ``err_after`` / ``err_before`` (E, FIRST_ESTIMATE + 12) the smoothed error relative to the state
+    after / before each epoch's correction. Fills ``out_lla``, ``out_v`` (N, 3), ``out_q`` (N, 4) and
+    ``out_sensor`` (N, 12).
+    """
+    full = np.zeros(_NP)
+    scratch = np.zeros(N_ESTIMATES)
+    state = np.zeros(10)
+    m = err_after.shape[1]
+    for k in range(lla.shape[0]):
+        a, b, wk = e0[k], e1[k], w[k]
+        for i in range(m):
+            full[i] = (1.0 - wk) * err_after[a, i] + wk * err_before[b, i]
+        for i in range(3):
+            state[i] = lla[k, i]
+            state[3 + i] = v_n[k, i]
+        for i in range(4):
+            state[6 + i] = q_nb[k, i]
+        for i in range(N_ESTIMATES):
+            scratch[i] = sensor_epochs[a, i]
+        apply_correction(state, scratch, full)
+        _store(state, out_lla, out_v, out_q, k)
+        for i in range(12):
+            out_sensor[k, i] = scratch[i]

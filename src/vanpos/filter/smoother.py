@@ -13,67 +13,63 @@ carry the full dynamics.
 """
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+from numba import njit
 
 from vanpos.containers import Trajectory
-from vanpos.earth import principal_radii
-from vanpos.filter.forward import ForwardResult, build_trajectory, epoch_interpolation, \
+from vanpos.filter.forward import ForwardResult, build_trajectory, epoch_extras, epoch_interpolation, \
     physical_covariance_parts
+from vanpos.filter.kernel import smoothed_states
 from vanpos.filter.layout import FIRST_ESTIMATE, N_PHYSICAL
 
 
 def smooth_epochs(result: ForwardResult):
     """Smoothed error (E, n) relative to the corrected forward state at each epoch, and covariance (E, n, n)."""
-    active = list(result.layout.active)
-    dx = result.dx[:, active]
-    count = len(result.epoch_k)
-    n = result.layout.n
+    dx = np.ascontiguousarray(result.dx[:, list(result.layout.active)])
+    return _backward(result.P_minus, result.P_plus, result.Phi_top, result.Phi_diag, dx)
+
+
+@njit(cache=True)
+def _backward(P_minus, P_plus, Phi_top, Phi_diag, dx):
+    count, n = dx.shape
+    m = Phi_top.shape[1]
     e = np.zeros((count, n))
     Ps = np.empty((count, n, n))
-    Ps[-1] = result.P_plus[-1]
+    Ps[-1] = P_plus[-1]
+    Phi = np.zeros((n, n))
     for k in range(count - 2, -1, -1):
-        P_pred = result.P_minus[k + 1]
-        C = np.linalg.solve(P_pred, result.Phi[k + 1] @ result.P_plus[k]).T
+        Phi[:m] = Phi_top[k + 1]
+        for i in range(m, n):
+            Phi[i, i] = Phi_diag[k + 1, i]
+        P_pred = P_minus[k + 1]
+        C = np.ascontiguousarray(np.linalg.solve(P_pred, Phi @ P_plus[k]).T)
         e[k] = C @ (e[k + 1] + dx[k + 1])
-        P = result.P_plus[k] + C @ (Ps[k + 1] - P_pred) @ C.T
+        P = P_plus[k] + C @ (Ps[k + 1] - P_pred) @ C.T
         Ps[k] = 0.5 * (P + P.T)
     return e, Ps
 
 
 def smooth(result: ForwardResult) -> Trajectory:
-    """The smoothed trajectory at the IMU rate, with sigmas and smoothed sensor errors (``extra``)."""
+    """The smoothed trajectory at the IMU rate, with sigmas; ``extra["sensor"]`` (N, 12) the smoothed
+    sensor errors at the IMU rate, their sigmas and the other blocks per epoch (``extra["epoch_*"]``)."""
     e, Ps = smooth_epochs(result)
     lay = result.layout
     active = list(lay.active)
     count = len(result.epoch_k)
     err = np.zeros((count, N_PHYSICAL))
     err[:, active] = e
-    before = np.zeros((count, N_PHYSICAL))  # relative to the state before each epoch's correction
-    before[:, active] = e + result.dx[:, active]
-    n_samples = len(result.states)
-    e0, e1, exact, w = epoch_interpolation(result.epoch_k, n_samples)
-    sample_err = np.where(exact[:, None], err[e1], (1 - w)[:, None] * err[e0] + w[:, None] * before[e1])
-    var_s, att_s = physical_covariance_parts(Ps, lay)
-    var = np.where(exact[:, None], var_s[e1], (1 - w)[:, None] * var_s[e0] + w[:, None] * var_s[e1])
-    att = np.where(exact[:, None, None], att_s[e1],
-                   (1 - w)[:, None, None] * att_s[e0] + w[:, None, None] * att_s[e1])
+    before = err + result.dx  # relative to the state before each epoch's correction
     fwd = result.trajectory
-    states = result.states.copy()
-    last = np.searchsorted(result.epoch_k, np.arange(n_samples), side="right") - 1
-    sensor = result.sensor[last]  # the estimates in effect at each sample (a copy)
-    _apply_corrections(states, sensor, sample_err)
+    n_samples = len(fwd)
+    e0, e1, w = epoch_interpolation(result.epoch_k, n_samples)
+    used = FIRST_ESTIMATE + 12  # navigation and sensor errors; the other blocks are kept per epoch
+    lla, v_n, q_nb = np.empty((n_samples, 3)), np.empty((n_samples, 3)), np.empty((n_samples, 4))
+    sensor = np.empty((n_samples, 12))
+    smoothed_states(fwd.lla, fwd.v_n, fwd.extra["q_nb"], result.sensor, e0, e1, w,
+                    np.ascontiguousarray(err[:, :used]), np.ascontiguousarray(before[:, :used]), lla, v_n, q_nb,
+                    sensor)
+    var_s, att_s = physical_covariance_parts(Ps, lay)
     vertical = (fwd.sd_ned[:, 2], fwd.sd_v_n[:, 2]) if lay.vertical_reset else None
-    return build_trajectory(fwd.time, states, var, att, sensor, lay, vertical)
-
-
-def _apply_corrections(states, sensor, dx):
-    """Vectorised :func:`vanpos.filter.kernel.apply_correction`: states (N, 10), estimates (N, 15),
-    dx (N, N_PHYSICAL)."""
-    rm, rn = principal_radii(states[:, 0], states[:, 2])
-    states[:, 0] -= dx[:, 0] / rm
-    states[:, 1] -= dx[:, 1] / (rn * np.cos(states[:, 0]))
-    states[:, 2] += dx[:, 2]
-    states[:, 3:6] -= dx[:, 3:6]
-    q = Rotation.from_rotvec(dx[:, 6:9]) * Rotation.from_quat(states[:, 6:10], scalar_first=True)
-    states[:, 6:10] = q.as_quat(scalar_first=True)
-    sensor += dx[:, FIRST_ESTIMATE:]
+    traj = build_trajectory(fwd.time, lla, v_n, q_nb, var_s, var_s, att_s, att_s, e0, e1, w, lay, vertical)
+    traj.extra["sensor"] = sensor
+    traj.extra.update(epoch_extras(result, Ps, result.sensor + err[:, FIRST_ESTIMATE:]))
+    return traj

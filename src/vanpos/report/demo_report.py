@@ -36,7 +36,8 @@ def _thin(traj):
                      None if traj.sd_ned is None else traj.sd_ned[sel],
                      None if traj.sd_v_n is None else traj.sd_v_n[sel],
                      None if traj.sd_rph is None else traj.sd_rph[sel])
-    out.extra = {k: v[sel] for k, v in traj.extra.items() if isinstance(v, np.ndarray) and len(v) == len(traj)}
+    out.extra = {k: (v[sel] if len(v) == len(traj) and not k.startswith("epoch_") else v)
+                 for k, v in traj.extra.items() if isinstance(v, np.ndarray)}
     return out
 
 
@@ -124,10 +125,12 @@ def plots(out, truth, runs, imu_errors, windows):
         for c, axis in enumerate("xyz"):
             ax = axes[r, c]
             est = smoothed.extra["sensor"][:, sl][:, c] * scale
-            sd = smoothed.extra["sd_sensor"][:, sl][:, c] * scale
+            sd = np.interp(smoothed.time, smoothed.extra["epoch_time"],
+                           smoothed.extra["epoch_sd_sensor"][:, sl][:, c]) * scale
             ax.fill_between(t, est - 3 * sd, est + 3 * sd, color="0.85", label="smoothed ±3σ")
             ax.plot(t, values[:, c] * scale, "k-", lw=1.5, label="true")
-            ax.plot(forward.time - t0, forward.extra["sensor"][:, sl][:, c] * scale, lw=0.7, label="forward")
+            ax.step(forward.extra["epoch_time"] - t0, forward.extra["epoch_sensor"][:, sl][:, c] * scale,
+                    where="post", lw=0.7, label="forward")
             ax.plot(t, est, lw=0.9, label="smoothed")
             ax.set_title(f"{title} {axis}", fontsize=9)
     axes[0, 0].legend(fontsize=7)
