@@ -106,6 +106,7 @@ def test_measurement_jacobian_matches_differences(moving, kind):
         lever = np.array([1.5, -0.4, 0.3])  # a baseline off the body x axis, tilted
         u = mat_from_rph(truth.rph[k0]) @ lever
         value[0] = np.arctan2(u[1], u[0]) - 0.01
+        value[1] = np.arctan2(-u[2], np.hypot(u[0], u[1])) + 0.01
     C_true = Rotation.from_quat(true[6:10], scalar_first=True).as_matrix()
     z_true, H = np.zeros(3), np.zeros((3, N_PHYSICAL))
     gnss_err = np.zeros(3)
@@ -124,7 +125,7 @@ def test_measurement_jacobian_matches_differences(moving, kind):
         z_nom = np.zeros(3)
         kernel.measurement_model(kind, nominal[0:3], nominal[3:6], C_nom, lever, omega_nom, value,
                                  -dx[21:24], z_nom, np.zeros((3, N_PHYSICAL)))
-        rows = 1 if kind in (kernel.HEADING, kernel.BASELINE) else 3
+        rows = {kernel.HEADING: 1, kernel.BASELINE: 2}.get(kind, 3)
         actual = (z_nom - z_true)[:rows]
         predicted = (H @ dx)[:rows]
         assert np.allclose(predicted, actual, rtol=0.02, atol=1e-3 * scale + 1e-9), (block, predicted, actual)

@@ -156,7 +156,8 @@ def test_fine_alignment_of_a_tilted_imu(van_scenario, accel_errors):
 
     Without the accelerometer errors that look like a tilt while parked (turn-on bias, axis
     misalignment, scale factor on the tilted axes) the fine alignment levels to better than the
-    paper's 0.02 deg; with them the tilt error is their sum over g, and the reported sigma says so.
+    paper's 0.02 deg; with them the tilt error is their sum over g, and the reported sigma says so —
+    except along the antenna baseline, whose elevation the two antennas measure.
     """
     base = grade("vg600ca")
     g = base if accel_errors else replace(base, accel=replace(base.accel, bias=0.0, misalignment=0.0,
@@ -166,9 +167,9 @@ def test_fine_alignment_of_a_tilted_imu(van_scenario, accel_errors):
     C_bs = mat_from_rph(np.radians([0.12, -4.14, 30.0]))
     imu, antennas, rph_true = _rotated(ds, van_scenario, C_bs)
     window = static_windows(van_scenario, ds.truth.time[0])[0]
-    heading, sd_heading, heading_meas, source = alignment_heading(imu, antennas, window)
+    heading, sd_heading, baseline, source = alignment_heading(imu, antennas, window)
     al = fine_align(imu, antennas[0].gnss, antennas[0].lever_imu_to_antenna_b, window, noise, heading,
-                    sd_heading, heading_meas, source, "full21", GnssErrorModel((0.1, 0.1, 0.2), 60.0),
+                    sd_heading, baseline, source, "full21", GnssErrorModel((0.1, 0.1, 0.2), 60.0),
                     misalignment=noise.has_misalignment)
     k = int(np.searchsorted(ds.truth.time, al.time))
     err = np.degrees(attitude_error(al.rph, rph_true[k]))
@@ -177,6 +178,6 @@ def test_fine_alignment_of_a_tilted_imu(van_scenario, accel_errors):
     assert abs(np.degrees(wrap_pi(rph_true[k, 2] - al.coarse_rph[2]))) < 0.3  # eq. 1 with the tilt
     if accel_errors:
         level = np.degrees(base.accel.bias / 9.8)
-        assert np.all((0.8 * level < sd[:2]) & (sd[:2] < 1.5 * level))
+        assert 0.8 * level < np.max(sd[:2]) < 1.5 * level  # the tilt across the baseline stays unknown
     else:
         assert np.all(np.abs(err[:2]) <= 0.02) and np.all(sd[:2] <= 0.02), (err, sd)

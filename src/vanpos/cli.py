@@ -96,7 +96,7 @@ def cmd_ins(args):
 def cmd_demo(args):
     from vanpos.demo import format_table, run_demo
 
-    summary = run_demo(args.out, args.seed, progress=_progress)
+    summary = run_demo(args.out, args.seed, progress=_progress, twin_antenna=args.twin_antenna)
     print(format_table(summary))
     print(f"wrote {args.out}/ (report.html, summary.json, trajectory CSVs, plots, the simulated data set) "
           f"in {summary['wall_time_s']:.1f} s")
@@ -123,6 +123,9 @@ def build_parser():
     p = sub.add_parser("demo", help="the paper's experiment on built-in simulated data (no input files)")
     p.add_argument("--out", default="vanpos-demo", help="output folder (default ./vanpos-demo)")
     p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p.add_argument("--twin-antenna", choices=("alignment", "always"), default="alignment",
+                   help="use the antenna baseline in the alignment only, as the paper (default), or "
+                        "throughout for the 21-state filter")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("simulate", help="simulate a scenario and write its data set as files")

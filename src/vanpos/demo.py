@@ -97,8 +97,12 @@ def static_windows(scenario, gps_time0):
             for i, seg in enumerate(scenario.segments) if seg.kind == "static"]
 
 
-def run_demo(out="vanpos-demo", seed=1, progress=print):
-    """Run the demo into folder ``out``; returns the summary dict (also written as summary.json)."""
+def run_demo(out="vanpos-demo", seed=1, progress=print, twin_antenna="alignment"):
+    """Run the demo into folder ``out``; returns the summary dict (also written as summary.json).
+
+    ``twin_antenna``: use the two antennas' baseline in the alignment only (``"alignment"``, as the
+    paper does) or over the whole run for the 21-state filter (``"always"``).
+    """
     out = Path(out)
     started = time.perf_counter()
     scenario = load_scenario("4s-van")
@@ -113,7 +117,8 @@ def run_demo(out="vanpos-demo", seed=1, progress=print):
     windows = static_windows(scenario, truth.time[0])
 
     progress(f"2/{STEPS} alignment and forward filter, full21 + GNSS error + misalignment")
-    full = integrate(imu, antennas, windows, noise, "full21", gnss_error, misalignment=True, run_smoother=False)
+    full = integrate(imu, antennas, windows, noise, "full21", gnss_error, misalignment=True,
+                     baseline_aiding=twin_antenna, run_smoother=False)
     alignment = full.alignment
     nav_start = alignment.time
     turn = first_turn_time(truth, nav_start)
@@ -139,6 +144,7 @@ def run_demo(out="vanpos-demo", seed=1, progress=print):
     static0 = smoothed.time <= windows[0][1]
     summary = {
         "scenario": "4s-van", "seed": seed, "imu_grade": scenario.imu.grade,
+        "twin_antenna_baseline": twin_antenna,
         "navigation_period_gps_s": [nav_start, float(truth.time[-1])], "first_turn_gps_s": turn,
         "paper_table_2_integrated": {k: {"mean_deg": m, "sd_deg": s} for k, (m, s) in PAPER_TABLE_2.items()},
         "paper_table_3": PAPER_TABLE_3,

@@ -82,13 +82,13 @@ def initial_conditions(imu: ImuData, start, stop, gnss: GnssSolution, lever_imu_
 
 
 def fine_align(imu: ImuData, gnss: GnssSolution, lever_imu_to_antenna_b, window, noise: NoiseModel, heading,
-               sd_heading, baseline_measurements=None, heading_source="given", state_layout="full21",
+               sd_heading, baseline=None, heading_source="given", state_layout="full21",
                gnss_error: GnssErrorModel | None = None, misalignment=False,
                zero_velocity_sd_mps=0.01) -> AlignmentResult:
     """Fine alignment over the static ``window`` (start, end) [GPS s].
 
-    Measurements: zero velocity at 10 Hz, the GNSS position, and ``baseline_measurements``
-    ((time, azimuth, sd, baseline_b) from two antennas) where given.
+    Measurements: zero velocity at 10 Hz, the GNSS position, and the twin-antenna ``baseline``
+    (a :class:`vanpos.filter.integration.TwinAntennaBaseline`) where given.
     """
     start = int(np.searchsorted(imu.time, window[0]))
     stop = int(np.searchsorted(imu.time, window[1], side="right"))
@@ -99,11 +99,8 @@ def fine_align(imu: ImuData, gnss: GnssSolution, lever_imu_to_antenna_b, window,
     meas = Measurements.empty()
     meas.add_gnss("alignment", gnss, lever_imu_to_antenna_b, velocity=False)
     meas.add_zero_velocity(imu.time[start:stop], [window], sd_mps=zero_velocity_sd_mps)
-    if baseline_measurements is not None:
-        t, azimuth, sd, baseline_b = baseline_measurements
-        sel = (t > imu.time[start]) & (t <= imu.time[stop - 1])
-        meas.add_baseline("alignment baseline", t[sel], np.asarray(azimuth)[sel],
-                          np.broadcast_to(sd, np.shape(t))[sel], baseline_b)
+    if baseline is not None:
+        baseline.add_to(meas, "alignment baseline", window)
     fwd = run_forward(imu, init, meas, noise, state_layout, gnss_error, misalignment, start=start, stop=stop)
     traj = fwd.trajectory
     return AlignmentResult(float(traj.time[-1]), traj.lla[-1], traj.rph[-1], traj.sd_rph[-1],

@@ -85,16 +85,21 @@ class Measurements:
         self._append(name, time, kernel.HEADING, value, cov, np.zeros(3), (1, 0, 0))
         return self
 
-    def add_baseline(self, name, time, azimuth, sd, baseline_b):
-        """Azimuth [rad] of a twin-antenna baseline ``baseline_b`` (secondary -> primary, b, [m])."""
+    def add_baseline(self, name, time, azimuth, elevation, sd_azimuth, sd_elevation, baseline_b):
+        """Azimuth and elevation [rad] of a twin-antenna baseline ``baseline_b`` (secondary -> primary,
+        b, [m]) with their sigmas [rad] ((M,) or scalars); ``elevation`` None uses the azimuth only."""
         time = np.asarray(time, dtype=float)
         n = len(time)
         value = np.zeros((n, 3))
         value[:, 0] = azimuth
         cov = np.zeros((n, 3, 3))
-        cov[:, 0, 0] = np.broadcast_to(np.asarray(sd, dtype=float) ** 2, n)
-        cov[:, 1, 1] = cov[:, 2, 2] = 1.0
-        self._append(name, time, kernel.BASELINE, value, cov, np.asarray(baseline_b, dtype=float), (1, 0, 0))
+        cov[:, 0, 0] = np.broadcast_to(np.asarray(sd_azimuth, dtype=float) ** 2, n)
+        cov[:, 1, 1] = 1.0 if elevation is None else np.broadcast_to(np.asarray(sd_elevation, dtype=float) ** 2, n)
+        cov[:, 2, 2] = 1.0
+        if elevation is not None:
+            value[:, 1] = elevation
+        rows = (1, 0, 0) if elevation is None else (1, 1, 0)
+        self._append(name, time, kernel.BASELINE, value, cov, np.asarray(baseline_b, dtype=float), rows)
         return self
 
     def add_zero_velocity(self, imu_time, windows, sd_mps=0.01, rate_hz=10.0):

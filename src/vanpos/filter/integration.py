@@ -18,7 +18,8 @@ from vanpos.filter.forward import DEFAULT_GATE_PROBABILITY, DEFAULT_MAX_INTERVAL
     Measurements, run_forward
 from vanpos.filter.noise import GnssErrorModel, NoiseModel
 from vanpos.filter.smoother import smooth
-from vanpos.ins.alignment import baseline_azimuths, baseline_headings, coarse_level, course_heading, mean_heading
+from vanpos.ins.alignment import baseline_angles, baseline_headings, coarse_level, course_heading, mean_heading
+from vanpos.rotation import wrap_pi
 
 
 @dataclass
@@ -37,12 +38,32 @@ class IntegrationResult:
     smoothed: Trajectory | None
 
 
+@dataclass
+class TwinAntennaBaseline:
+    """Per-epoch azimuth and elevation [rad] of the baseline ``baseline_b`` (secondary -> primary, b,
+    [m]), with per-epoch sigmas [rad] from their scatter while parked."""
+
+    time: np.ndarray
+    azimuth: np.ndarray
+    elevation: np.ndarray
+    sd_azimuth: float
+    sd_elevation: float
+    baseline_b: np.ndarray
+
+    def add_to(self, meas: Measurements, name, window=None):
+        """Add the epochs inside ``window`` (start, end) [GPS s] (all when None) to ``meas``."""
+        sel = np.ones(len(self.time), bool) if window is None else \
+            (self.time >= window[0]) & (self.time <= window[1])
+        meas.add_baseline(name, self.time[sel], self.azimuth[sel], self.elevation[sel], self.sd_azimuth,
+                          self.sd_elevation, self.baseline_b)
+
+
 def alignment_heading(imu: ImuData, antennas, window, heading=None, sd_heading=None):
     """Heading for the alignment: given, else from two antennas over ``window``, else from the course.
 
-    Returns (heading, sd, baseline measurements (time, azimuth, sd, baseline_b) or None, source). The
-    filter gets the antennas as baseline azimuths (exact for any mounting); the starting heading
-    converts their mean with the levelled roll and pitch.
+    Returns (heading, sd, :class:`TwinAntennaBaseline` or None, source). The filter gets the antennas
+    as baseline azimuth and elevation (exact for any mounting); the starting heading converts their
+    mean azimuth with the levelled roll and pitch.
     """
     if heading is not None:
         return float(heading), float(sd_heading if sd_heading is not None else np.radians(1.0)), None, "given"
@@ -54,21 +75,23 @@ def alignment_heading(imu: ImuData, antennas, window, heading=None, sd_heading=N
         t, h = baseline_headings(primary.gnss, secondary.gnss, primary.lever_imu_to_antenna_b,
                                  secondary.lever_imu_to_antenna_b, roll, pitch)
         sel = (t >= window[0]) & (t <= window[1])
-        if np.count_nonzero(sel) < 2:
-            raise VanposInputError("fewer than two twin-antenna epochs in the static window", field="gnss")
+        if np.count_nonzero(sel) < 3:
+            raise VanposInputError("fewer than three twin-antenna epochs in the static window", field="gnss")
         mean, sd_mean = mean_heading(h[sel])
-        sd_epoch = max(sd_mean * np.sqrt(np.count_nonzero(sel)), 1e-4)
-        t_az, azimuth = baseline_azimuths(primary.gnss, secondary.gnss)
-        sel = (t_az >= window[0]) & (t_az <= window[1])
+        t_b, azimuth, elevation = baseline_angles(primary.gnss, secondary.gnss)
+        parked = (t_b >= window[0]) & (t_b <= window[1])
+        sd_az = max(float(np.std(wrap_pi(azimuth[parked] - mean_heading(azimuth[parked])[0]), ddof=1)), 1e-4)
+        sd_el = max(float(np.std(elevation[parked], ddof=1)), 1e-4)
         baseline_b = np.asarray(primary.lever_imu_to_antenna_b) - np.asarray(secondary.lever_imu_to_antenna_b)
-        return mean, sd_mean, (t_az[sel], azimuth[sel], sd_epoch, baseline_b), \
+        return mean, sd_mean, TwinAntennaBaseline(t_b, azimuth, elevation, sd_az, sd_el, baseline_b), \
             f"twin antennas {primary.name}-{secondary.name} (eq. 1)"
     _, course, sd = course_heading(antennas[0].gnss)
     return course, sd, None, "GNSS course"
 
 
 def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel, state_layout="full21",
-              gnss_error: GnssErrorModel | None = None, misalignment=None, heading=None, sd_heading=None,
+              gnss_error: GnssErrorModel | None = None, misalignment=None, baseline_aiding="alignment",
+              heading=None, sd_heading=None,
               run_smoother=True, gate_probability=DEFAULT_GATE_PROBABILITY,
               max_interval_s=DEFAULT_MAX_INTERVAL_S, zero_velocity_sd_mps=0.01) -> IntegrationResult:
     """Align in ``static_windows[0]``, filter forward over everything, smooth.
@@ -76,8 +99,12 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel, state_l
     ``antennas``: list of :class:`Antenna`, the first is the primary (its GNSS aids the filter);
     ``static_windows``: (start, end) GPS-second pairs in which the vehicle is parked, the first at
     the start of the data. ``misalignment``: estimate the sensor axes' misalignment (default: when
-    the noise model gives it a sigma).
+    the noise model gives it a sigma). ``baseline_aiding``: where two antennas give a baseline,
+    use it in the alignment only (``"alignment"``, the paper's use) or over the whole run
+    (``"always"``).
     """
+    if baseline_aiding not in ("alignment", "always"):
+        raise VanposInputError(f"expected 'alignment' or 'always', got {baseline_aiding!r}", field="baseline_aiding")
     if misalignment is None:
         misalignment = noise.has_misalignment
     if not antennas:
@@ -86,17 +113,17 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel, state_l
         raise VanposInputError("no static window for the alignment", field="static window")
     window = static_windows[0]
     primary = antennas[0]
-    heading, sd, heading_meas, source = alignment_heading(imu, antennas, window, heading, sd_heading)
+    heading, sd, baseline, source = alignment_heading(imu, antennas, window, heading, sd_heading)
     alignment = fine_align(imu, primary.gnss, primary.lever_imu_to_antenna_b, window, noise, heading, sd,
-                           heading_meas, source, state_layout, gnss_error, misalignment, zero_velocity_sd_mps)
+                           baseline, source, state_layout, gnss_error, misalignment, zero_velocity_sd_mps)
     start = int(np.searchsorted(imu.time, window[0]))
     stop = int(np.searchsorted(imu.time, window[1], side="right"))
     init = initial_conditions(imu, start, stop, primary.gnss, primary.lever_imu_to_antenna_b, heading, sd, noise)
     meas = Measurements.empty()
     meas.add_gnss(primary.name, primary.gnss, primary.lever_imu_to_antenna_b)
     meas.add_zero_velocity(imu.time, static_windows, sd_mps=zero_velocity_sd_mps)
-    if heading_meas is not None:
-        meas.add_baseline("twin-antenna baseline", *heading_meas)
+    if baseline is not None:
+        baseline.add_to(meas, "twin-antenna baseline", window if baseline_aiding == "alignment" else None)
     forward = run_forward(imu, init, meas, noise, state_layout, gnss_error, misalignment, start=start,
                           gate_probability=gate_probability, max_interval_s=max_interval_s)
     return IntegrationResult(alignment, forward, smooth(forward) if run_smoother else None)

@@ -16,9 +16,10 @@ against finite differences of the mechanization in the tests.
 
 Measurement kinds: :data:`POSITION` (antenna lla, lever arm), :data:`VELOCITY` (antenna NED velocity,
 lever arm), :data:`ZERO_VELOCITY` (IMU point at rest), :data:`HEADING` (heading of the body x axis,
-``value[0]`` [rad], variance ``cov[0, 0]``), :data:`BASELINE` (azimuth of a twin-antenna baseline,
-``atan2(dE, dN)`` of ``C_nb l``, with the baseline ``l`` in b passed as the lever arm: the paper's eq. 1
-without assuming the antennas on the body x axis of a level vehicle).
+``value[0]`` [rad], variance ``cov[0, 0]``), :data:`BASELINE` (azimuth ``atan2(dE, dN)`` and
+elevation ``atan2(-dD, |dNE|)`` of a twin-antenna baseline ``C_nb l``, the baseline ``l`` in b passed
+as the lever arm: the paper's eq. 1 without assuming the antennas on the body x axis of a level
+vehicle; ``value[0:2]`` [rad], covariance ``cov[0:2, 0:2]``).
 """
 
 import math
@@ -196,17 +197,22 @@ def measurement_model(kind, lla, v_n, C_nb, lever_b, omega_ib_b, value, gnss_err
             z[i] = v_n[i]
             H[i, 3 + i] = 1.0
     elif kind == BASELINE:
-        # azimuth of u = C_nb l; the filter's u is u + u x phi, so dz = (d azimuth / du) [u x] phi.
+        # azimuth atan2(u_e, u_n) and elevation atan2(-u_d, |u_ne|) of u = C_nb l; the filter's u is
+        # u + u x phi, so each row is (d angle / du) [u x] phi.
         horiz2 = ln[0] * ln[0] + ln[1] * ln[1]
+        horiz = math.sqrt(horiz2)
+        norm2 = horiz2 + ln[2] * ln[2]
         d = math.atan2(ln[1], ln[0]) - value[0]
         z[0] = math.atan2(math.sin(d), math.cos(d))
-        z[1] = 0.0
+        z[1] = math.atan2(-ln[2], horiz) - value[1]
         z[2] = 0.0
-        g0, g1 = -ln[1] / horiz2, ln[0] / horiz2
-        # (d azimuth / du) (u x phi), expanded
-        H[0, 6] = g1 * ln[2]
-        H[0, 7] = -g0 * ln[2]
-        H[0, 8] = g0 * ln[1] - g1 * ln[0]
+        grads = ((-ln[1] / horiz2, ln[0] / horiz2, 0.0),
+                 (ln[2] * ln[0] / (horiz * norm2), ln[2] * ln[1] / (horiz * norm2), -horiz / norm2))
+        for row in range(2):
+            g0, g1, g2 = grads[row]
+            H[row, 6] = g1 * ln[2] - g2 * ln[1]
+            H[row, 7] = g2 * ln[0] - g0 * ln[2]
+            H[row, 8] = g0 * ln[1] - g1 * ln[0]
     else:
         # heading = atan2(C10, C00); its error is -(E^-1 phi)[2] with E the z-y-x Euler-rate matrix.
         heading = math.atan2(C_nb[1, 0], C_nb[0, 0])

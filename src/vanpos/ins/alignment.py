@@ -32,16 +32,14 @@ def coarse_level(imu: ImuData, start, stop):
     return float(roll), float(pitch), sd_noise
 
 
-def baseline_azimuths(primary: GnssSolution, secondary: GnssSolution):
-    """Azimuth [rad] of the baseline secondary -> primary, ``atan2(dE, dN)``, at each common epoch.
-
-    Returns (time (K,), azimuth (K,)).
-    """
+def baseline_angles(primary: GnssSolution, secondary: GnssSolution):
+    """Azimuth ``atan2(dE, dN)`` and elevation ``atan2(-dD, |dNE|)`` [rad] of the baseline secondary ->
+    primary at each common epoch. Returns (time (K,), azimuth (K,), elevation (K,))."""
     common, ia, ib = np.intersect1d(primary.time, secondary.time, return_indices=True)
     if len(common) == 0:
         raise VanposInputError("the two antennas have no common epochs", field="gnss")
     d_n = geodesy.lla_difference_ned(primary.lla[ia], secondary.lla[ib])
-    return common, np.arctan2(d_n[:, 1], d_n[:, 0])
+    return common, np.arctan2(d_n[:, 1], d_n[:, 0]), np.arctan2(-d_n[:, 2], np.hypot(d_n[:, 0], d_n[:, 1]))
 
 
 def baseline_headings(primary: GnssSolution, secondary: GnssSolution, lever_primary_b, lever_secondary_b,
@@ -52,7 +50,7 @@ def baseline_headings(primary: GnssSolution, secondary: GnssSolution, lever_prim
     lie on the body x axis of a level vehicle; here the baseline ``l_p - l_s`` (body frame) is first
     levelled with ``roll`` and ``pitch`` so that any mounting works. Returns (time (K,), heading (K,)).
     """
-    common, azimuth = baseline_azimuths(primary, secondary)
+    common, azimuth, _ = baseline_angles(primary, secondary)
     base_b = np.asarray(lever_primary_b, dtype=float) - np.asarray(lever_secondary_b, dtype=float)
     level = rotation.mat_from_rph(np.array([roll, pitch, 0.0])) @ base_b
     if np.hypot(level[0], level[1]) < 0.1:
