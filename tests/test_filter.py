@@ -181,3 +181,35 @@ def test_fine_alignment_of_a_tilted_imu(van_scenario, accel_errors):
         assert 0.8 * level < np.max(sd[:2]) < 1.5 * level  # the tilt across the baseline stays unknown
     else:
         assert np.all(np.abs(err[:2]) <= 0.02) and np.all(sd[:2] <= 0.02), (err, sd)
+
+
+def test_gnss_is_used_at_its_own_time_stamps(short_van_scenario):
+    """GNSS epochs 10 ms after the IMU samples (half an interval): the filter interpolates to them.
+
+    Snapping them to the next IMU sample instead would put the antenna 0.1 m behind at 10 m/s; the
+    along-track error shows which one the filter does.
+    """
+    from tests.conftest import SHORT_VAN_SCENARIO
+    from vanpos.sim import parse_scenario
+
+    text = SHORT_VAN_SCENARIO.replace("rate_hz = 1.0\nquality = 4", "rate_hz = 1.0\ntime_offset_s = 0.01\nquality = 4")
+    scenario = parse_scenario(text, path="offset.toml")
+    ds, noise, gnss_error, antennas, windows = _setup(scenario, 8)
+    assert np.allclose(np.mod(antennas[0].gnss.time - ds.imu.time[0], 0.02), 0.01, atol=1e-6)
+    along = {}
+    for label, shift in (("own", 0.0), ("snapped", 0.01)):
+        moved = []
+        for a in antennas:
+            g = a.gnss
+            moved.append(Antenna(a.name, GnssSolution(g.time + shift, g.lla, g.cov_ned, g.v_n, g.cov_v_ned),
+                                 a.lever_imu_to_antenna_b))
+        result = integrate(ds.imu, moved, windows, noise, "full21", gnss_error, run_smoother=False)
+        traj = result.forward.trajectory
+        err = lla_difference_ned(traj.lla, ds.truth.lla)
+        v = ds.truth.v_n
+        speed = np.linalg.norm(v[:, :2], axis=1)
+        fast = speed > 9.0
+        along[label] = np.mean(np.sum(err[fast, :2] * v[fast, :2], axis=1) / speed[fast])
+    assert abs(along["own"]) < 0.03
+    # read 10 ms late, each fix pulls the van 0.1 m back at 10 m/s
+    assert along["own"] - along["snapped"] > 0.07
