@@ -73,34 +73,31 @@ class Measurements:
                          (1, 1, 1))
         return self
 
-    def add_heading(self, name, time, heading, sd):
-        """Heading of the body x axis [rad] with sigma ``sd`` [rad] ((M,) or scalar), e.g. twin antennas."""
+    def _add_angles(self, name, kind, time, angles, sds, lever_b):
+        """Up to two angle rows [rad] with their sigmas [rad] ((M,) or scalars); unused rows get unit variance."""
         time = np.asarray(time, dtype=float)
         n = len(time)
         value = np.zeros((n, 3))
-        value[:, 0] = heading
         cov = np.zeros((n, 3, 3))
-        cov[:, 0, 0] = np.broadcast_to(np.asarray(sd, dtype=float) ** 2, n)
-        cov[:, 1, 1] = cov[:, 2, 2] = 1.0
-        self._append(name, time, kernel.HEADING, value, cov, np.zeros(3), (1, 0, 0))
+        cov[:, 0, 0] = cov[:, 1, 1] = cov[:, 2, 2] = 1.0
+        for row, (angle, sd) in enumerate(zip(angles, sds)):
+            value[:, row] = angle
+            cov[:, row, row] = np.broadcast_to(np.asarray(sd, dtype=float) ** 2, n)
+        rows = tuple(1 if r < len(angles) else 0 for r in range(3))
+        self._append(name, time, kind, value, cov, np.asarray(lever_b, dtype=float), rows)
         return self
+
+    def add_heading(self, name, time, heading, sd):
+        """Heading of the body x axis [rad] with sigma ``sd`` [rad] ((M,) or scalar)."""
+        return self._add_angles(name, kernel.HEADING, time, [heading], [sd], np.zeros(3))
 
     def add_baseline(self, name, time, azimuth, elevation, sd_azimuth, sd_elevation, baseline_b):
         """Azimuth and elevation [rad] of a twin-antenna baseline ``baseline_b`` (secondary -> primary,
         b, [m]) with their sigmas [rad] ((M,) or scalars); ``elevation`` None uses the azimuth only."""
-        time = np.asarray(time, dtype=float)
-        n = len(time)
-        value = np.zeros((n, 3))
-        value[:, 0] = azimuth
-        cov = np.zeros((n, 3, 3))
-        cov[:, 0, 0] = np.broadcast_to(np.asarray(sd_azimuth, dtype=float) ** 2, n)
-        cov[:, 1, 1] = 1.0 if elevation is None else np.broadcast_to(np.asarray(sd_elevation, dtype=float) ** 2, n)
-        cov[:, 2, 2] = 1.0
-        if elevation is not None:
-            value[:, 1] = elevation
-        rows = (1, 0, 0) if elevation is None else (1, 1, 0)
-        self._append(name, time, kernel.BASELINE, value, cov, np.asarray(baseline_b, dtype=float), rows)
-        return self
+        if elevation is None:
+            return self._add_angles(name, kernel.BASELINE, time, [azimuth], [sd_azimuth], baseline_b)
+        return self._add_angles(name, kernel.BASELINE, time, [azimuth, elevation], [sd_azimuth, sd_elevation],
+                                baseline_b)
 
     def add_zero_velocity(self, imu_time, windows, sd_mps=0.01, rate_hz=10.0):
         """Zero-velocity updates every ``1 / rate_hz`` s inside each (start, end) window [GPS s]."""

@@ -14,13 +14,7 @@ from numba import njit
 @njit(cache=True)
 def transition_from_rate(A, out):
     """``Phi = expm(A)`` to third order, ``I + A + A^2/2 + A^3/6``, for ``A = F dt`` (n, n)."""
-    n = A.shape[0]
-    A2 = A @ A
-    A3 = A2 @ A
-    for i in range(n):
-        for j in range(n):
-            out[i, j] = A[i, j] + 0.5 * A2[i, j] + A3[i, j] / 6.0
-        out[i, i] += 1.0
+    transition_from_rate_structured(A, A.shape[0], out)
 
 
 @njit(cache=True)
@@ -36,6 +30,25 @@ def predict(P, Phi, Qd):
 
 
 @njit(cache=True)
+def _structured_product(A, B, m, out):
+    """``out = A B`` for ``A`` and ``B`` whose rows from ``m`` on hold only their diagonal."""
+    n = A.shape[0]
+    out[:, :] = 0.0
+    for i in range(m):
+        for k in range(n):
+            a = A[i, k]
+            if a == 0.0:
+                continue
+            if k < m:
+                for j in range(n):
+                    out[i, j] += a * B[k, j]
+            else:
+                out[i, k] += a * B[k, k]
+    for i in range(m, n):
+        out[i, i] = A[i, i] * B[i, i]
+
+
+@njit(cache=True)
 def transition_from_rate_structured(A, m, out):
     """:func:`transition_from_rate` for ``A`` whose rows from ``m`` on hold only their diagonal.
 
@@ -43,32 +56,10 @@ def transition_from_rate_structured(A, m, out):
     with at most a Gauss-Markov decay); the powers then cost O(m^2 n) instead of O(n^3).
     """
     n = A.shape[0]
-    A2 = np.zeros((n, n))
-    A3 = np.zeros((n, n))
-    for i in range(m):
-        for k in range(n):
-            a = A[i, k]
-            if a == 0.0:
-                continue
-            if k < m:
-                for j in range(n):
-                    A2[i, j] += a * A[k, j]
-            else:
-                A2[i, k] += a * A[k, k]
-    for i in range(m, n):
-        A2[i, i] = A[i, i] * A[i, i]
-    for i in range(m):
-        for k in range(n):
-            a = A[i, k]
-            if a == 0.0:
-                continue
-            if k < m:
-                for j in range(n):
-                    A3[i, j] += a * A2[k, j]
-            else:
-                A3[i, k] += a * A2[k, k]
-    for i in range(m, n):
-        A3[i, i] = A2[i, i] * A[i, i]
+    A2 = np.empty((n, n))
+    A3 = np.empty((n, n))
+    _structured_product(A, A, m, A2)
+    _structured_product(A, A2, m, A3)
     for i in range(n):
         for j in range(n):
             out[i, j] = A[i, j] + 0.5 * A2[i, j] + A3[i, j] / 6.0
