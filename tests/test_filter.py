@@ -60,6 +60,8 @@ def test_nees_over_seeds_inside_the_chi2_band(short_van_scenario):
         smoothed_nees.append(err @ np.linalg.solve(Ps[e][np.ix_(nav, nav)], err))
     n = len(seeds)
     low, high = chi2.ppf([0.025, 0.975], 9 * n) / n
+    print(f"average NEES over {n} seeds (9 dof): forward {np.mean(forward_nees):.2f}, smoothed "
+          f"{np.mean(smoothed_nees):.2f}; 95 % band {low:.2f}..{high:.2f}")
     assert low <= np.mean(forward_nees) <= high, (np.mean(forward_nees), low, high, forward_nees)
     assert low <= np.mean(smoothed_nees) <= high, (np.mean(smoothed_nees), low, high, smoothed_nees)
 
@@ -134,6 +136,8 @@ def test_propagation_interval_does_not_change_the_result(short_van_scenario):
     coarse, fine = runs[1.0].smoothed, runs[0.02].smoothed
     att = np.degrees(attitude_error(coarse.rph, fine.rph))
     pos = lla_difference_ned(coarse.lla, fine.lla)
+    print(f"1 s against 0.02 s propagation, smoothed: largest attitude difference {np.abs(att).max(axis=0)} deg, "
+          f"position {np.abs(pos).max():.4f} m, sigma ratio {np.max(np.abs(coarse.sd_rph / fine.sd_rph - 1)):.4f}")
     assert np.max(np.abs(att[:, :2])) < 0.005 and np.max(np.abs(att[:, 2])) < 0.02
     assert np.max(np.abs(pos)) < 0.01
     assert np.allclose(coarse.sd_rph[:, :2], fine.sd_rph[:, :2], rtol=0.05)
