@@ -111,6 +111,14 @@ def summary_week(out):
     return json.loads((out / "dataset.json").read_text())["gps_week"]
 
 
+def test_an_unwritable_output_folder_is_a_one_line_error(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    assert main(["demo", "--out", str(blocker / "demo")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("vanpos demo: error: cannot use") and "file" in err
+
+
 def test_bad_simulate_options_are_one_line_errors(tmp_path, capsys):
     import pytest
 

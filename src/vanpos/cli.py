@@ -153,6 +153,10 @@ def main(argv=None):
     except VanposInputError as exc:
         print(f"vanpos {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # an output folder that cannot be made or written, a file that vanished
+        where = f" '{exc.filename}'" if exc.filename else ""
+        print(f"vanpos {args.command}: error: cannot use{where}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("vanpos: interrupted", file=sys.stderr)
         return 130

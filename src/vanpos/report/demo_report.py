@@ -73,13 +73,16 @@ def plots(out, truth, runs, imu_errors, windows):
     names.append("track.png")
 
     fig, axes = plt.subplots(3, 1, figsize=(12, 9), sharex=True)
+    def angle(rph, i):  # heading unwrapped so that 359.9 -> 0.1 draws no vertical line
+        return np.degrees(np.unwrap(rph[:, i]) if i == 2 else rph[:, i])
+
     for i, name in enumerate(("roll", "pitch", "heading")):
         ax = axes[i]
-        ax.plot(truth.time - t0, np.degrees(truth.rph[:, i]), "k-", lw=2, label="truth")
+        ax.plot(truth.time - t0, angle(truth.rph, i), "k-", lw=2, label="truth")
         for label, traj in runs.items():
             if label in ("pure INS", "forward full21", "smoothed full21"):
-                ax.plot(traj.time - t0, np.degrees(traj.rph[:, i]), lw=0.8, label=label)
-        ax.set_ylabel(f"{name} [deg]")
+                ax.plot(traj.time - t0, angle(traj.rph, i), lw=0.8, label=label)
+        ax.set_ylabel(f"{name} [deg]" if i < 2 else "heading, unwrapped [deg]")
         ax.legend(fontsize=8, loc="upper right")
     axes[0].set_title("attitude (paper figs. 6-9): truth, pure INS, integrated")
     axes[-1].set_xlabel("time from start [s]")
