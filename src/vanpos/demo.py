@@ -218,6 +218,11 @@ def format_table(summary):
                        ("fine error vs truth", "error_deg"), ("smoothed error RMS", "smoothed_error_rms_deg")):
         v = al[key]
         lines.append(f"{label:<24}{v['roll']:>12.4f}{v['pitch']:>13.4f}{v['heading']:>15.4f}")
+    for label, key, true_key in (("gyro bias [deg/h]", "gyro_bias_deg_per_h", "true_gyro_bias_deg_per_h"),
+                                 ("accel bias [mg]", "accel_bias_mg", "true_accel_bias_mg")):
+        est, sd, true = al[key], al["sd_" + key], al[true_key]
+        lines.append(f"{label:<24}" + "".join(f"{e:>8.2f} ±{s:<6.2f}" for e, s in zip(est, sd)) + "  (x, y, z)")
+        lines.append(f"{'  true':<24}" + "".join(f"{t:>8.2f}{'':8}" for t in true))
     p3 = summary["paper_table_3"]
     lines.append(f"{'paper table 3 (van)':<24}{p3['roll']:>12.2f}{p3['pitch']:>13.2f}{p3['heading']:>15.2f}"
                  f"   sigma {p3['sd']}")
