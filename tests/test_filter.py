@@ -217,3 +217,42 @@ def test_gnss_is_used_at_its_own_time_stamps(short_van_scenario):
     assert abs(along["own"]) < 0.03
     # read 10 ms late, each fix pulls the van 0.1 m back at 10 m/s
     assert along["own"] - along["snapped"] > 0.07
+
+
+def test_noise_model_from_datasheet_units_matches_the_grade():
+    from vanpos.errors import VanposInputError
+
+    g = grade("tactical")  # a grade without rate-output rounding, so the two agree exactly
+    from_grade = NoiseModel.from_grade(g, 200.0)
+    sheet = NoiseModel.from_datasheet(arw_deg_per_sqrt_h=0.125, vrw_mps_per_sqrt_h=0.03, gyro_bias_deg_per_h=1.0,
+                                      accel_bias_mg=1.0, gyro_bias_instability_deg_per_h=0.35,
+                                      accel_bias_instability_ug=50.0, bias_correlation_time_s=3600.0,
+                                      gyro_scale_factor_ppm=150.0, accel_scale_factor_ppm=300.0,
+                                      gyro_misalignment_mrad=0.1, accel_misalignment_mrad=0.1)
+    assert np.allclose(sheet.continuous_psd(), from_grade.continuous_psd(), rtol=1e-12)
+    assert np.allclose(sheet.sensor_sd(), from_grade.sensor_sd(), rtol=1e-12)
+    assert np.allclose(sheet.misalignment_sd(), from_grade.misalignment_sd(), rtol=1e-12)
+    with pytest.raises(VanposInputError, match="arw_deg_per_sqrt_h"):
+        NoiseModel.from_datasheet(arw_deg_per_sqrt_h=-1.0, vrw_mps_per_sqrt_h=0.03, gyro_bias_deg_per_h=1.0,
+                                  accel_bias_mg=1.0, gyro_bias_instability_deg_per_h=0.35,
+                                  accel_bias_instability_ug=50.0, bias_correlation_time_s=3600.0,
+                                  gyro_scale_factor_ppm=150.0, accel_scale_factor_ppm=300.0)
+
+
+def test_alignment_heading_sources(short_van_scenario):
+    ds, noise, gnss_error, antennas, windows = _setup(short_van_scenario, 9)
+    true_heading = ds.truth.rph[0, 2]
+    heading, sd, baseline, source = alignment_heading(ds.imu, antennas, windows[0])
+    assert "twin antennas" in source and baseline is not None
+    assert abs(wrap_pi(heading - true_heading)) < 3 * sd + 1e-3 and sd < np.radians(0.1)
+    heading, sd, baseline, source = alignment_heading(ds.imu, antennas[:1], windows[0])
+    assert source == "GNSS course" and baseline is None
+    assert abs(wrap_pi(heading - true_heading)) < 3 * sd and sd < np.radians(2.0)
+    heading, sd, baseline, source = alignment_heading(ds.imu, antennas, windows[0], heading=1.0,
+                                                      sd_heading=0.1)
+    assert (heading, sd, baseline, source) == (1.0, 0.1, None, "given")
+    # with one antenna and the course heading the filter still aligns and navigates
+    result = integrate(ds.imu, antennas[:1], windows, noise, "full21", gnss_error, run_smoother=False)
+    att = attitude_error(result.forward.trajectory.rph, ds.truth.rph)
+    late = result.forward.trajectory.time > windows[0][1] + 60
+    assert np.degrees(np.sqrt(np.mean(att[late, 2] ** 2))) < 0.5
