@@ -15,7 +15,8 @@ from vanpos.rotation import attitude_error
 
 
 def _save(fig, path, plt):
-    fig.tight_layout()
+    # fixed margins: tight_layout measures every tick label and costs seconds on these grids
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.07, top=0.92, wspace=0.25, hspace=0.35)
     with atomic_open(path, "wb") as handle:
         fig.savefig(handle, format="png", dpi=80)
     plt.close(fig)
