@@ -40,7 +40,6 @@ duration_s = 10.0
 
 
 def scenario_text(hours):
-    from vanpos.sim.scenario import load_scenario  # noqa: F401 (the built-in file is read below)
     from importlib.resources import files
 
     text = (files("vanpos.sim") / "scenarios" / "4s-van.toml").read_text()

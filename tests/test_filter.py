@@ -13,7 +13,7 @@ from vanpos.demo import consistency, static_windows
 from vanpos.filter import NoiseModel
 from vanpos.filter.alignment import fine_align
 from vanpos.filter.integration import Antenna, alignment_heading, integrate
-from vanpos.filter.layout import BLOCKS, layout
+from vanpos.filter.layout import layout
 from vanpos.filter.noise import GnssErrorModel
 from vanpos.filter.smoother import smooth_epochs
 from vanpos.geodesy import lla_difference_ned

@@ -227,7 +227,7 @@ def format_table(summary):
     lines.append(f"{'paper table 3 (van)':<24}{p3['roll']:>12.2f}{p3['pitch']:>13.2f}{p3['heading']:>15.2f}"
                  f"   sigma {p3['sd']}")
     lines.append("")
-    lines.append(f"attitude error [deg] and position RMS [m]; navigation period, then (rms) after the first turn")
+    lines.append("attitude error [deg] and position RMS [m]; navigation period, then (rms) after the first turn")
     lines.append(f"{'run':<18}{'':>5}{'roll':>10}{'pitch':>10}{'yaw':>10}{'horiz. RMS':>12}{'down RMS':>10}")
     paper = summary["paper_table_2_integrated"]
     for stat in ("mean_deg", "sd_deg"):

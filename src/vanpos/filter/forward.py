@@ -273,7 +273,6 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
     n_meas = len(meas.time)
     n_samples = len(time)
     n = state_layout.n
-    span = time[-1] - time[0]
     e_max = _epoch_count(time, meas.time, max_interval_s)
     lla, v_n, q_nb = np.empty((n_samples, 3)), np.empty((n_samples, 3)), np.empty((n_samples, 4))
     ep_k = np.empty(e_max, np.int64)
