@@ -60,8 +60,9 @@ def make_data(hours, rate, path):
     started = time.perf_counter()
     ds = simulate(scenario, np.random.default_rng(1), imu_rate_hz=rate)
     g = {name: ds.gnss[name] for name in ("primary", "secondary")}
+    fields = ("time", "lla", "cov_ned", "v_n", "cov_v_ned")
     np.savez(path, time=ds.imu.time, dtheta=ds.imu.dtheta_b, dv=ds.imu.dv_b,
-             **{f"{n}_{k}": getattr(s, k) for n, s in g.items() for k in ("time", "lla", "cov_ned", "v_n", "cov_v_ned")})
+             **{f"{n}_{k}": getattr(s, k) for n, s in g.items() for k in fields})
     print(f"simulated {len(ds.imu)} IMU samples in {time.perf_counter() - started:.1f} s -> {path}")
 
 

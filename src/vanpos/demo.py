@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vanpos import units
 from vanpos.errors import VanposInputError
 from vanpos.filter import NoiseModel
 from vanpos.filter.integration import Antenna, integrate
@@ -139,22 +140,13 @@ def run_demo(out="vanpos-demo", seed=1, progress=print, twin_antenna="alignment"
              "forward full21": "forward_full21.csv", "smoothed full21": "smoothed_full21.csv"}
     for label, name in files.items():
         write_trajectory_csv(out / name, runs[label])
-    i_align = int(np.searchsorted(truth.time, nav_start))
-    align_err = np.degrees(attitude_error(alignment.rph, truth.rph[i_align]))
-    static0 = smoothed.time <= windows[0][1]
     summary = {
         "scenario": "4s-van", "seed": seed, "imu_grade": scenario.imu.grade,
         "twin_antenna_baseline": twin_antenna,
         "navigation_period_gps_s": [nav_start, float(truth.time[-1])], "first_turn_gps_s": turn,
         "paper_table_2_integrated": {k: {"mean_deg": m, "sd_deg": s} for k, (m, s) in PAPER_TABLE_2.items()},
         "paper_table_3": PAPER_TABLE_3,
-        "alignment": {**alignment.as_dict(),
-                      "error_deg": dict(zip(("roll", "pitch", "heading"), align_err.tolist())),
-                      "smoothed_error_rms_deg": dict(zip(("roll", "pitch", "heading"), np.sqrt(np.mean(
-                          np.degrees(attitude_error(smoothed.rph[static0], truth.rph[:len(smoothed)][static0])) ** 2,
-                          axis=0)).tolist())),
-                      "true_accel_bias_mg": (ds.imu_errors.accel.bias_history[i_align] / 9.80665e-3).tolist(),
-                      "true_gyro_bias_deg_per_h": (np.degrees(ds.imu_errors.gyro.bias_history[i_align]) * 3600).tolist()},
+        "alignment": alignment_summary(alignment, smoothed, truth, ds.imu_errors),
         "runs": {}, "files": files,
         "states": {"forward paper19": paper.forward.layout.description,
                    "forward full21": full.forward.layout.description,
@@ -192,12 +184,27 @@ def run_demo(out="vanpos-demo", seed=1, progress=print, twin_antenna="alignment"
     return summary
 
 
+def alignment_summary(alignment, smoothed, truth, imu_errors):
+    """The alignment's figures (degrees, datasheet units) with its errors against the truth, and the
+    smoothed attitude error over the same parked window."""
+    rph = ("roll", "pitch", "heading")
+    k = int(np.searchsorted(truth.time, alignment.time))
+    parked = smoothed.time <= alignment.time
+    idx = np.searchsorted(truth.time, smoothed.time[parked])
+    smoothed_err = np.degrees(attitude_error(smoothed.rph[parked], truth.rph[idx]))
+    return {**alignment.as_dict(),
+            "error_deg": dict(zip(rph, np.degrees(attitude_error(alignment.rph, truth.rph[k])).tolist())),
+            "smoothed_error_rms_deg": dict(zip(rph, np.sqrt(np.mean(smoothed_err ** 2, axis=0)).tolist())),
+            "true_accel_bias_mg": (imu_errors.accel.bias_history[k] / units.MG).tolist(),
+            "true_gyro_bias_deg_per_h": (imu_errors.gyro.bias_history[k] / units.DEG_PER_H).tolist()}
+
+
 def sensor_error_table(smoothed, forward, imu_errors, truth):
     """Estimated (forward and smoothed, at the end) against true sensor errors, datasheet units."""
     g_true = imu_errors.gyro.bias_history[len(smoothed) - 1]
     a_true = imu_errors.accel.bias_history[len(smoothed) - 1]
-    conv = {"gyro_bias_deg_per_h": (slice(0, 3), np.degrees(1.0) * 3600, g_true),
-            "accel_bias_mg": (slice(3, 6), 1 / 9.80665e-3, a_true),
+    conv = {"gyro_bias_deg_per_h": (slice(0, 3), 1 / units.DEG_PER_H, g_true),
+            "accel_bias_mg": (slice(3, 6), 1 / units.MG, a_true),
             "gyro_scale_factor_ppm": (slice(6, 9), 1e6, imu_errors.gyro.scale_factor),
             "accel_scale_factor_ppm": (slice(9, 12), 1e6, imu_errors.accel.scale_factor)}
     out = {}

@@ -11,14 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vanpos import earth
+from vanpos import earth, rotation, units
 from vanpos.containers import GnssSolution, ImuData
 from vanpos.errors import VanposInputError
 from vanpos.filter.forward import ForwardResult, InitialConditions, Measurements, run_forward
 from vanpos.filter.noise import GnssErrorModel, NoiseModel
 from vanpos.geodesy import lla_offset
 from vanpos.ins.alignment import coarse_level
-from vanpos import rotation
 
 
 @dataclass
@@ -48,10 +47,10 @@ class AlignmentResult:
             "coarse_deg": dict(zip(("roll", "pitch", "heading"), deg(self.coarse_rph).tolist())),
             "fine_deg": dict(zip(("roll", "pitch", "heading"), deg(self.rph).tolist())),
             "sd_deg": dict(zip(("roll", "pitch", "heading"), deg(self.sd_rph).tolist())),
-            "gyro_bias_deg_per_h": (deg(self.sensor[0:3]) * 3600).tolist(),
-            "sd_gyro_bias_deg_per_h": (deg(self.sd_sensor[0:3]) * 3600).tolist(),
-            "accel_bias_mg": (self.sensor[3:6] / 9.80665e-3).tolist(),
-            "sd_accel_bias_mg": (self.sd_sensor[3:6] / 9.80665e-3).tolist(),
+            "gyro_bias_deg_per_h": (self.sensor[0:3] / units.DEG_PER_H).tolist(),
+            "sd_gyro_bias_deg_per_h": (self.sd_sensor[0:3] / units.DEG_PER_H).tolist(),
+            "accel_bias_mg": (self.sensor[3:6] / units.MG).tolist(),
+            "sd_accel_bias_mg": (self.sd_sensor[3:6] / units.MG).tolist(),
         }
 
 

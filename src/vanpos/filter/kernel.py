@@ -290,14 +290,17 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
     """The forward pass over all IMU samples; fills the output arrays and returns the epoch count.
 
     Inputs: IMU ``time`` (N,), raw increments (N, 3); initial ``state0`` (10,), estimates ``sensor0``
-    (:data:`N_ESTIMATES`,: bg, ba [SI], sg, sa [-], GNSS error [m], misalignments [-]); ``P0`` (n, n) for the ``active`` (n,) physical
-    states; ``q_psd``, ``tau`` (N_PHYSICAL,); measurements sorted by ``m_time`` (M,) with ``m_kind``, ``m_value`` (M, 3),
-    ``m_cov`` (M, 3, 3), ``m_lever`` (M, 3), ``m_rows`` (M, 3) rows to use, ``m_gate`` (M,) chi-square
-    thresholds; ``parked`` (N,) true where the vehicle is known to stand still (zero-velocity windows).
-    Outputs: the navigation states ``out_lla``, ``out_v`` (N, 3), ``out_q`` (N, 4); per epoch (E_max,) sample index, P before/after the
-    update, Phi from the previous epoch (its navigation rows (E, n_nav, n) and its diagonal (E, n): the
-    other rows are diagonal), physical correction (N_PHYSICAL,), estimates after the update;
-    per measurement the innovation, NIS and status (:data:`USED`, :data:`REJECTED`, :data:`NOT_REACHED`).
+    (:data:`N_ESTIMATES`,: bg, ba [SI], sg, sa [-], GNSS error [m], misalignments [-]); ``P0`` (n, n)
+    for the ``active`` (n,) physical states; ``q_psd``, ``tau`` (N_PHYSICAL,); measurements sorted by
+    ``m_time`` (M,) with ``m_kind``, ``m_value`` (M, 3), ``m_cov`` (M, 3, 3), ``m_lever`` (M, 3),
+    ``m_rows`` (M, 3) rows to use, ``m_gate`` (M,) chi-square thresholds; ``parked`` (N,) true where
+    the vehicle is known to stand still (zero-velocity windows).
+
+    Outputs: the navigation states ``out_lla``, ``out_v`` (N, 3), ``out_q`` (N, 4); per epoch (E,)
+    the sample index, P before / after the update, Phi from the previous epoch (its navigation rows
+    (E, n_nav, n) and its diagonal (E, n): the other rows are diagonal), the physical correction
+    (N_PHYSICAL,) and the estimates after the update; per measurement the innovation, NIS and status
+    (:data:`USED`, :data:`REJECTED`, :data:`NOT_REACHED`).
     """
     n_samples = time.shape[0]
     n = active.shape[0]
@@ -380,33 +383,33 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
         dv_p[:] = dv_c
         due = j < n_meas and m_time[j] <= time[k]
         if due or acc_dt >= max_interval - 1e-9 or k == n_samples - 1:
-            if parked[k] and parked[k - 1] and frozen:
+            if not parked[k]:
+                frozen = False
+            elif not (frozen and parked[k - 1]):
+                # First epoch of a parked stretch: freeze the linearisation, with the true rate and
+                # specific force of a parked vehicle (Earth rate, gravity). The measured ones would put
+                # their noise into the model, and noise there reads as excitation that separates what
+                # cannot be separated.
+                frozen = True
+                fr_lat, fr_h = state[0], state[2]
+                _dcm(state[6:10], C)
+                w_n = np.array([_RATE * math.cos(fr_lat), 0.0, -_RATE * math.sin(fr_lat)])
+                f_n = np.array([0.0, 0.0, -gravity(fr_lat, fr_h)])
+                f_b = C.T @ f_n
+                w_b = C.T @ w_n
+                fr_C[:, :] = C
+                fr_dvn[:] = f_n
+                for r in range(3):
+                    for c in range(3):
+                        for axis in range(3):
+                            fr_Gdv[r, c, axis] = C[r, c] * f_b[axis]
+                            fr_Gdth[r, c, axis] = C[r, c] * w_b[axis]
+            if frozen:
                 error_rate_matrix(fr_lat, fr_h, 0.0, 0.0, 0.0, fr_C * acc_dt, fr_Gdv * acc_dt, fr_Gdth * acc_dt,
                                   fr_dvn * acc_dt, acc_dt, tau, A)
             else:
                 error_rate_matrix(state[0], state[2], state[3], state[4], state[5], sum_C, sum_Gdv, sum_Gdth,
                                   sum_dvn, acc_dt, tau, A)
-                frozen = bool(parked[k])
-                if frozen:
-                    # Parked, the true rate and specific force are known: Earth rate and gravity.
-                    # (The measured ones would put their noise into the model, and noise there
-                    # reads as excitation that separates what cannot be separated.)
-                    fr_lat, fr_h = state[0], state[2]
-                    _dcm(state[6:10], C)
-                    g = gravity(fr_lat, fr_h)
-                    w_n = np.array([_RATE * math.cos(fr_lat), 0.0, -_RATE * math.sin(fr_lat)])
-                    f_n = np.array([0.0, 0.0, -g])
-                    f_b = C.T @ f_n
-                    w_b = C.T @ w_n
-                    fr_C[:, :] = C
-                    fr_dvn[:] = f_n
-                    for r in range(3):
-                        for c in range(3):
-                            for axis in range(3):
-                                fr_Gdv[r, c, axis] = C[r, c] * f_b[axis]
-                                fr_Gdth[r, c, axis] = C[r, c] * w_b[axis]
-                    error_rate_matrix(fr_lat, fr_h, 0.0, 0.0, 0.0, fr_C * acc_dt, fr_Gdv * acc_dt,
-                                      fr_Gdth * acc_dt, fr_dvn * acc_dt, acc_dt, tau, A)
             for r in range(n):
                 for c in range(n):
                     Ar[r, c] = A[active[r], active[c]]

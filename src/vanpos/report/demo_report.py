@@ -8,7 +8,7 @@ import html
 
 import numpy as np
 
-from vanpos import geodesy
+from vanpos import geodesy, units
 from vanpos.io.atomic import atomic_open
 from vanpos.report.plots import _pyplot
 from vanpos.rotation import attitude_error
@@ -119,8 +119,8 @@ def plots(out, truth, runs, imu_errors, windows):
 
     smoothed, forward = runs["smoothed full21"], runs["forward full21"]
     n = len(smoothed)
-    true = {"gyro bias [deg/h]": (bias_g[:n], np.degrees(1.0) * 3600, slice(0, 3)),
-            "accel bias [mg]": (bias_a[:n], 1 / 9.80665e-3, slice(3, 6)),
+    true = {"gyro bias [deg/h]": (bias_g[:n], 1 / units.DEG_PER_H, slice(0, 3)),
+            "accel bias [mg]": (bias_a[:n], 1 / units.MG, slice(3, 6)),
             "gyro scale factor [ppm]": (np.broadcast_to(imu_errors.gyro.scale_factor, (n, 3)), 1e6, slice(6, 9)),
             "accel scale factor [ppm]": (np.broadcast_to(imu_errors.accel.scale_factor, (n, 3)), 1e6, slice(9, 12))}
     fig, axes = plt.subplots(4, 3, figsize=(15, 11), sharex=True)
