@@ -247,7 +247,7 @@ def test_alignment_heading_sources(short_van_scenario):
     assert abs(wrap_pi(heading - true_heading)) < 3 * sd + 1e-3 and sd < np.radians(0.1)
     heading, sd, baseline, source = alignment_heading(ds.imu, antennas[:1], windows[0])
     assert source == "GNSS course" and baseline is None
-    assert abs(wrap_pi(heading - true_heading)) < 3 * sd and sd < np.radians(2.0)
+    assert abs(wrap_pi(heading - true_heading)) < np.radians(2.0) and sd == np.radians(20.0)
     heading, sd, baseline, source = alignment_heading(ds.imu, antennas, windows[0], heading=1.0,
                                                       sd_heading=0.1)
     assert (heading, sd, baseline, source) == (1.0, 0.1, None, "given")
@@ -256,3 +256,24 @@ def test_alignment_heading_sources(short_van_scenario):
     att = attitude_error(result.forward.trajectory.rph, ds.truth.rph)
     late = result.forward.trajectory.time > windows[0][1] + 60
     assert np.degrees(np.sqrt(np.mean(att[late, 2] ** 2))) < 0.5
+
+
+def test_a_lost_filter_is_brought_back_by_forced_measurements(short_van_scenario):
+    """Started 20 deg off in heading with a 0.5 deg sigma, the filter rejects every GNSS fix once the
+    van moves; after five in a row of one kind the next is forced in with the covariance inflated to
+    fit, and the filter converges. With forcing switched off it stays lost."""
+    from vanpos.filter.kernel import FORCED
+
+    ds, noise, gnss_error, antennas, windows = _setup(short_van_scenario, 10)
+    wrong = ds.truth.rph[0, 2] + np.radians(20.0)
+    runs = {}
+    for label, limit in (("recovering", 5), ("never", 10 ** 9)):
+        result = integrate(ds.imu, antennas[:1], windows, noise, "full21", gnss_error, heading=wrong,
+                           sd_heading=np.radians(0.5), run_smoother=False, max_rejections=limit)
+        pos = lla_difference_ned(result.forward.trajectory.lla, ds.truth.lla)
+        late = result.forward.trajectory.time > windows[-1][0] - 30.0
+        runs[label] = (result, np.sqrt(np.mean(pos[late, :2] ** 2)))
+    recovering, error = runs["recovering"]
+    assert len(recovering.forward.rejected(FORCED)) > 0
+    assert error < 1.0, error
+    assert runs["never"][1] > 10 * error

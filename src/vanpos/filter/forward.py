@@ -24,6 +24,8 @@ DEFAULT_GATE_PROBABILITY = 0.9999
 """Innovations beyond this chi-square quantile are rejected (a false rejection once in 10 000)."""
 DEFAULT_MAX_INTERVAL_S = 1.0
 """Longest covariance propagation step without a measurement [s]."""
+DEFAULT_MAX_REJECTIONS = 5
+"""Consecutive rejections of one measurement kind after which the next is forced in (kernel.FORCED)."""
 
 
 @dataclass
@@ -190,15 +192,15 @@ class ForwardResult:
     innovation: np.ndarray
     trajectory: Trajectory | None = None
 
-    def rejected(self):
-        """Rejected measurements: list of dicts (time, source, NIS)."""
-        idx = np.flatnonzero(self.status == kernel.REJECTED)
+    def rejected(self, status=kernel.REJECTED):
+        """Rejected (or, with ``status=kernel.FORCED``, forced) measurements: dicts of time, source, NIS."""
+        idx = np.flatnonzero(self.status == status)
         return [{"time": float(self.measurements.time[i]),
                  "source": self.measurements.sources[self.measurements.source[i]],
                  "nis": float(self.nis[i])} for i in idx]
 
     def measurement_summary(self):
-        """Per measurement source: counts used / rejected / outside the data, mean NIS of the used."""
+        """Per measurement source: counts used / rejected / forced / outside the data, mean NIS of the used."""
         out = {}
         for s, name in enumerate(self.measurements.sources):
             sel = self.measurements.source == s
@@ -206,6 +208,7 @@ class ForwardResult:
             used = sel & (self.status == kernel.USED)
             dof = self.measurements.rows[used].sum(axis=1)
             out[name] = {"used": int(np.sum(st == kernel.USED)), "rejected": int(np.sum(st == kernel.REJECTED)),
+                         "forced": int(np.sum(st == kernel.FORCED)),
                          "outside_data": int(np.sum(st == kernel.NOT_REACHED)),
                          "mean_nis_per_dof": float(np.mean(self.nis[used] / dof)) if np.any(used) else None}
         return out
@@ -246,7 +249,7 @@ def gate_thresholds(measurements: Measurements, probability):
 def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurements, noise: NoiseModel,
                 state_layout="full21", gnss_error: GnssErrorModel | None = None, misalignment=False, start=0,
                 stop=None, gate_probability=DEFAULT_GATE_PROBABILITY,
-                max_interval_s=DEFAULT_MAX_INTERVAL_S) -> ForwardResult:
+                max_interval_s=DEFAULT_MAX_INTERVAL_S, max_rejections=DEFAULT_MAX_REJECTIONS) -> ForwardResult:
     """Run the forward filter over ``imu`` rows ``start:stop`` (the initial state is at ``start``).
 
     ``gnss_error``: a correlated GNSS position error to estimate (adds the layout's ``gnss`` block);
@@ -310,7 +313,7 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
         state0, estimates, init.covariance(state_layout, noise, gnss_error),
         np.asarray(state_layout.active, np.int64), q_psd, tau,
         state_layout.vertical_reset, meas.time, meas.kind, meas.value, meas.cov, meas.lever_b,
-        rows, gate_thresholds(meas, gate_probability), float(max_interval_s), parked,
+        rows, gate_thresholds(meas, gate_probability), float(max_interval_s), int(max_rejections), parked,
         lla, v_n, q_nb, ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_sensor, innovation, nis, status)
     result = ForwardResult(state_layout, noise, imu, start, ep_k[:count], ep_Pm[:count], ep_Pp[:count],
                            ep_Phi[:count], ep_Phi_diag[:count], ep_dx[:count], ep_sensor[:count], meas, status,

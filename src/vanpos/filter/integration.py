@@ -14,12 +14,18 @@ import numpy as np
 from vanpos.containers import GnssSolution, ImuData, Trajectory
 from vanpos.errors import VanposInputError
 from vanpos.filter.alignment import AlignmentResult, fine_align, initial_conditions
-from vanpos.filter.forward import DEFAULT_GATE_PROBABILITY, DEFAULT_MAX_INTERVAL_S, ForwardResult, \
-    Measurements, run_forward
+from vanpos.filter.forward import DEFAULT_GATE_PROBABILITY, DEFAULT_MAX_INTERVAL_S, DEFAULT_MAX_REJECTIONS, \
+    ForwardResult, Measurements, run_forward
 from vanpos.filter.noise import GnssErrorModel, NoiseModel
 from vanpos.filter.smoother import smooth
 from vanpos.ins.alignment import baseline_angles, baseline_headings, coarse_level, course_heading, mean_heading
 from vanpos.rotation import wrap_pi
+
+
+COURSE_START_SD = np.radians(20.0)
+"""Sigma of a parked heading taken from the course once moving: the van may turn as it pulls out."""
+COURSE_SLIP_SD = np.radians(2.0)
+"""Allowance for side slip and crabbing in a course-over-ground heading measurement."""
 
 
 @dataclass
@@ -63,7 +69,8 @@ def alignment_heading(imu: ImuData, antennas, window, heading=None, sd_heading=N
 
     Returns (heading, sd, :class:`TwinAntennaBaseline` or None, source). The filter gets the antennas
     as baseline azimuth and elevation (exact for any mounting); the starting heading converts their
-    mean azimuth with the levelled roll and pitch.
+    mean azimuth with the levelled roll and pitch. A course heading starts the parked van with a wide
+    sigma (:data:`COURSE_START_SD`); :func:`integrate` then measures it when the van first moves.
     """
     if heading is not None:
         return float(heading), float(sd_heading if sd_heading is not None else np.radians(1.0)), None, "given"
@@ -85,15 +92,16 @@ def alignment_heading(imu: ImuData, antennas, window, heading=None, sd_heading=N
         baseline_b = np.asarray(primary.lever_imu_to_antenna_b) - np.asarray(secondary.lever_imu_to_antenna_b)
         return mean, sd_mean, TwinAntennaBaseline(t_b, azimuth, elevation, sd_az, sd_el, baseline_b), \
             f"twin antennas {primary.name}-{secondary.name} (eq. 1)"
-    _, course, sd = course_heading(antennas[0].gnss)
-    return course, sd, None, "GNSS course"
+    _, course, _ = course_heading(antennas[0].gnss)
+    return course, COURSE_START_SD, None, "GNSS course"
 
 
 def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel, state_layout="full21",
               gnss_error: GnssErrorModel | None = None, misalignment=None, baseline_aiding="alignment",
               heading=None, sd_heading=None,
               run_smoother=True, gate_probability=DEFAULT_GATE_PROBABILITY,
-              max_interval_s=DEFAULT_MAX_INTERVAL_S, zero_velocity_sd_mps=0.01) -> IntegrationResult:
+              max_interval_s=DEFAULT_MAX_INTERVAL_S, max_rejections=DEFAULT_MAX_REJECTIONS,
+              zero_velocity_sd_mps=0.01) -> IntegrationResult:
     """Align in ``static_windows[0]``, filter forward over everything, smooth.
 
     ``antennas``: list of :class:`Antenna`, the first is the primary (its GNSS aids the filter);
@@ -124,6 +132,10 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel, state_l
     meas.add_zero_velocity(imu.time, static_windows, sd_mps=zero_velocity_sd_mps)
     if baseline is not None:
         baseline.add_to(meas, "twin-antenna baseline", window if baseline_aiding == "alignment" else None)
+    if source == "GNSS course":  # the heading itself, measured when the van first moves
+        t_course, course, sd_course = course_heading(primary.gnss)
+        meas.add_heading("GNSS course heading", [t_course], [course], np.hypot(sd_course, COURSE_SLIP_SD))
     forward = run_forward(imu, init, meas, noise, state_layout, gnss_error, misalignment, start=start,
-                          gate_probability=gate_probability, max_interval_s=max_interval_s)
+                          gate_probability=gate_probability, max_interval_s=max_interval_s,
+                          max_rejections=max_rejections)
     return IntegrationResult(alignment, forward, smooth(forward) if run_smoother else None)

@@ -43,7 +43,12 @@ _GNSS = BLOCKS["gnss"]
 _MG = BLOCKS["mg"]
 _MA = BLOCKS["ma"]
 _PAIRS = np.array(MISALIGNMENT_PAIRS, dtype=np.int64)
-USED, REJECTED, NOT_REACHED = 1, 0, -1
+MAX_INFLATION = 1e4
+"""Largest covariance inflation of one forced measurement."""
+USED, REJECTED, NOT_REACHED, FORCED = 1, 0, -1, 2
+"""Measurement status. FORCED: used after ``max_rejections`` consecutive rejections of its kind, with
+the covariance inflated so that its innovation fits: a filter that rejects everything it is told has
+lost its way, and inflating lets the measurements bring it back instead of leaving it to coast."""
 _RATE = earth.RATE
 
 
@@ -284,7 +289,7 @@ def _store(state, out_lla, out_v, out_q, k):
 
 @njit(cache=True)
 def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, vertical_reset,
-                m_time, m_kind, m_value, m_cov, m_lever, m_rows, m_gate, max_interval, parked,
+                m_time, m_kind, m_value, m_cov, m_lever, m_rows, m_gate, max_interval, max_rejections, parked,
                 out_lla, out_v, out_q, ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_sensor, m_innov, m_nis,
                 m_status):
     """The forward pass over all IMU samples; fills the output arrays and returns the epoch count.
@@ -293,14 +298,15 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
     (:data:`N_ESTIMATES`,: bg, ba [SI], sg, sa [-], GNSS error [m], misalignments [-]); ``P0`` (n, n)
     for the ``active`` (n,) physical states; ``q_psd``, ``tau`` (N_PHYSICAL,); measurements sorted by
     ``m_time`` (M,) with ``m_kind``, ``m_value`` (M, 3), ``m_cov`` (M, 3, 3), ``m_lever`` (M, 3),
-    ``m_rows`` (M, 3) rows to use, ``m_gate`` (M,) chi-square thresholds; ``parked`` (N,) true where
-    the vehicle is known to stand still (zero-velocity windows).
+    ``m_rows`` (M, 3) rows to use, ``m_gate`` (M,) chi-square thresholds; ``max_rejections``: after
+    that many consecutive rejections of one kind the next is :data:`FORCED`; ``parked`` (N,) true
+    where the vehicle is known to stand still (zero-velocity windows).
 
     Outputs: the navigation states ``out_lla``, ``out_v`` (N, 3), ``out_q`` (N, 4); per epoch (E,)
     the sample index, P before / after the update, Phi from the previous epoch (its navigation rows
     (E, n_nav, n) and its diagonal (E, n): the other rows are diagonal), the physical correction
     (N_PHYSICAL,) and the estimates after the update; per measurement the innovation, NIS and status
-    (:data:`USED`, :data:`REJECTED`, :data:`NOT_REACHED`).
+    (:data:`USED`, :data:`REJECTED`, :data:`FORCED`, :data:`NOT_REACHED`).
     """
     n_samples = time.shape[0]
     n = active.shape[0]
@@ -351,6 +357,7 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
     while j < n_meas and m_time[j] <= time[0]:
         j += 1
     acc_dt = 0.0
+    rejections = np.zeros(len(KIND_NAMES), np.int64)  # consecutive, per measurement kind
     # First-estimate Jacobian while parked: the error model keeps the linearisation of the first
     # epoch of each parked stretch. Relinearising at the corrected states there would rotate the
     # unobservable tilt / accelerometer-bias direction and invent information the data do not hold.
@@ -483,7 +490,20 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
                 for r in range(3):
                     m_innov[j, r] = z[r]
                 m_nis[j] = nis
-                if chi2_gate(nis, m_gate[j]):
+                passed = chi2_gate(nis, m_gate[j])
+                forced = not passed and math.isfinite(nis) and rejections[kind] >= max_rejections
+                if forced:
+                    # Scale the navigation rows and columns (D P D, D = sqrt(c) on them) so that the
+                    # innovation fits; capped, since a model error no inflation cures would compound.
+                    scale = math.sqrt(min(nis / m_gate[j], MAX_INFLATION))
+                    for r in range(n):
+                        for c in range(n):
+                            f = (scale if r < n_nav else 1.0) * (scale if c < n_nav else 1.0)
+                            P[r, c] *= f
+                            ep_Pm[e, r, c] *= f  # the smoother sees it as process noise
+                    S, nis = innovation_statistics(P, Hr, R, zr)
+                if passed or forced:
+                    rejections[kind] = 0
                     dx = joseph_update(P, Hr, R, S, zr)
                     dxp[:] = 0.0
                     for c in range(n):
@@ -493,8 +513,9 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
                     apply_correction(prev, sensor_dummy, dxp)
                     for i in range(_NP):
                         dx_total[i] += dxp[i]
-                    m_status[j] = USED
+                    m_status[j] = FORCED if forced else USED
                 else:
+                    rejections[kind] += 1
                     m_status[j] = REJECTED
                 j += 1
             ep_k[e] = k

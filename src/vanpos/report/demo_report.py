@@ -160,11 +160,11 @@ def write_html(path, summary, table):
         if "measurements" not in entry:
             continue
         parts.append(f"<h3>{html.escape(label)}</h3><table><tr><th>source</th><th>used</th><th>rejected</th>"
-                     "<th>mean NIS / dof</th></tr>")
+                     "<th>forced</th><th>mean NIS / dof</th></tr>")
         for src, m in entry["measurements"].items():
             nis = "" if m["mean_nis_per_dof"] is None else f"{m['mean_nis_per_dof']:.3f}"
             parts.append(f"<tr><td>{html.escape(src)}</td><td>{m['used']}</td><td>{m['rejected']}</td>"
-                         f"<td>{nis}</td></tr>")
+                         f"<td>{m['forced']}</td><td>{nis}</td></tr>")
         parts.append("</table>")
         rejected = entry.get("rejected", [])
         if rejected:
