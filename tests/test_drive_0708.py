@@ -18,31 +18,61 @@ from vanpos.timescale import gps_seconds
 IMU_DELAY_S = 0.1  # README: the IMU stamps run 0.07-0.125 s late
 
 
-def test_real_drive_stays_at_centimetres_from_rtk(drive_0708):
-    raw = np.loadtxt(drive_0708 / "imu_gpst.csv", delimiter=",", skiprows=1)
+def _load(drive):
+    raw = np.loadtxt(drive / "imu_gpst.csv", delimiter=",", skiprows=1)
     week = raw[0, 0]
     t = gps_seconds(raw[:, 0], raw[:, 1]) - IMU_DELAY_S
     # README: sensor -> body = rph (180, 0, 180) deg, then the residual (0, -6.79, 5.35) deg
     C_bs = mat_from_rph(np.radians([0.0, -6.79, 5.35])) @ mat_from_rph(np.radians([180.0, 0.0, 180.0]))
     imu = ImuData.from_rates(t, np.radians(raw[:, 6:9]) @ C_bs.T, raw[:, 3:6] * units.G0 @ C_bs.T)
-    gnss = read_pos(drive_0708 / "original" / "gnss_1934_sf.pos")
-    lever = np.array([0.0, -0.05, 0.0])
+    gnss = read_pos(drive / "original" / "gnss_1934_sf.pos")
     parked = [(gps_seconds(week, 243262.0), gps_seconds(week, 243295.5)),
               (gps_seconds(week, 243458.5), gps_seconds(week, 243466.5)),
               (gnss.time[-1] - 18.0, min(gnss.time[-1], t[-1]))]
-    # Noise as measured at rest (vibration included), not the README's much smaller figures.
-    noise = NoiseModel(TriadModel(0.05 * units.DEG, np.radians(0.5), 3.8e-4 * units.DEG, 0.01),
-                       TriadModel(0.01, 0.05 * units.G0, 7e-5 * units.G0, 0.01))
-    result = integrate(imu, [Antenna("rover", gnss, lever)], parked, noise, "full21", None, misalignment=False)
+    return imu, gnss, parked
+
+
+LEVER = np.array([0.0, -0.05, 0.0])
+# Noise as measured at rest (vibration included), not the README's much smaller figures.
+NOISE = NoiseModel(TriadModel(0.05 * units.DEG, np.radians(0.5), 3.8e-4 * units.DEG, 0.01),
+                   TriadModel(0.01, 0.05 * units.G0, 7e-5 * units.G0, 0.01))
+
+
+def _horizontal_rms(traj, gnss, delay=0.0):
+    """RMS distance of the trajectory's antenna, read at GPS time + ``delay``, from the RTK fixes."""
+    t_fix = gnss.time + delay
+    i0 = np.clip(np.searchsorted(traj.time, t_fix) - 1, 0, len(traj) - 2)
+    inside = (t_fix > traj.time[0]) & (t_fix < traj.time[-1])
+    i0, fixes = i0[inside], gnss.lla[inside]
+    w = (t_fix[inside] - traj.time[i0]) / (traj.time[i0 + 1] - traj.time[i0])
+    lla = traj.lla[i0] * (1 - w)[:, None] + traj.lla[i0 + 1] * w[:, None]
+    antenna = lla_offset(lla, mat_from_rph(traj.rph[i0]) @ LEVER)
+    d = lla_difference_ned(antenna, fixes)
+    return float(np.sqrt(np.mean(d[:, 0] ** 2 + d[:, 1] ** 2)))
+
+
+def test_real_drive_stays_at_centimetres_from_rtk(drive_0708):
+    imu, gnss, parked = _load(drive_0708)
+    result = integrate(imu, [Antenna("rover", gnss, LEVER)], parked, NOISE, "full21", None, misalignment=False)
     assert result.alignment.heading_source == "GNSS course"
     for traj, limit in ((result.forward.trajectory, 0.10), (result.smoothed, 0.08)):
-        i0 = np.clip(np.searchsorted(traj.time, gnss.time) - 1, 0, len(traj) - 2)
-        inside = (gnss.time > traj.time[0]) & (gnss.time < traj.time[-1])
-        i0, fixes = i0[inside], gnss.lla[inside]
-        w = (gnss.time[inside] - traj.time[i0]) / (traj.time[i0 + 1] - traj.time[i0])
-        lla = traj.lla[i0] * (1 - w)[:, None] + traj.lla[i0 + 1] * w[:, None]
-        antenna = lla_offset(lla, mat_from_rph(traj.rph[i0]) @ lever)
-        d = lla_difference_ned(antenna, fixes)
-        rms = np.sqrt(np.mean(d[:, 0] ** 2 + d[:, 1] ** 2))
+        rms = _horizontal_rms(traj, gnss)
         print(f"horizontal RMS against the RTK fixes: {rms:.3f} m")
         assert rms < limit
+
+
+def test_real_drive_imu_delay_is_estimated(drive_0708):
+    """The README puts the IMU delay at 0.07-0.125 s; 0.1 s is removed and the state finds the rest.
+
+    Estimated, the smoothed track (on GPS time) comes closer to the RTK fixes than with the delay fixed
+    at 0.1 s (0.048 m in the test above)."""
+    imu, gnss, parked = _load(drive_0708)
+    result = integrate(imu, [Antenna("rover", gnss, LEVER)], parked, NOISE, "full21", None, misalignment=False,
+                       time_offset=(0.0, 0.1))
+    fwd = result.forward.trajectory
+    tau, sd = fwd.extra["epoch_time_offset"][-1, 0], fwd.extra["epoch_sd_time_offset"][-1, 0]
+    rms = _horizontal_rms(result.smoothed, gnss)
+    print(f"IMU delay beyond {IMU_DELAY_S} s: {tau * 1e3:.1f} ms (sigma {sd * 1e3:.1f} ms); smoothed horizontal "
+          f"RMS against the RTK fixes {rms:.3f} m")
+    assert abs(tau) < 0.06 and sd < 0.005
+    assert rms < 0.05

@@ -277,3 +277,21 @@ def test_a_lost_filter_is_brought_back_by_forced_measurements(short_van_scenario
     assert len(recovering.forward.rejected(FORCED)) > 0
     assert error < 1.0, error
     assert runs["never"][1] > 10 * error
+
+
+def test_imu_time_offset_is_estimated(short_van_scenario):
+    """IMU stamps 0.1 s late (the real drive's problem): the time-offset state finds it."""
+    ds, noise, gnss_error, antennas, windows = _setup(short_van_scenario, 11)
+    late = ImuData(ds.imu.time + 0.1, ds.imu.dtheta_b, ds.imu.dv_b)
+    shifted = [(a + 0.1, b + 0.1) for a, b in windows]
+    result = integrate(late, antennas, shifted, noise, "full21", gnss_error, time_offset=(0.0, 0.2))
+    fwd, sm = result.forward.trajectory, result.smoothed
+    tau, sd = fwd.extra["epoch_time_offset"][-1, 0], fwd.extra["epoch_sd_time_offset"][-1, 0]
+    print(f"estimated IMU delay {tau * 1e3:.1f} ms, sigma {sd * 1e3:.1f} ms")
+    assert abs(tau - 0.1) < 3 * sd and sd < 0.01
+    tau_s = sm.extra["epoch_time_offset"][0, 0]
+    assert abs(tau_s - 0.1) < 3 * sm.extra["epoch_sd_time_offset"][0, 0]
+    # the smoothed trajectory is on GPS time again: it matches the truth without the delay
+    assert np.allclose(sm.time, ds.truth.time + 0.1 - tau_s)
+    pos = lla_difference_ned(sm.lla, ds.truth.lla)
+    assert np.sqrt(np.mean(pos[:, :2] ** 2)) < 0.25

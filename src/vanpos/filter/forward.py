@@ -138,12 +138,13 @@ class InitialConditions:
     parked_f_b: np.ndarray | None = None
     """(3,) the mean specific force levelled on [m/s^2] (needed with ``level_from_accel``)."""
 
-    def covariance(self, state_layout: StateLayout, noise: NoiseModel, gnss_error: GnssErrorModel | None):
+    def covariance(self, state_layout: StateLayout, noise: NoiseModel, gnss_error: GnssErrorModel | None,
+                   sd_time_offset=0.0):
         """Initial P (n, n) of ``state_layout``."""
         gnss_sd = np.zeros(3) if gnss_error is None else np.asarray(gnss_error.sd_ned, dtype=float)
         sd = np.concatenate([self.sd_pos_ned, self.sd_vel_ned, self.sd_att,
                              noise.sensor_sd() if self.sd_sensor is None else self.sd_sensor, gnss_sd,
-                             noise.misalignment_sd()])
+                             noise.misalignment_sd(), [sd_time_offset]])
         P = np.diag(sd ** 2)
         if self.level_from_accel is not None:
             # df_b = b_a + diag(f_b) s_a + M_a f_b: its Jacobian J over the physical vector.
@@ -247,15 +248,17 @@ def gate_thresholds(measurements: Measurements, probability):
 
 
 def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurements, noise: NoiseModel,
-                state_layout="full21", gnss_error: GnssErrorModel | None = None, misalignment=False, start=0,
+                state_layout="full21", gnss_error: GnssErrorModel | None = None, misalignment=False,
+                time_offset=None, start=0,
                 stop=None, gate_probability=DEFAULT_GATE_PROBABILITY,
                 max_interval_s=DEFAULT_MAX_INTERVAL_S, max_rejections=DEFAULT_MAX_REJECTIONS) -> ForwardResult:
     """Run the forward filter over ``imu`` rows ``start:stop`` (the initial state is at ``start``).
 
     ``gnss_error``: a correlated GNSS position error to estimate (adds the layout's ``gnss`` block);
     ``misalignment``: estimate the sensor axes' misalignment (adds ``mg`` and ``ma``, sigmas from the
-    noise model). With a vertical-reset layout (``paper19``) the vertical rows of position and
-    velocity measurements reset the vertical channel instead of entering the filter.
+    noise model); ``time_offset``: (initial [s], sigma [s]) of the IMU time offset to estimate (the
+    IMU stamps run late by it; adds ``dt``). With a vertical-reset layout (``paper19``) the vertical
+    rows of position and velocity measurements reset the vertical channel instead of entering the filter.
     """
     state_layout = get_layout(state_layout)
     if gnss_error is not None:
@@ -265,6 +268,8 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
             raise VanposInputError("misalignment estimation needs a misalignment sigma in the noise model",
                                    field="misalignment")
         state_layout = state_layout.with_blocks(*(("mg",) if misalignment == "gyro" else ("mg", "ma")))
+    if time_offset is not None:
+        state_layout = state_layout.with_blocks("dt")
     stop = len(imu) if stop is None else stop
     if stop - start < 2:
         raise VanposInputError("the filter needs at least two IMU samples", field="imu")
@@ -277,6 +282,8 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
     n_samples = len(time)
     n = state_layout.n
     e_max = _epoch_count(time, meas.time, max_interval_s)
+    if time_offset is not None:  # the offset moves measurements between samples: room for each alone
+        e_max += len(np.unique(meas.time))
     lla, v_n, q_nb = np.empty((n_samples, 3)), np.empty((n_samples, 3)), np.empty((n_samples, 4))
     ep_k = np.empty(e_max, np.int64)
     ep_Pm = np.empty((e_max, n, n))
@@ -292,6 +299,9 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
     state0 = initial_state(init.lla, init.v_n, init.rph)
     estimates = np.zeros(kernel.N_ESTIMATES)
     estimates[:12] = init.sensor
+    sd_time_offset = 0.0
+    if time_offset is not None:
+        estimates[BLOCKS["dt"] - FIRST_ESTIMATE], sd_time_offset = time_offset
     q_psd, tau = noise.continuous_psd(), noise.correlation_times()
     if gnss_error is not None:
         gnss_error.apply(q_psd, tau)
@@ -310,7 +320,7 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
         rows[(meas.kind != kernel.HEADING) & (meas.kind != kernel.BASELINE), 2] = 0
     count = kernel.run_forward(
         time, np.ascontiguousarray(imu.dtheta_b[start:stop]), np.ascontiguousarray(imu.dv_b[start:stop]),
-        state0, estimates, init.covariance(state_layout, noise, gnss_error),
+        state0, estimates, init.covariance(state_layout, noise, gnss_error, sd_time_offset),
         np.asarray(state_layout.active, np.int64), q_psd, tau,
         state_layout.vertical_reset, meas.time, meas.kind, meas.value, meas.cov, meas.lever_b,
         rows, gate_thresholds(meas, gate_probability), float(max_interval_s), int(max_rejections), parked,
@@ -354,7 +364,8 @@ def epoch_extras(result, P, estimates):
     sd = np.sqrt(np.maximum(var, 0.0))
     out = {"epoch_time": result.imu.time[result.start + result.epoch_k],
            "epoch_sensor": estimates[:, :12].copy(), "epoch_sd_sensor": sd[:, FIRST_ESTIMATE:FIRST_ESTIMATE + 12]}
-    for block, key in (("gnss", "gnss_error"), ("mg", "gyro_misalignment"), ("ma", "accel_misalignment")):
+    for block, key in (("gnss", "gnss_error"), ("mg", "gyro_misalignment"), ("ma", "accel_misalignment"),
+                       ("dt", "time_offset")):
         if result.layout.has(block):
             sl = block_slice(block)
             out["epoch_" + key] = estimates[:, sl.start - FIRST_ESTIMATE:sl.stop - FIRST_ESTIMATE]

@@ -97,7 +97,8 @@ def alignment_heading(imu: ImuData, antennas, window, heading=None, sd_heading=N
 
 
 def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel, state_layout="full21",
-              gnss_error: GnssErrorModel | None = None, misalignment=None, baseline_aiding="alignment",
+              gnss_error: GnssErrorModel | None = None, misalignment=None, time_offset=None,
+              baseline_aiding="alignment",
               heading=None, sd_heading=None,
               run_smoother=True, gate_probability=DEFAULT_GATE_PROBABILITY,
               max_interval_s=DEFAULT_MAX_INTERVAL_S, max_rejections=DEFAULT_MAX_REJECTIONS,
@@ -109,7 +110,8 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel, state_l
     the start of the data. ``misalignment``: estimate the sensor axes' misalignment (default: when
     the noise model gives it a sigma). ``baseline_aiding``: where two antennas give a baseline,
     use it in the alignment only (``"alignment"``, the paper's use) or over the whole run
-    (``"always"``).
+    (``"always"``). ``time_offset``: (initial [s], sigma [s]) of the IMU time offset to estimate
+    (the IMU stamps run late by it); not used in the parked alignment, where it is unobservable.
     """
     if baseline_aiding not in ("alignment", "always"):
         raise VanposInputError(f"expected 'alignment' or 'always', got {baseline_aiding!r}", field="baseline_aiding")
@@ -135,7 +137,8 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel, state_l
     if source == "GNSS course":  # the heading itself, measured when the van first moves
         t_course, course, sd_course = course_heading(primary.gnss)
         meas.add_heading("GNSS course heading", [t_course], [course], np.hypot(sd_course, COURSE_SLIP_SD))
-    forward = run_forward(imu, init, meas, noise, state_layout, gnss_error, misalignment, start=start,
+    forward = run_forward(imu, init, meas, noise, state_layout, gnss_error, misalignment, time_offset,
+                          start=start,
                           gate_probability=gate_probability, max_interval_s=max_interval_s,
                           max_rejections=max_rejections)
     return IntegrationResult(alignment, forward, smooth(forward) if run_smoother else None)

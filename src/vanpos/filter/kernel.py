@@ -42,6 +42,7 @@ _NP = N_PHYSICAL
 _GNSS = BLOCKS["gnss"]
 _MG = BLOCKS["mg"]
 _MA = BLOCKS["ma"]
+_DT = BLOCKS["dt"]
 _PAIRS = np.array(MISALIGNMENT_PAIRS, dtype=np.int64)
 MAX_INFLATION = 1e4
 """Largest covariance inflation of one forced measurement."""
@@ -354,7 +355,7 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
     ep_sensor[0, :] = sensor
     e = 1
     j = 0
-    while j < n_meas and m_time[j] <= time[0]:
+    while j < n_meas and m_time[j] + sensor[_DT - FIRST_ESTIMATE] <= time[0]:
         j += 1
     acc_dt = 0.0
     rejections = np.zeros(len(KIND_NAMES), np.int64)  # consecutive, per measurement kind
@@ -388,7 +389,9 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
         step(state, prev, dth_c, dv_c, dth_p, dv_p, dt)
         dth_p[:] = dth_c
         dv_p[:] = dv_c
-        due = j < n_meas and m_time[j] <= time[k]
+        # a measurement at GNSS time t meets the IMU stamp t + tau (the stamps run late by tau)
+        tau_hat = sensor[_DT - FIRST_ESTIMATE]
+        due = j < n_meas and m_time[j] + tau_hat <= time[k]
         if due or acc_dt >= max_interval - 1e-9 or k == n_samples - 1:
             if not parked[k]:
                 frozen = False
@@ -446,8 +449,8 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
                     sensor[i - FIRST_ESTIMATE] *= math.exp(-acc_dt / tau[i])
             ep_Pm[e] = P
             dx_total[:] = 0.0
-            while j < n_meas and m_time[j] <= time[k]:
-                alpha = (m_time[j] - time[k - 1]) / dt
+            while j < n_meas and m_time[j] + sensor[_DT - FIRST_ESTIMATE] <= time[k]:
+                alpha = (m_time[j] + sensor[_DT - FIRST_ESTIMATE] - time[k - 1]) / dt
                 alpha = min(max(alpha, 0.0), 1.0)
                 for i in range(10):
                     interp[i] = prev[i] + alpha * (state[i] - prev[i])
@@ -462,6 +465,14 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
                 kind = m_kind[j]
                 measurement_model(kind, lla, v_n, C, m_lever[j], omega, m_value[j],
                                   sensor[_GNSS - FIRST_ESTIMATE:_GNSS - FIRST_ESTIMATE + 3], z, H)
+                # time offset: the filter reads the state at t + tau_hat for the truth at t + tau, so
+                # z moves by -(rate of the measured quantity) (tau - tau_hat)
+                if kind == POSITION:
+                    for i in range(3):
+                        H[i, _DT] = -v_n[i]
+                elif kind == VELOCITY:
+                    for i in range(3):
+                        H[i, _DT] = -(state[3 + i] - prev[3 + i]) / dt
                 if vertical_reset and kind <= ZERO_VELOCITY and m_rows[j, 2] == 0:
                     # The paper's vertical channel: height / down velocity set from the GNSS directly.
                     idx = 2 if kind == POSITION else 5
@@ -493,14 +504,14 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
                 passed = chi2_gate(nis, m_gate[j])
                 forced = not passed and math.isfinite(nis) and rejections[kind] >= max_rejections
                 if forced:
-                    # Scale the navigation rows and columns (D P D, D = sqrt(c) on them) so that the
-                    # innovation fits; capped, since a model error no inflation cures would compound.
-                    scale = math.sqrt(min(nis / m_gate[j], MAX_INFLATION))
-                    for r in range(n):
-                        for c in range(n):
-                            f = (scale if r < n_nav else 1.0) * (scale if c < n_nav else 1.0)
-                            P[r, c] *= f
-                            ep_Pm[e, r, c] *= f  # the smoother sees it as process noise
+                    # Scale the navigation block of P by c so that the innovation fits: that adds the
+                    # positive semi-definite (c - 1) P_nav as process noise, which the smoother sees in
+                    # P_minus. Capped: a model error that no inflation cures would compound.
+                    inflation = min(nis / m_gate[j], MAX_INFLATION)
+                    for r in range(n_nav):
+                        for c in range(n_nav):
+                            P[r, c] *= inflation
+                            ep_Pm[e, r, c] *= inflation
                     S, nis = innovation_statistics(P, Hr, R, zr)
                 if passed or forced:
                     rejections[kind] = 0

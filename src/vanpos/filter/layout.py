@@ -17,6 +17,7 @@ sa     3        residual accelerometer scale-factor error [-]
 gnss   3        residual correlated GNSS position error (Gauss-Markov), NED [m]
 mg     6        residual gyro axis misalignment, off-diagonal elements ``m_ij`` [-]
 ma     6        residual accelerometer axis misalignment [-]
+dt     1        residual IMU time offset: the IMU stamps run late by ``tau``, true = estimate + dt [s]
 =====  =======  ==========================================================================
 
 A misalignment element ``m_ij`` adds ``m_ij x_j`` to sensor ``i`` (``x`` the true rate or specific
@@ -35,18 +36,20 @@ import numpy as np
 
 from vanpos.errors import VanposInputError
 
-BLOCKS = {"pos": 0, "vel": 3, "att": 6, "bg": 9, "ba": 12, "sg": 15, "sa": 18, "gnss": 21, "mg": 24, "ma": 30}
+BLOCKS = {"pos": 0, "vel": 3, "att": 6, "bg": 9, "ba": 12, "sg": 15, "sa": 18, "gnss": 21, "mg": 24, "ma": 30,
+          "dt": 36}
 """Start of each block in the physical error vector."""
-SIZES = {"mg": 6, "ma": 6}
+SIZES = {"mg": 6, "ma": 6, "dt": 1}
 """Block sizes other than 3."""
-N_PHYSICAL = 36
+N_PHYSICAL = 37
 MISALIGNMENT_PAIRS = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))
 """(sensor i, axis j) of the six misalignment elements of a block."""
 FIRST_ESTIMATE = 9
 """Physical states from here on are estimates the filter holds (sensor errors, GNSS error), not
 corrections to the navigation state."""
 AXES = {"pos": "ned", "vel": "ned", "att": "ned", "bg": "xyz", "ba": "xyz", "sg": "xyz", "sa": "xyz",
-        "gnss": "ned", "mg": ("xy", "xz", "yx", "yz", "zx", "zy"), "ma": ("xy", "xz", "yx", "yz", "zx", "zy")}
+        "gnss": "ned", "mg": ("xy", "xz", "yx", "yz", "zx", "zy"), "ma": ("xy", "xz", "yx", "yz", "zx", "zy"),
+        "dt": ("s",)}
 
 
 def block_slice(name):
@@ -89,7 +92,7 @@ class StateLayout:
         return idx[idx >= 0]
 
     def with_blocks(self, *names):
-        """The same layout with extension blocks ``names`` (``gnss``, ``mg``, ``ma``) added."""
+        """The same layout with extension blocks ``names`` (``gnss``, ``mg``, ``ma``, ``dt``) added."""
         active = set(self.active)
         for name in names:
             sl = block_slice(name)
@@ -103,7 +106,7 @@ class StateLayout:
     @property
     def description(self):
         """e.g. ``full21 + gnss (3) + mg (6) + ma (6) = 36 states``."""
-        extra = [f"{b} ({SIZES.get(b, 3)})" for b in ("gnss", "mg", "ma") if self.has(b)]
+        extra = [f"{b} ({SIZES.get(b, 3)})" for b in ("gnss", "mg", "ma", "dt") if self.has(b)]
         return " + ".join([self.name] + extra) + f" = {self.n} states"
 
     @property

@@ -19,7 +19,7 @@ from vanpos.containers import Trajectory
 from vanpos.filter.forward import ForwardResult, build_trajectory, epoch_extras, epoch_interpolation, \
     physical_covariance_parts
 from vanpos.filter.kernel import smoothed_states
-from vanpos.filter.layout import FIRST_ESTIMATE, N_PHYSICAL
+from vanpos.filter.layout import BLOCKS, FIRST_ESTIMATE, N_PHYSICAL
 
 
 def smooth_epochs(result: ForwardResult):
@@ -69,7 +69,13 @@ def smooth(result: ForwardResult) -> Trajectory:
                     sensor)
     var_s, att_s = physical_covariance_parts(Ps, lay)
     vertical = (fwd.sd_ned[:, 2], fwd.sd_v_n[:, 2]) if lay.vertical_reset else None
-    traj = build_trajectory(fwd.time, lla, v_n, q_nb, var_s, var_s, att_s, att_s, e0, e1, w, lay, vertical)
+    time = fwd.time
+    if lay.has("dt"):
+        # The IMU stamps run late by tau; smoothed, tau is one constant, and the smoothed trajectory is
+        # on GPS time (the forward one stays on the IMU's stamps: its estimate jumps as it converges).
+        i = BLOCKS["dt"] - FIRST_ESTIMATE
+        time = time - float(np.mean(result.sensor[:, i] + err[:, BLOCKS["dt"]]))
+    traj = build_trajectory(time, lla, v_n, q_nb, var_s, var_s, att_s, att_s, e0, e1, w, lay, vertical)
     traj.extra["sensor"] = sensor
     traj.extra.update(epoch_extras(result, Ps, result.sensor + err[:, FIRST_ESTIMATE:]))
     return traj
