@@ -291,7 +291,14 @@ def test_imu_time_offset_is_estimated(short_van_scenario):
     assert abs(tau - 0.1) < 3 * sd and sd < 0.01
     tau_s = sm.extra["epoch_time_offset"][0, 0]
     assert abs(tau_s - 0.1) < 3 * sm.extra["epoch_sd_time_offset"][0, 0]
-    # the smoothed trajectory is on GPS time again: it matches the truth without the delay
+    # the smoothed trajectory is on GPS time again: read at the true times it matches the truth; read
+    # on the IMU's late stamps it would be a metre off at 10 m/s
     assert np.allclose(sm.time, ds.truth.time + 0.1 - tau_s)
-    pos = lla_difference_ned(sm.lla, ds.truth.lla)
-    assert np.sqrt(np.mean(pos[:, :2] ** 2)) < 0.25
+
+    def horizontal_rms(times):
+        lla = np.column_stack([np.interp(times, sm.time, sm.lla[:, i]) for i in range(3)])
+        d = lla_difference_ned(lla[50:-50], ds.truth.lla[50:-50])
+        return np.sqrt(np.mean(d[:, 0] ** 2 + d[:, 1] ** 2))
+
+    assert horizontal_rms(ds.truth.time) < 0.2
+    assert horizontal_rms(ds.truth.time + 0.1) > 0.5
