@@ -10,6 +10,7 @@ from vanpos.containers import ImuData
 from vanpos.filter import NoiseModel
 from vanpos.filter.integration import Antenna, integrate
 from vanpos.filter.noise import TriadModel
+from vanpos.filter.stops import detect_stops
 from vanpos.geodesy import lla_difference_ned, lla_offset
 from vanpos.io.rtklib_pos import read_pos
 from vanpos.rotation import mat_from_rph
@@ -20,16 +21,12 @@ IMU_DELAY_S = 0.1  # README: the IMU stamps run 0.07-0.125 s late
 
 def _load(drive):
     raw = np.loadtxt(drive / "imu_gpst.csv", delimiter=",", skiprows=1)
-    week = raw[0, 0]
     t = gps_seconds(raw[:, 0], raw[:, 1]) - IMU_DELAY_S
     # README: sensor -> body = rph (180, 0, 180) deg, then the residual (0, -6.79, 5.35) deg
     C_bs = mat_from_rph(np.radians([0.0, -6.79, 5.35])) @ mat_from_rph(np.radians([180.0, 0.0, 180.0]))
     imu = ImuData.from_rates(t, np.radians(raw[:, 6:9]) @ C_bs.T, raw[:, 3:6] * units.G0 @ C_bs.T)
     gnss = read_pos(drive / "original" / "gnss_1934_sf.pos")
-    parked = [(gps_seconds(week, 243262.0), gps_seconds(week, 243295.5)),
-              (gps_seconds(week, 243458.5), gps_seconds(week, 243466.5)),
-              (gnss.time[-1] - 18.0, min(gnss.time[-1], t[-1]))]
-    return imu, gnss, parked
+    return imu, gnss, detect_stops(gnss, imu)
 
 
 LEVER = np.array([0.0, -0.05, 0.0])
