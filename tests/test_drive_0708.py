@@ -35,9 +35,9 @@ NOISE = NoiseModel(TriadModel(0.05 * units.DEG, np.radians(0.5), 3.8e-4 * units.
                    TriadModel(0.01, 0.05 * units.G0, 7e-5 * units.G0, 0.01))
 
 
-def _horizontal_rms(traj, gnss, delay=0.0):
-    """RMS distance of the trajectory's antenna, read at GPS time + ``delay``, from the RTK fixes."""
-    t_fix = gnss.time + delay
+def _horizontal_rms(traj, gnss):
+    """RMS distance of the trajectory's antenna, read at the fixes' GPS times, from the RTK fixes."""
+    t_fix = gnss.time
     i0 = np.clip(np.searchsorted(traj.time, t_fix) - 1, 0, len(traj) - 2)
     inside = (t_fix > traj.time[0]) & (t_fix < traj.time[-1])
     i0, fixes = i0[inside], gnss.lla[inside]

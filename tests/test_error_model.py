@@ -18,7 +18,8 @@ from vanpos.ins.strapdown import initial_state, integrate_states
 from vanpos.rotation import mat_from_rph
 from vanpos.sim import simulate
 
-SCALES = {"pos": 1.0, "vel": 0.1, "att": 1e-3, "bg": 1e-4, "ba": 0.05, "sg": 2e-3, "sa": 2e-3, "mg": 2e-3,
+# 10 m of position error: enough for the 2g/R gravity-gradient term to show in five seconds
+SCALES = {"pos": 10.0, "vel": 0.1, "att": 1e-3, "bg": 1e-4, "ba": 0.05, "sg": 2e-3, "sa": 2e-3, "mg": 2e-3,
           "ma": 2e-3}
 FLOORS = {"pos": 2e-4, "vel": 2e-5, "att": 2e-7}
 

@@ -289,6 +289,7 @@ def test_imu_time_offset_is_estimated(short_van_scenario):
     tau, sd = fwd.extra["epoch_time_offset"][-1, 0], fwd.extra["epoch_sd_time_offset"][-1, 0]
     print(f"estimated IMU delay {tau * 1e3:.1f} ms, sigma {sd * 1e3:.1f} ms")
     assert abs(tau - 0.1) < 3 * sd and sd < 0.01
+    assert np.allclose(fwd.time, late.time - tau)  # the forward trajectory is on GPS time too
     tau_s = sm.extra["epoch_time_offset"][0, 0]
     assert abs(tau_s - 0.1) < 3 * sm.extra["epoch_sd_time_offset"][0, 0]
     # the smoothed trajectory is on GPS time again: read at the true times it matches the truth; read

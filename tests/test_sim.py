@@ -6,7 +6,7 @@ import pytest
 from vanpos import earth, geodesy, units
 from vanpos.containers import ImuData
 from vanpos.sim import simulate
-from vanpos.sim.gnss import twin_antenna_heading
+from vanpos.ins.alignment import baseline_angles
 from vanpos.sim.imu_errors import PRESETS, ImuErrors, ImuGrade, SensorGrade
 
 
@@ -109,7 +109,7 @@ def test_gnss_lever_arm_outage_and_time_stamps(short_scenario, short_data):
 
 
 def test_twin_antenna_heading_is_the_vehicle_heading(short_scenario, short_data):
-    t, heading = twin_antenna_heading(short_data.gnss["front"], short_data.gnss["rear"])
+    t, heading, _ = baseline_angles(short_data.gnss["front"], short_data.gnss["rear"])
     rph = short_data.truth.rph[np.searchsorted(short_data.truth.time, t)]
     d = np.angle(np.exp(1j * (heading - rph[:, 2])))
     # Pitch in the climb tilts the baseline but leaves its azimuth.

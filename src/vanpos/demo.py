@@ -27,10 +27,10 @@ from vanpos.filter import NoiseModel
 from vanpos.filter.integration import Antenna, integrate
 from vanpos.filter.noise import GnssErrorModel
 from vanpos.filter.smoother import smooth
-from vanpos.geodesy import lla_difference_ned
 from vanpos.ins import mechanize
 from vanpos.io.atomic import atomic_open
 from vanpos.io.trajectory_csv import write_trajectory_csv
+from vanpos.report.errors import errors_against_truth
 from vanpos.rotation import attitude_error, wrap_pi
 from vanpos.sim import load_scenario, simulate, write_dataset
 from vanpos.sim.imu_errors import grade
@@ -48,10 +48,10 @@ def error_statistics(traj, truth, select=None):
 
     ``select``: a boolean mask over ``traj``'s samples (default all).
     """
-    idx = np.searchsorted(truth.time, traj.time)
     select = np.ones(len(traj), bool) if select is None else select
-    att = np.degrees(attitude_error(traj.rph, truth.rph[idx]))[select]
-    pos = lla_difference_ned(traj.lla, truth.lla[idx])[select]
+    errors = errors_against_truth(traj, truth)
+    att = np.degrees(errors["attitude"][select])
+    pos = errors["position"][select]
     stats = {}
     for i, name in enumerate(("roll", "pitch", "yaw")):
         stats[name] = {"mean_deg": float(att[:, i].mean()), "sd_deg": float(att[:, i].std()),
@@ -63,15 +63,11 @@ def error_statistics(traj, truth, select=None):
 
 def consistency(traj, truth, select):
     """Fraction of samples with |error| <= 3 sigma, and RMS(error / sigma), per component."""
-    idx = np.searchsorted(truth.time, traj.time)
-    errors = {"position": lla_difference_ned(traj.lla, truth.lla[idx]),
-              "velocity": traj.v_n - truth.v_n[idx],
-              "attitude": attitude_error(traj.rph, truth.rph[idx])}
     sigmas = {"position": traj.sd_ned, "velocity": traj.sd_v_n, "attitude": traj.sd_rph}
     names = {"position": ("north", "east", "down"), "velocity": ("north", "east", "down"),
              "attitude": ("roll", "pitch", "heading")}
     out = {}
-    for key, err in errors.items():
+    for key, err in errors_against_truth(traj, truth).items():
         sd = sigmas[key][select]
         e = err[select]
         out[key] = {n: {"inside_3sd": float(np.mean(np.abs(e[:, i]) <= 3 * sd[:, i])),

@@ -45,6 +45,8 @@ class Measurements:
     rows: np.ndarray
     source: np.ndarray
     sources: list = field(default_factory=list)
+    parked_windows: list = field(default_factory=list)
+    """(start, end) GPS-second windows given to :meth:`add_zero_velocity`: the vehicle stands still."""
 
     @classmethod
     def empty(cls):
@@ -107,6 +109,7 @@ class Measurements:
             if not end > start:
                 raise VanposInputError(f"zero-velocity window ends before it starts: {start}..{end}",
                                        field="static window")
+            self.parked_windows.append((float(start), float(end)))
             t = np.arange(start, end + 1e-9, 1.0 / rate_hz)
             t = t[(t > imu_time[0]) & (t <= imu_time[-1])]
             n = len(t)
@@ -235,13 +238,10 @@ def _epoch_count(time, m_time, max_interval):
     return count + 1
 
 
-def gate_thresholds(measurements: Measurements, probability):
-    """(M,) chi-square threshold per measurement for its number of rows (inf when ``probability`` is None).
-
-    A vertical-reset layout drops a row; the threshold for three rows then still passes (it is the
-    more lenient), which only matters for gating, not for the update.
-    """
-    dof = measurements.rows.sum(axis=1)
+def gate_thresholds(rows, probability):
+    """(M,) chi-square threshold per measurement for its number of used ``rows`` (M, 3) (inf when
+    ``probability`` is None)."""
+    dof = rows.sum(axis=1)
     if probability is None:
         return np.full(len(dof), np.inf)
     return chi2.ppf(probability, np.maximum(dof, 1))
@@ -305,16 +305,9 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
     q_psd, tau = noise.continuous_psd(), noise.correlation_times()
     if gnss_error is not None:
         gnss_error.apply(q_psd, tau)
-    # Parked where zero-velocity measurements run (each covers the interval to the next one).
     parked = np.zeros(n_samples, np.bool_)
-    zupt = meas.time[meas.kind == kernel.ZERO_VELOCITY]
-    if len(zupt) > 1:
-        gaps = np.diff(zupt)
-        step = np.median(gaps)
-        starts = np.concatenate([[0], np.flatnonzero(gaps > 1.5 * step) + 1])
-        ends = np.concatenate([np.flatnonzero(gaps > 1.5 * step), [len(zupt) - 1]])
-        for a, b in zip(starts, ends):
-            parked[(time >= zupt[a]) & (time <= zupt[b])] = True
+    for a, b in meas.parked_windows:
+        parked[(time >= a) & (time <= b)] = True
     rows = meas.rows.copy()
     if state_layout.vertical_reset:
         rows[(meas.kind != kernel.HEADING) & (meas.kind != kernel.BASELINE), 2] = 0
@@ -323,7 +316,7 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
         state0, estimates, init.covariance(state_layout, noise, gnss_error, sd_time_offset),
         np.asarray(state_layout.active, np.int64), q_psd, tau,
         state_layout.vertical_reset, meas.time, meas.kind, meas.value, meas.cov, meas.lever_b,
-        rows, gate_thresholds(meas, gate_probability), float(max_interval_s), int(max_rejections), parked,
+        rows, gate_thresholds(rows, gate_probability), float(max_interval_s), int(max_rejections), parked,
         lla, v_n, q_nb, ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_sensor, innovation, nis, status)
     result = ForwardResult(state_layout, noise, imu, start, ep_k[:count], ep_Pm[:count], ep_Pp[:count],
                            ep_Phi[:count], ep_Phi_diag[:count], ep_dx[:count], ep_sensor[:count], meas, status,
@@ -357,12 +350,13 @@ def physical_covariance_parts(P, state_layout):
     return np.ascontiguousarray(var[:, :6]), np.ascontiguousarray(P[:, att[:, None], att[None, :]])
 
 
-def epoch_extras(result, P, estimates):
-    """Per-epoch estimates and sigmas of the sensor errors and of every extension block."""
+def epoch_extras(result, P, estimates, time):
+    """Per-epoch estimates and sigmas of the sensor errors and of every extension block; ``time`` is the
+    trajectory's (N,), so that ``epoch_time`` is on the same time scale."""
     var = np.full((P.shape[0], N_PHYSICAL), np.nan)
     var[:, list(result.layout.active)] = np.diagonal(P, axis1=1, axis2=2)
     sd = np.sqrt(np.maximum(var, 0.0))
-    out = {"epoch_time": result.imu.time[result.start + result.epoch_k],
+    out = {"epoch_time": time[result.epoch_k],
            "epoch_sensor": estimates[:, :12].copy(), "epoch_sd_sensor": sd[:, FIRST_ESTIMATE:FIRST_ESTIMATE + 12]}
     for block, key in (("gnss", "gnss_error"), ("mg", "gyro_misalignment"), ("ma", "accel_misalignment"),
                        ("dt", "time_offset")):
@@ -408,9 +402,13 @@ def _forward_trajectory(result: ForwardResult, lla, v_n, q_nb) -> Trajectory:
     var_m, att_m = physical_covariance_parts(result.P_minus, result.layout)
     # Between epochs the variance grows from P+ (after the last update) to P- (before the next).
     time = result.imu.time[result.start:result.start + n_samples]
+    if result.layout.has("dt"):
+        # Trajectories are on GPS time: the IMU stamps run late by the delay; the forward filter's
+        # final estimate is the best it knows (one shift, so the times stay increasing).
+        time = time - result.sensor[-1, BLOCKS["dt"] - FIRST_ESTIMATE]
     traj = build_trajectory(time, lla, v_n, q_nb, var_p, var_m, att_p, att_m, e0, e1, w, result.layout,
                             _vertical_sd(result, time))
     # The sensor estimates in effect at a sample are those after the last epoch at or before it:
     # kept per epoch (extra["epoch_sensor"]), as are their sigmas.
-    traj.extra.update(epoch_extras(result, result.P_plus, result.sensor))
+    traj.extra.update(epoch_extras(result, result.P_plus, result.sensor, traj.time))
     return traj

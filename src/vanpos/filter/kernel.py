@@ -31,7 +31,7 @@ from vanpos import earth
 from vanpos.filter.kalman import chi2_gate, innovation_statistics, joseph_update, predict_structured, \
     transition_from_rate_structured
 from vanpos.filter.layout import BLOCKS, FIRST_ESTIMATE, MISALIGNMENT_PAIRS, N_PHYSICAL
-from vanpos.ins.strapdown import gravity, radii, step
+from vanpos.ins.strapdown import dcm_from_quat, gravity, radii, step
 
 POSITION, VELOCITY, ZERO_VELOCITY, HEADING, BASELINE = 0, 1, 2, 3, 4
 KIND_NAMES = ("position", "velocity", "zero_velocity", "heading", "baseline_azimuth")
@@ -51,20 +51,6 @@ USED, REJECTED, NOT_REACHED, FORCED = 1, 0, -1, 2
 the covariance inflated so that its innovation fits: a filter that rejects everything it is told has
 lost its way, and inflating lets the measurements bring it back instead of leaving it to coast."""
 _RATE = earth.RATE
-
-
-@njit(cache=True, inline="always")
-def _dcm(q, C):
-    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
-    C[0, 0] = 1.0 - 2.0 * (qy * qy + qz * qz)
-    C[0, 1] = 2.0 * (qx * qy - qw * qz)
-    C[0, 2] = 2.0 * (qx * qz + qw * qy)
-    C[1, 0] = 2.0 * (qx * qy + qw * qz)
-    C[1, 1] = 1.0 - 2.0 * (qx * qx + qz * qz)
-    C[1, 2] = 2.0 * (qy * qz - qw * qx)
-    C[2, 0] = 2.0 * (qx * qz - qw * qy)
-    C[2, 1] = 2.0 * (qy * qz + qw * qx)
-    C[2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
 
 
 @njit(cache=True, inline="always")
@@ -377,7 +363,7 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
         if k == 1:
             dth_p[:] = dth_c
             dv_p[:] = dv_c
-        _dcm(state[6:10], C)
+        dcm_from_quat(state[6:10], C)
         for r in range(3):
             for c in range(3):
                 sum_C[r, c] += C[r, c] * dt
@@ -402,7 +388,7 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
                 # cannot be separated.
                 frozen = True
                 fr_lat, fr_h = state[0], state[2]
-                _dcm(state[6:10], C)
+                dcm_from_quat(state[6:10], C)
                 w_n = np.array([_RATE * math.cos(fr_lat), 0.0, -_RATE * math.sin(fr_lat)])
                 f_n = np.array([0.0, 0.0, -gravity(fr_lat, fr_h)])
                 f_b = C.T @ f_n
@@ -461,7 +447,7 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
                     omega[i] = dth_c[i] / dt
                 for i in range(4):
                     q[i] = interp[6 + i] / norm
-                _dcm(q, C)
+                dcm_from_quat(q, C)
                 kind = m_kind[j]
                 measurement_model(kind, lla, v_n, C, m_lever[j], omega, m_value[j],
                                   sensor[_GNSS - FIRST_ESTIMATE:_GNSS - FIRST_ESTIMATE + 3], z, H)

@@ -69,13 +69,12 @@ def smooth(result: ForwardResult) -> Trajectory:
                     sensor)
     var_s, att_s = physical_covariance_parts(Ps, lay)
     vertical = (fwd.sd_ned[:, 2], fwd.sd_v_n[:, 2]) if lay.vertical_reset else None
-    time = fwd.time
+    time = result.imu.time[result.start:result.start + n_samples]
     if lay.has("dt"):
-        # The IMU stamps run late by tau; smoothed, tau is one constant, and the smoothed trajectory is
-        # on GPS time (the forward one stays on the IMU's stamps: its estimate jumps as it converges).
+        # The IMU stamps run late by tau; smoothed, tau is one constant: the trajectory goes on GPS time.
         i = BLOCKS["dt"] - FIRST_ESTIMATE
         time = time - float(np.mean(result.sensor[:, i] + err[:, BLOCKS["dt"]]))
     traj = build_trajectory(time, lla, v_n, q_nb, var_s, var_s, att_s, att_s, e0, e1, w, lay, vertical)
     traj.extra["sensor"] = sensor
-    traj.extra.update(epoch_extras(result, Ps, result.sensor + err[:, FIRST_ESTIMATE:]))
+    traj.extra.update(epoch_extras(result, Ps, result.sensor + err[:, FIRST_ESTIMATE:], traj.time))
     return traj

@@ -76,6 +76,22 @@ def _quat_from_rotvec(x, y, z):
     return math.cos(0.5 * angle), half * x, half * y, half * z
 
 
+@njit(cache=True, inline="always")
+def _dcm_scalars(qw, qx, qy, qz):
+    """C_nb from a unit quaternion (Hamilton, scalar first), row by row."""
+    return (1.0 - 2.0 * (qy * qy + qz * qz), 2.0 * (qx * qy - qw * qz), 2.0 * (qx * qz + qw * qy),
+            2.0 * (qx * qy + qw * qz), 1.0 - 2.0 * (qx * qx + qz * qz), 2.0 * (qy * qz - qw * qx),
+            2.0 * (qx * qz - qw * qy), 2.0 * (qy * qz + qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
+
+
+@njit(cache=True, inline="always")
+def dcm_from_quat(q, C):
+    """Fill ``C`` (3, 3) with C_nb of the unit quaternion ``q`` (4,) (compiled code's own copy of
+    :func:`vanpos.rotation.mat_from_quat`)."""
+    C[0, 0], C[0, 1], C[0, 2], C[1, 0], C[1, 1], C[1, 2], C[2, 0], C[2, 1], C[2, 2] = _dcm_scalars(
+        q[0], q[1], q[2], q[3])
+
+
 @njit(cache=True)
 def step(state, prev_state, dth, dvb, dth_prev, dvb_prev, dt):
     """Advance ``state`` (10,) by one IMU interval, in place; ``prev_state`` receives the old state.
@@ -119,15 +135,7 @@ def step(state, prev_state, dth, dvb, dth_prev, dvb_prev, dt):
     fy = uy + 0.5 * cy + (tz * cx - tx * cz) / 6.0 + ((pz * ux - px * uz) + (wz * tx - wx * tz)) / 12.0
     fz = uz + 0.5 * cz + (tx * cy - ty * cx) / 6.0 + ((px * uy - py * ux) + (wx * ty - wy * tx)) / 12.0
 
-    c00 = 1.0 - 2.0 * (qy * qy + qz * qz)
-    c01 = 2.0 * (qx * qy - qw * qz)
-    c02 = 2.0 * (qx * qz + qw * qy)
-    c10 = 2.0 * (qx * qy + qw * qz)
-    c11 = 1.0 - 2.0 * (qx * qx + qz * qz)
-    c12 = 2.0 * (qy * qz - qw * qx)
-    c20 = 2.0 * (qx * qz - qw * qy)
-    c21 = 2.0 * (qy * qz + qw * qx)
-    c22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    c00, c01, c02, c10, c11, c12, c20, c21, c22 = _dcm_scalars(qw, qx, qy, qz)
     an = c00 * fx + c01 * fy + c02 * fz
     ae = c10 * fx + c11 * fy + c12 * fz
     ad = c20 * fx + c21 * fy + c22 * fz

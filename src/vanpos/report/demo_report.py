@@ -10,8 +10,8 @@ import numpy as np
 
 from vanpos import geodesy, units
 from vanpos.io.atomic import atomic_open
+from vanpos.report.errors import errors_against_truth
 from vanpos.report.plots import _pyplot
-from vanpos.rotation import attitude_error
 
 
 def _save(fig, path, plt):
@@ -92,9 +92,8 @@ def plots(out, truth, runs, imu_errors, windows):
 
     for label in ("forward paper19", "forward full21", "smoothed full21"):
         traj = runs[label]
-        idx = np.searchsorted(truth.time, traj.time)
-        err = [geodesy.lla_difference_ned(traj.lla, truth.lla[idx]), traj.v_n - truth.v_n[idx],
-               np.degrees(attitude_error(traj.rph, truth.rph[idx]))]
+        errors = errors_against_truth(traj, truth)
+        err = [errors["position"], errors["velocity"], np.degrees(errors["attitude"])]
         sds = [traj.sd_ned, traj.sd_v_n, np.degrees(traj.sd_rph)]
         rows = [("north [m]", "east [m]", "down [m]"), ("v north [m/s]", "v east [m/s]", "v down [m/s]"),
                 ("roll [deg]", "pitch [deg]", "heading [deg]")]

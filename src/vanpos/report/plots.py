@@ -4,7 +4,7 @@ import numpy as np
 
 from vanpos import geodesy
 from vanpos.errors import VanposInputError
-from vanpos.rotation import attitude_error
+from vanpos.report.errors import errors_against_truth
 
 
 def _pyplot():
@@ -45,9 +45,8 @@ def plot_against_truth(truth, runs, path, title=""):
     ax.legend()
     t0 = truth.time[0]
     for (label, traj) in runs.items():
-        idx = np.searchsorted(truth.time, traj.time)
-        err = np.degrees(attitude_error(traj.rph, truth.rph[idx]))
-        pos = geodesy.lla_difference_ned(traj.lla, truth.lla[idx])
+        errors = errors_against_truth(traj, truth)
+        err, pos = np.degrees(errors["attitude"]), errors["position"]
         for i, name in enumerate(("roll", "pitch", "heading")):
             axes[0, 1].plot(traj.time - t0, err[:, i], lw=1, label=f"{label} {name}")
         axes[1, 0].plot(traj.time - t0, np.hypot(pos[:, 0], pos[:, 1]), lw=1, label=f"{label} horizontal")

@@ -3,7 +3,8 @@
 Errors per NED axis: white noise plus a first-order Gauss-Markov (time-correlated) part, common to
 all antennas of the vehicle (same satellites, same atmosphere); each antenna after the first adds a
 small independent *baseline* noise, as a carrier-phase moving-baseline solution has, so that the
-heading of the paper's eq. 1 can be formed from two antennas. The reported covariance is the sum of
+heading of the paper's eq. 1 can be formed from two antennas
+(:func:`vanpos.ins.alignment.baseline_angles`). The reported covariance is the sum of
 the white and correlated variances (diagonal). Epochs inside an outage are withheld.
 """
 
@@ -60,14 +61,3 @@ def simulate_gnss(motion, spec, outages, rng, gps_time0=0.0):
             np.full(n, spec.quality), np.full(n, spec.n_sat),
         )
     return out
-
-
-def twin_antenna_heading(primary: GnssSolution, secondary: GnssSolution):
-    """Heading [rad] of the baseline from ``secondary`` to ``primary`` (paper eq. 1), at common epochs.
-
-    ``heading = atan2(dE, dN)``; for antennas on the body x axis (secondary aft) this is the vehicle
-    heading. Returns (times, heading in [0, 2 pi)).
-    """
-    common, ia, ib = np.intersect1d(primary.time, secondary.time, return_indices=True)
-    d = geodesy.lla_difference_ned(primary.lla[ia], secondary.lla[ib])
-    return common, np.mod(np.arctan2(d[:, 1], d[:, 0]), 2.0 * np.pi)
