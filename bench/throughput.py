@@ -68,29 +68,27 @@ def make_data(hours, rate, path):
 
 def process(path):
     from vanpos.containers import GnssSolution, ImuData
-    from vanpos.demo import static_windows
-    from vanpos.filter import NoiseModel
-    from vanpos.filter.integration import Antenna, integrate
+    from vanpos.filter.integration import IntegrationOptions, integrate
     from vanpos.filter.noise import GnssErrorModel
+    from vanpos.filter.options import FilterOptions
     from vanpos.sim import parse_scenario
-    from vanpos.sim.imu_errors import grade
+    from vanpos.simulated import filter_inputs
 
     data = np.load(path)
     imu = ImuData(data["time"], data["dtheta"], data["dv"])
     scenario = parse_scenario(scenario_text(float(os.environ["BENCH_HOURS"])), path="bench.toml")
-    antennas = [Antenna(a.name, GnssSolution(*(data[f"{a.name}_{k}"] for k in ("time", "lla", "cov_ned", "v_n",
-                                                                                  "cov_v_ned"))),
-                        a.lever_imu_to_antenna_b) for a in scenario.gnss.antennas]
-    noise = NoiseModel.from_grade(grade("vg600ca"), imu.rate_hz)
+    gnss = {a.name: GnssSolution(*(data[f"{a.name}_{k}"] for k in ("time", "lla", "cov_ned", "v_n", "cov_v_ned")))
+            for a in scenario.gnss.antennas}
+    inputs = filter_inputs(scenario, gnss, imu.time[0], imu.rate_hz, imu_grade="vg600ca")
+    antennas, noise, windows = inputs.antennas, inputs.noise, inputs.static_windows
     gnss_error = GnssErrorModel((0.1, 0.1, 0.2), 60.0)
-    windows = static_windows(scenario, imu.time[0])
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
     # warm-up on the first minutes (fills / loads numba's cache)
     short = ImuData(imu.time[:int(300 * imu.rate_hz)], imu.dtheta_b[:int(300 * imu.rate_hz)],
                     imu.dv_b[:int(300 * imu.rate_hz)])
     started = time.perf_counter()
-    integrate(short, antennas, windows[:1], noise, "full21", gnss_error, misalignment=True)
+    integrate(short, antennas, windows[:1], noise, IntegrationOptions(FilterOptions("full21", gnss_error, True)))
     print(f"  first call (numba cache load or compile) on 300 s: {time.perf_counter() - started:.2f} s")
 
     from vanpos.filter.smoother import smooth
@@ -100,7 +98,8 @@ def process(path):
                "paper": ("paper19 (19 states)", "paper19", None, False)}
     for label, layout, gerr, mis in [configs[os.environ["BENCH_CONFIG"]]]:
         started = time.perf_counter()
-        result = integrate(imu, antennas, windows, noise, layout, gerr, misalignment=mis, run_smoother=False)
+        result = integrate(imu, antennas, windows, noise,
+                           IntegrationOptions(FilterOptions(layout, gerr, misalignment=mis), smoother=False))
         forward = time.perf_counter() - started
         started = time.perf_counter()
         smooth(result.forward)

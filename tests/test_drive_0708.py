@@ -11,7 +11,8 @@ import pytest
 from vanpos import units
 from vanpos.containers import ImuData
 from vanpos.filter import NoiseModel
-from vanpos.filter.integration import Antenna, integrate
+from vanpos.filter.integration import Antenna, IntegrationOptions, integrate
+from vanpos.filter.options import FilterOptions
 from vanpos.filter.noise import TriadModel
 from vanpos.filter.stops import detect_stops
 from vanpos.evaluation import horizontal_errors
@@ -46,7 +47,8 @@ def _horizontal_rms(traj, gnss):
 
 def test_real_drive_stays_at_centimetres_from_rtk(drive_0708):
     imu, gnss, parked = _load(drive_0708)
-    result = integrate(imu, [Antenna("rover", gnss, LEVER)], parked, NOISE, "full21", None, misalignment=False)
+    result = integrate(imu, [Antenna("rover", gnss, LEVER)], parked, NOISE,
+                       IntegrationOptions(FilterOptions(misalignment=False)))
     assert result.alignment.heading_source == "GNSS course"
     for traj, limit in ((result.forward.trajectory, 0.10), (result.smoothed, 0.08)):
         rms = _horizontal_rms(traj, gnss)
@@ -60,10 +62,10 @@ def test_real_drive_imu_delay_is_estimated(drive_0708):
     Estimated, the smoothed track (on GPS time) comes closer to the RTK fixes than with the delay fixed
     at 0.1 s (0.048 m in the test above)."""
     imu, gnss, parked = _load(drive_0708)
-    result = integrate(imu, [Antenna("rover", gnss, LEVER)], parked, NOISE, "full21", None, misalignment=False,
-                       time_offset=(0.0, 0.1))
+    result = integrate(imu, [Antenna("rover", gnss, LEVER)], parked, NOISE,
+                       IntegrationOptions(FilterOptions(misalignment=False, time_offset_sd_s=0.1)))
     fwd = result.forward.trajectory
-    tau, sd = fwd.extra["epoch_time_offset"][-1, 0], fwd.extra["epoch_sd_time_offset"][-1, 0]
+    tau, sd = fwd.estimates["dt"].value[-1, 0], fwd.estimates["dt"].sd[-1, 0]
     rms = _horizontal_rms(result.smoothed, gnss)
     print(f"IMU delay beyond {IMU_DELAY_S} s: {tau * 1e3:.1f} ms (sigma {sd * 1e3:.1f} ms); smoothed horizontal "
           f"RMS against the RTK fixes {rms:.3f} m")

@@ -12,7 +12,8 @@ from scipy.linalg import expm
 from scipy.spatial.transform import Rotation
 
 from vanpos.filter import kernel
-from vanpos.filter.layout import BLOCKS, MISALIGNMENT_PAIRS, N_PHYSICAL, block_slice
+from vanpos.filter.layout import BLOCKS, MISALIGNMENT_PAIRS, N_ESTIMATES, N_PHYSICAL, block_slice, estimate_slice
+from vanpos.filter.measurements import KIND_TABLE, BASELINE, HEADING, HEIGHT, ODOMETER, POSITION, VELOCITY
 from vanpos.geodesy import lla_difference_ned
 from vanpos.ins.strapdown import initial_state, integrate_states
 from vanpos.rotation import mat_from_rph
@@ -22,6 +23,8 @@ from vanpos.sim import simulate
 SCALES = {"pos": 10.0, "vel": 0.1, "att": 1e-3, "bg": 1e-4, "ba": 0.05, "sg": 2e-3, "sa": 2e-3, "mg": 2e-3,
           "ma": 2e-3}
 FLOORS = {"pos": 2e-4, "vel": 2e-5, "att": 2e-7}
+OFF = kernel.block_offsets()
+PAIRS = kernel.misalignment_pairs()
 
 
 @pytest.fixture(scope="module")
@@ -64,7 +67,7 @@ def test_transition_matches_the_perturbed_mechanization(moving, block):
     dx0[sl] = rng.choice([-1.0, 1.0], size) * rng.uniform(0.5, 1.0, size) * SCALES[block]
     true = initial_state(truth.lla[k0], truth.v_n[k0], truth.rph[k0])
     nominal = true.copy()
-    kernel.apply_correction(nominal, np.zeros(kernel.N_ESTIMATES), -dx0)
+    kernel.apply_correction(nominal, np.zeros(N_ESTIMATES), -dx0, OFF)
     Phi_total = np.eye(N_PHYSICAL)
     tau = np.full(N_PHYSICAL, np.inf)
     A = np.zeros((N_PHYSICAL, N_PHYSICAL))
@@ -81,7 +84,8 @@ def test_transition_matches_the_perturbed_mechanization(moving, block):
         nom_run = integrate_states(imu.time[sl], dth_n, dv_n, nominal)
         sums = _sums(nom_run, dth_n[1:], dv_n[1:], dt)
         end = nom_run[-1]
-        kernel.error_rate_matrix(end[0], end[2], end[3], end[4], end[5], *sums, float(dt.sum()), tau, A)
+        kernel.error_rate_matrix(end[0], end[2], end[3], end[4], end[5], *sums, 1.0, float(dt.sum()), tau, OFF,
+                                 PAIRS, A)
         Phi_total = expm(A) @ Phi_total
         true, nominal, k = true_run[-1], nom_run[-1], k + step
     predicted = (Phi_total @ dx0)[:9]
@@ -92,8 +96,15 @@ def test_transition_matches_the_perturbed_mechanization(moving, block):
         assert np.all(np.abs(predicted[sl] - actual[sl]) <= tol), (name, predicted[sl], actual[sl])
 
 
-@pytest.mark.parametrize("kind", [kernel.POSITION, kernel.VELOCITY, kernel.HEADING, kernel.BASELINE,
-                                  kernel.BODY_VELOCITY, kernel.ODOMETER])
+def _measure(kind, state, C_nb, lever, omega, value, estimates):
+    rows = len(KIND_TABLE[kind].rows)
+    z, H = np.zeros(rows), np.zeros((rows, N_PHYSICAL))
+    kernel.measurement_model(kind, state[0:3], state[3:6], np.zeros(3), C_nb, lever, omega, value, estimates, 0.0,
+                             OFF, PAIRS, np.zeros((6, 3)), z, H)
+    return z, H
+
+
+@pytest.mark.parametrize("kind", [k.code for k in KIND_TABLE if k.name != "zero_velocity"])
 def test_measurement_jacobian_matches_differences(moving, kind):
     ds, k0 = moving
     truth = ds.truth
@@ -101,22 +112,22 @@ def test_measurement_jacobian_matches_differences(moving, kind):
     true = initial_state(truth.lla[k0], truth.v_n[k0], truth.rph[k0])
     lever = np.array([1.0, 0.2, -1.5])
     omega = ds.imu_ideal.dtheta_b[k0] / ds.imu_ideal.dt[k0]
-    value = np.zeros(3) if kind != kernel.POSITION else truth.lla[k0] + [1e-7, -1e-7, 0.3]
-    if kind == kernel.HEADING:
+    value = np.zeros(len(KIND_TABLE[kind].rows))
+    if kind == POSITION:
+        value = truth.lla[k0] + [1e-7, -1e-7, 0.3]
+    if kind == HEIGHT:
+        value[0] = truth.lla[k0, 2] + 0.3
+    if kind == HEADING:
         value[0] = truth.rph[k0, 2] + 0.01
-    if kind == kernel.BASELINE:
+    if kind == BASELINE:
         lever = np.array([1.5, -0.4, 0.3])  # a baseline off the body x axis, tilted
         u = mat_from_rph(truth.rph[k0]) @ lever
         value[0] = np.arctan2(u[1], u[0]) - 0.01
         value[1] = np.arctan2(-u[2], np.hypot(u[0], u[1])) + 0.01
     C_true = Rotation.from_quat(true[6:10], scalar_first=True).as_matrix()
-    if kind == kernel.ODOMETER:
+    if kind == ODOMETER:
         value[0] = 1.02 * (C_true.T @ true[3:6])[0]  # a 2 % long odometer
-    z_true, H = np.zeros(3), np.zeros((3, N_PHYSICAL))
-    gnss_err = np.zeros(3)
-    kernel.measurement_model(kind, true[0:3], true[3:6], C_true, lever, omega, value, gnss_err, 0.0, z_true, H)
-    if kind in (kernel.POSITION, kernel.VELOCITY):
-        kernel.lever_jacobian(kind, true[0:3], true[3:6], C_true, omega, H)
+    z_true, H = _measure(kind, true, C_true, lever, omega, value, np.zeros(N_ESTIMATES))
     for block in ("pos", "vel", "att", "bg", "sg", "mg", "gnss", "odo", "lever"):
         dx = np.zeros(N_PHYSICAL)
         scale = {"pos": 0.5, "vel": 0.05, "att": 2e-3, "bg": 2e-3, "sg": 1e-2, "mg": 1e-2, "gnss": 0.3,
@@ -124,18 +135,40 @@ def test_measurement_jacobian_matches_differences(moving, kind):
         sl = block_slice(block)
         dx[sl] = rng.normal(0.0, scale, sl.stop - sl.start)
         nominal = true.copy()
-        kernel.apply_correction(nominal, np.zeros(kernel.N_ESTIMATES), -dx)
+        kernel.apply_correction(nominal, np.zeros(N_ESTIMATES), -dx, OFF)
         C_nom = Rotation.from_quat(nominal[6:10], scalar_first=True).as_matrix()
         omega_nom = omega + dx[block_slice("bg")] + _residual(omega[None], dx[block_slice("sg")],
                                                               dx[block_slice("mg")])[0]
-        # the GNSS error state: the measurement holds b, the filter's estimate is b - dx (residual dx)
-        z_nom = np.zeros(3)
-        lever_nom = lever - dx[block_slice("lever")] if kind in (kernel.POSITION, kernel.VELOCITY) else lever
-        kernel.measurement_model(kind, nominal[0:3], nominal[3:6], C_nom, lever_nom, omega_nom, value,
-                                 -dx[21:24], -dx[BLOCKS["odo"]], z_nom, np.zeros((3, N_PHYSICAL)))
-        rows = {kernel.HEADING: 1, kernel.BASELINE: 2}.get(kind, 3)
-        actual = (z_nom - z_true)[:rows]
-        predicted = (H @ dx)[:rows]
+        # the estimated blocks (GNSS error, odometer scale, lever-arm residual): the truth holds the
+        # measured value, the filter's estimate is off by the residual dx
+        estimates = np.zeros(N_ESTIMATES)
+        for name in ("gnss", "odo", "lever"):
+            estimates[estimate_slice(name)] = -dx[block_slice(name)]
+        z_nom, _ = _measure(kind, nominal, C_nom, lever, omega_nom, value, estimates)
+        actual = z_nom - z_true
+        predicted = H @ dx
         # second-order terms: a row that is flat to first order still moves by ~ scale^2 * |v|
         atol = 1e-3 * scale + 1e-9 + 2e-3 * np.max(np.abs(actual))
         assert np.allclose(predicted, actual, rtol=0.02, atol=atol), (block, predicted, actual)
+
+
+def test_the_kernel_and_the_registries_agree():
+    """The kernel's block identities name registry blocks; its kind codes are the registry's; the
+    vertical-reset targets are the strapdown state's height and down velocity."""
+    from vanpos.filter.measurements import _VERTICAL_NAV_STATE
+    from vanpos.ins import strapdown
+
+    assert [BLOCKS[name] for name in kernel.KERNEL_BLOCKS] == OFF.tolist()
+    assert (kernel._POSITION, kernel._VELOCITY, kernel._ZERO_VELOCITY, kernel._HEADING, kernel._BASELINE,
+            kernel._BODY_VELOCITY, kernel._ODOMETER, kernel._HEIGHT) == tuple(k.code for k in KIND_TABLE)
+    assert _VERTICAL_NAV_STATE == {"pos": strapdown.HEIGHT, "vel": strapdown.VD}
+
+
+def test_an_unknown_measurement_kind_is_an_error():
+    state = np.zeros(10)
+    state[6] = 1.0
+    with pytest.raises(ValueError, match="unknown measurement kind"):
+        _measure_raw = kernel.measurement_model
+        _measure_raw(len(KIND_TABLE), state[0:3], state[3:6], np.zeros(3), np.eye(3), np.zeros(3), np.zeros(3),
+                     np.zeros(1), np.zeros(N_ESTIMATES), 0.0, OFF, PAIRS, np.zeros((6, 3)), np.zeros(1),
+                     np.zeros((1, N_PHYSICAL)))

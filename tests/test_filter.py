@@ -9,25 +9,30 @@ from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
 from vanpos.containers import GnssSolution, ImuData
-from vanpos.demo import consistency, static_windows
+from vanpos.evaluation import consistency
 from vanpos.filter import NoiseModel
 from vanpos.filter.alignment import fine_align
-from vanpos.filter.integration import Antenna, alignment_heading, integrate
-from vanpos.filter.layout import layout
+from vanpos.filter.integration import AidingOptions, Antenna, IntegrationOptions, alignment_heading, integrate
+from vanpos.filter.options import FilterOptions
+from vanpos.simulated import dataset_inputs, static_windows
+from vanpos.filter.layout import estimate_slice, layout
 from vanpos.filter.noise import GnssErrorModel
 from vanpos.filter.smoother import smooth_epochs
 from vanpos.geodesy import lla_difference_ned
 from vanpos.rotation import attitude_error, mat_from_rph, rph_from_mat, wrap_pi
 from vanpos.sim import simulate
-from vanpos.sim.imu_errors import grade
+from vanpos.grades import grade
 
 
 def _setup(scenario, seed, imu_grade=None):
     ds = simulate(scenario, np.random.default_rng(seed), imu_grade=imu_grade)
-    noise = NoiseModel.from_grade(grade(scenario.imu.grade), ds.imu.rate_hz)
-    gnss_error = GnssErrorModel(tuple(scenario.gnss.sd_correlated_ned_m), scenario.gnss.correlation_time_s)
-    antennas = [Antenna(a.name, ds.gnss[a.name], a.lever_imu_to_antenna_b) for a in scenario.gnss.antennas]
-    return ds, noise, gnss_error, antennas, static_windows(scenario, ds.truth.time[0])
+    inputs = dataset_inputs(ds, scenario)
+    return ds, inputs.noise, inputs.gnss_error, inputs.antennas, inputs.static_windows
+
+
+def _options(gnss_error, layout="full21", smoother=True, aiding=None, **filter_options):
+    return IntegrationOptions(FilterOptions(layout, gnss_error, **filter_options), aiding or AidingOptions(),
+                              smoother)
 
 
 def _nav_error(traj_lla, traj_v, traj_q, truth, k):
@@ -44,7 +49,7 @@ def test_nees_over_seeds_inside_the_chi2_band(short_van_scenario):
     forward_nees, smoothed_nees = [], []
     for seed in seeds:
         ds, noise, gnss_error, antennas, windows = _setup(short_van_scenario, seed)
-        result = integrate(ds.imu, antennas, windows, noise, "full21", gnss_error)
+        result = integrate(ds.imu, antennas, windows, noise, _options(gnss_error))
         fwd = result.forward
         t_end = windows[-1][0] - 5.0  # still driving, after the turns
         e = int(np.searchsorted(fwd.imu.time[fwd.epoch_k], t_end))
@@ -69,7 +74,7 @@ def test_nees_over_seeds_inside_the_chi2_band(short_van_scenario):
 @pytest.fixture(scope="module")
 def van_run(short_van_scenario):
     ds, noise, gnss_error, antennas, windows = _setup(short_van_scenario, 3)
-    return ds, windows, integrate(ds.imu, antennas, windows, noise, "full21", gnss_error)
+    return ds, windows, integrate(ds.imu, antennas, windows, noise, _options(gnss_error))
 
 
 def test_errors_inside_three_sigma_after_the_first_turn(van_run):
@@ -93,7 +98,7 @@ def test_smoother_beats_the_forward_filter_and_estimates_sensor_errors(van_run):
     assert np.all(rms["smoothed"] < rms["forward"])
     assert np.all(np.degrees(rms["smoothed"]) < [0.05, 0.05, 0.3])
     # the horizontal accelerometer biases are found to a tenth of their turn-on sigma
-    est = result.smoothed.extra["sensor"][-1, 3:5]
+    est = result.smoothed.extra["sensor"][-1, estimate_slice("ba")][:2]
     true = ds.imu_errors.accel.bias_history[-1, :2]
     assert np.all(np.abs(est - true) < 0.1 * grade("vg600ca").accel.bias)
 
@@ -106,7 +111,7 @@ def test_outliers_are_rejected_and_reported(short_van_scenario):
     lla[bad, 0] += 30.0 / 6.37e6  # 30 m north
     antennas[0] = Antenna(antennas[0].name, GnssSolution(g.time, lla, g.cov_ned, g.v_n, g.cov_v_ned),
                           antennas[0].lever_imu_to_antenna_b)
-    result = integrate(ds.imu, antennas, windows, noise, "full21", gnss_error, run_smoother=False)
+    result = integrate(ds.imu, antennas, windows, noise, _options(gnss_error, smoother=False))
     rejected = [r for r in result.forward.rejected() if r["source"] == "primary position"]
     assert sorted(r["time"] for r in rejected) == pytest.approx(sorted(g.time[bad]))
     assert all(r["nis"] > 100 for r in rejected)
@@ -118,7 +123,7 @@ def test_outliers_are_rejected_and_reported(short_van_scenario):
 
 def test_paper19_resets_the_vertical_channel_from_gnss(short_van_scenario):
     ds, noise, _, antennas, windows = _setup(short_van_scenario, 5)
-    result = integrate(ds.imu, antennas, windows, noise, "paper19", None, misalignment=False, run_smoother=True)
+    result = integrate(ds.imu, antennas, windows, noise, _options(None, layout="paper19", misalignment=False))
     assert result.forward.layout.n == 19 and layout("paper19").block("pos").tolist() == [0, 1]
     traj = result.forward.trajectory
     # the height follows the DGPS height: its error is the GNSS vertical error, and so is its sigma
@@ -131,7 +136,7 @@ def test_paper19_resets_the_vertical_channel_from_gnss(short_van_scenario):
 
 def test_propagation_interval_does_not_change_the_result(short_van_scenario):
     ds, noise, gnss_error, antennas, windows = _setup(short_van_scenario, 6)
-    runs = {dt: integrate(ds.imu, antennas, windows, noise, "full21", gnss_error, max_interval_s=dt)
+    runs = {dt: integrate(ds.imu, antennas, windows, noise, _options(gnss_error, max_interval_s=dt))
             for dt in (1.0, 0.02)}
     coarse, fine = runs[1.0].smoothed, runs[0.02].smoothed
     att = np.degrees(attitude_error(coarse.rph, fine.rph))
@@ -173,8 +178,7 @@ def test_fine_alignment_of_a_tilted_imu(van_scenario, accel_errors):
     window = static_windows(van_scenario, ds.truth.time[0])[0]
     heading, sd_heading, baseline, source = alignment_heading(imu, antennas, window)
     al = fine_align(imu, antennas[0].gnss, antennas[0].lever_imu_to_antenna_b, window, noise, heading,
-                    sd_heading, baseline, source, "full21", GnssErrorModel((0.1, 0.1, 0.2), 60.0),
-                    misalignment=noise.has_misalignment)
+                    sd_heading, baseline, source, FilterOptions("full21", GnssErrorModel((0.1, 0.1, 0.2), 60.0)))
     k = int(np.searchsorted(ds.truth.time, al.time))
     err = np.degrees(attitude_error(al.rph, rph_true[k]))
     sd = np.degrees(al.sd_rph)
@@ -207,7 +211,7 @@ def test_gnss_is_used_at_its_own_time_stamps(short_van_scenario):
             g = a.gnss
             moved.append(Antenna(a.name, GnssSolution(g.time + shift, g.lla, g.cov_ned, g.v_n, g.cov_v_ned),
                                  a.lever_imu_to_antenna_b))
-        result = integrate(ds.imu, moved, windows, noise, "full21", gnss_error, run_smoother=False)
+        result = integrate(ds.imu, moved, windows, noise, _options(gnss_error, smoother=False))
         traj = result.forward.trajectory
         err = lla_difference_ned(traj.lla, ds.truth.lla)
         v = ds.truth.v_n
@@ -230,8 +234,8 @@ def test_noise_model_from_datasheet_units_matches_the_grade():
                                       gyro_scale_factor_ppm=150.0, accel_scale_factor_ppm=300.0,
                                       gyro_misalignment_mrad=0.1, accel_misalignment_mrad=0.1)
     assert np.allclose(sheet.continuous_psd(), from_grade.continuous_psd(), rtol=1e-12)
-    assert np.allclose(sheet.sensor_sd(), from_grade.sensor_sd(), rtol=1e-12)
-    assert np.allclose(sheet.misalignment_sd(), from_grade.misalignment_sd(), rtol=1e-12)
+    for block, sd in sheet.block_sd().items():
+        assert np.allclose(sd, from_grade.block_sd()[block], rtol=1e-12), block
     with pytest.raises(VanposInputError, match="arw_deg_per_sqrt_h"):
         NoiseModel.from_datasheet(arw_deg_per_sqrt_h=-1.0, vrw_mps_per_sqrt_h=0.03, gyro_bias_deg_per_h=1.0,
                                   accel_bias_mg=1.0, gyro_bias_instability_deg_per_h=0.35,
@@ -252,7 +256,7 @@ def test_alignment_heading_sources(short_van_scenario):
                                                       sd_heading=0.1)
     assert (heading, sd, baseline, source) == (1.0, 0.1, None, "given")
     # with one antenna and the course heading the filter still aligns and navigates
-    result = integrate(ds.imu, antennas[:1], windows, noise, "full21", gnss_error, run_smoother=False)
+    result = integrate(ds.imu, antennas[:1], windows, noise, _options(gnss_error, smoother=False))
     att = attitude_error(result.forward.trajectory.rph, ds.truth.rph)
     late = result.forward.trajectory.time > windows[0][1] + 60
     assert np.degrees(np.sqrt(np.mean(att[late, 2] ** 2))) < 0.5
@@ -268,8 +272,8 @@ def test_a_lost_filter_is_brought_back_by_forced_measurements(short_van_scenario
     wrong = ds.truth.rph[0, 2] + np.radians(20.0)
     runs = {}
     for label, limit in (("recovering", 5), ("never", 10 ** 9)):
-        result = integrate(ds.imu, antennas[:1], windows, noise, "full21", gnss_error, heading=wrong,
-                           sd_heading=np.radians(0.5), run_smoother=False, max_rejections=limit)
+        result = integrate(ds.imu, antennas[:1], windows, noise, _options(
+            gnss_error, smoother=False, max_rejections=limit, aiding=AidingOptions(heading=wrong, heading_sd=np.radians(0.5))))
         pos = lla_difference_ned(result.forward.trajectory.lla, ds.truth.lla)
         late = result.forward.trajectory.time > windows[-1][0] - 30.0
         runs[label] = (result, np.sqrt(np.mean(pos[late, :2] ** 2)))
@@ -284,14 +288,14 @@ def test_imu_time_offset_is_estimated(short_van_scenario):
     ds, noise, gnss_error, antennas, windows = _setup(short_van_scenario, 11)
     late = ImuData(ds.imu.time + 0.1, ds.imu.dtheta_b, ds.imu.dv_b)
     shifted = [(a + 0.1, b + 0.1) for a, b in windows]
-    result = integrate(late, antennas, shifted, noise, "full21", gnss_error, time_offset=(0.0, 0.2))
+    result = integrate(late, antennas, shifted, noise, _options(gnss_error, time_offset_sd_s=0.2))
     fwd, sm = result.forward.trajectory, result.smoothed
-    tau, sd = fwd.extra["epoch_time_offset"][-1, 0], fwd.extra["epoch_sd_time_offset"][-1, 0]
+    tau, sd = fwd.estimates["dt"].value[-1, 0], fwd.estimates["dt"].sd[-1, 0]
     print(f"estimated IMU delay {tau * 1e3:.1f} ms, sigma {sd * 1e3:.1f} ms")
     assert abs(tau - 0.1) < 3 * sd and sd < 0.01
     assert np.allclose(fwd.time, late.time - tau)  # the forward trajectory is on GPS time too
-    tau_s = sm.extra["epoch_time_offset"][0, 0]
-    assert abs(tau_s - 0.1) < 3 * sm.extra["epoch_sd_time_offset"][0, 0]
+    tau_s = sm.estimates["dt"].value[0, 0]
+    assert abs(tau_s - 0.1) < 3 * sm.estimates["dt"].sd[0, 0]
     # the smoothed trajectory is on GPS time again: read at the true times it matches the truth; read
     # on the IMU's late stamps it would be a metre off at 10 m/s
     assert np.allclose(sm.time, ds.truth.time + 0.1 - tau_s)
@@ -317,11 +321,10 @@ def test_imu_clock_drift_is_estimated(short_van_scenario):
 
     late = ImuData(stamp(ds.imu.time), ds.imu.dtheta_b, ds.imu.dv_b)
     shifted = [(stamp(a), stamp(b)) for a, b in windows]
-    result = integrate(late, antennas, shifted, noise, "full21", gnss_error, time_offset=(0.0, 0.2),
-                       time_drift_sd=1e-3)
+    result = integrate(late, antennas, shifted, noise, _options(gnss_error, time_offset_sd_s=0.2, time_drift_sd=1e-3))
     sm = result.smoothed
-    tau, sd = sm.extra["epoch_time_offset"][0, 0], sm.extra["epoch_sd_time_offset"][0, 0]
-    rate, sd_rate = sm.extra["epoch_time_drift"][0, 0], sm.extra["epoch_sd_time_drift"][0, 0]
+    tau, sd = sm.estimates["dt"].value[0, 0], sm.estimates["dt"].sd[0, 0]
+    rate, sd_rate = sm.estimates["dtr"].value[0, 0], sm.estimates["dtr"].sd[0, 0]
     print(f"offset {tau * 1e3:.1f} ms (sigma {sd * 1e3:.1f}), drift {rate * 1e6:.0f} ppm (sigma {sd_rate * 1e6:.0f})")
     # the run starts after the alignment: its reference time is the first filtered sample
     t_ref = late.time[result.forward.start]

@@ -16,7 +16,7 @@ from vanpos.io.nmea import read_nmea
 from vanpos.io.rtklib_pos import read_pos
 from vanpos.io.table import Repairs
 from vanpos.rotation import mat_from_rph
-from vanpos.timescale import GPS_UTC_LEAP_SECONDS, gps_seconds, gps_seconds_from_calendar
+from vanpos.timescale import gps_seconds, gps_seconds_from_calendar, utc_to_gps
 
 # --- RTKLIB .pos -----------------------------------------------------------------------------------
 
@@ -35,7 +35,7 @@ def _write(tmp_path, name, text):
 def test_pos_llh_utc_and_cross_terms(tmp_path):
     sol = read_pos(_write(tmp_path, "a.pos", LLH_HEADER.replace("GPST", "UTC ") + LLH_LINE))
     t = gps_seconds_from_calendar(np.array(["2025/07/08"]), np.array(["19:34:18.499"]))[0]
-    assert sol.time[0] == pytest.approx(t + GPS_UTC_LEAP_SECONDS)
+    assert sol.time[0] == pytest.approx(t + 18.0)  # GPST - UTC = 18 s in 2025
     cov = sol.cov_ned[0]
     # sdne = 0.02 -> cov_ne = +0.0004; sdeu = -0.01 -> cov_eu = -0.0001, so cov_ed = +0.0001
     np.testing.assert_allclose(np.diag(cov), [0.03 ** 2, 0.04 ** 2, 0.05 ** 2])
@@ -226,7 +226,8 @@ def test_nmea_gga_rmc_vtg_hdt(tmp_path):
     log = read_nmea(path, repairs=repairs)
     sol = log.solution
     assert len(sol) == 2
-    t0 = gps_seconds_from_calendar(np.array(["2025-07-08"]), np.array(["19:34:18.00"]))[0] + GPS_UTC_LEAP_SECONDS
+    t0 = gps_seconds_from_calendar(np.array(["2025-07-08"]), np.array(["19:34:18.00"]))[0]
+    t0 = utc_to_gps(t0)
     np.testing.assert_allclose(sol.time, [t0, t0 + 0.25])
     np.testing.assert_allclose(np.degrees(sol.lla[0, :2]), [40 + 5.79761 / 60, -(105 + 8.84690 / 60)], atol=1e-12)
     assert sol.lla[0, 2] == pytest.approx(1601.474)  # geoid height + separation

@@ -7,7 +7,8 @@ from vanpos import earth, geodesy, units
 from vanpos.containers import ImuData
 from vanpos.sim import simulate
 from vanpos.ins.alignment import baseline_angles
-from vanpos.sim.imu_errors import PRESETS, ImuErrors, ImuGrade, SensorGrade
+from vanpos.grades import PRESETS, ImuGrade, SensorGrade
+from vanpos.sim.imu_errors import ImuErrors
 
 
 def test_ideal_imu_at_rest_senses_gravity_and_earth_rate(van_scenario):

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from vanpos.demo import static_windows
+from vanpos.simulated import static_windows
 from vanpos.filter.stops import detect_stops
 from vanpos.sim import simulate
 

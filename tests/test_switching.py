@@ -9,7 +9,7 @@ from vanpos.io.rtklib_pos import read_pos
 from vanpos.io.table import Repairs
 from vanpos.process import read_imu, run_project
 from vanpos.project import load_project
-from vanpos.timescale import GPS_UTC_LEAP_SECONDS, SECONDS_PER_WEEK
+from vanpos.timescale import SECONDS_PER_WEEK, gps_to_utc
 
 from .test_drive_0708 import EXAMPLE
 
@@ -33,7 +33,7 @@ def write_nmea_from_pos(sol, path, heading=None):
     (N,) [rad] an HDT after each."""
     lines = []
     for k in range(len(sol)):
-        utc = sol.time[k] - GPS_UTC_LEAP_SECONDS
+        utc = gps_to_utc(sol.time[k])
         day = np.datetime64("1980-01-06") + np.timedelta64(int(utc // 86400), "D")
         sod = utc % 86400
         hh, mm, ss = int(sod // 3600), int(sod % 3600 // 60), sod % 60

@@ -52,7 +52,11 @@ Arrays
 
 __version__ = "0.1.0"
 
-from vanpos.containers import GnssSolution, ImuData, OdometerData, Trajectory
-from vanpos.errors import VanposInputError
+from vanpos import numba_cache
+
+numba_cache.configure()  # before any compiled function is defined
+
+from vanpos.containers import GnssSolution  # noqa: E402 - after the cache folder is set, ImuData, OdometerData, Trajectory
+from vanpos.errors import VanposInputError  # noqa: E402
 
 __all__ = ["GnssSolution", "ImuData", "OdometerData", "Trajectory", "VanposInputError", "__version__"]

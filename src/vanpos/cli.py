@@ -171,7 +171,7 @@ def _positive_float(text):
 
 
 def build_parser():
-    from vanpos.sim.imu_errors import PRESETS
+    from vanpos.grades import PRESETS
 
     parser = argparse.ArgumentParser(prog="vanpos", description=__doc__.split(":")[0])
     parser.add_argument("--version", action="version", version=f"vanpos {__import__('vanpos').__version__}")

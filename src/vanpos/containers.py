@@ -153,6 +153,10 @@ class Trajectory:
     sd_ned : (N, 3) position sigma north, east, down [m], or None.
     sd_v_n : (N, 3) velocity sigma [m/s], or None.
     sd_rph : (N, 3) attitude sigma roll, pitch, heading [rad], or None.
+    estimates : block name -> :class:`EstimateSeries`: what a filter estimated besides the navigation
+        state (sensor errors, time offset, ...), with sigmas, per filter epoch.
+    extra : other per-sample arrays a producer adds, named in its docs (``q_nb`` (N, 4) the attitude
+        quaternion, ``sensor`` (N, 12) the smoothed bg, ba, sg, sa at every sample, ...).
     """
 
     time: np.ndarray
@@ -162,6 +166,7 @@ class Trajectory:
     sd_ned: np.ndarray | None = None
     sd_v_n: np.ndarray | None = None
     sd_rph: np.ndarray | None = None
+    estimates: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -177,3 +182,29 @@ class Trajectory:
 
     def __len__(self):
         return self.time.shape[0]
+
+
+@dataclass
+class EstimateSeries:
+    """One error-state block's estimate over time, with its 1-sigma.
+
+    ``block``: its name in the filter's block table (``bg``, ``dt``, ...); ``key``: its report name
+    (``gyro_bias``, ``time_offset``, ...); ``time`` (E,) GPS s; ``value``, ``sd`` (E, k) in ``unit``
+    (SI); ``axes`` (k,) labels of its elements.
+    """
+
+    block: str
+    key: str
+    time: np.ndarray
+    value: np.ndarray
+    sd: np.ndarray
+    unit: str
+    axes: tuple
+
+    def __len__(self):
+        return self.time.shape[0]
+
+    @property
+    def last(self):
+        """(value (k,), sd (k,)) at the last epoch."""
+        return self.value[-1], self.sd[-1]

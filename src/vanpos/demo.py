@@ -23,18 +23,18 @@ import numpy as np
 
 from vanpos import units
 from vanpos.errors import VanposInputError
-from vanpos.filter import NoiseModel
-from vanpos.filter.integration import Antenna, integrate
-from vanpos.filter.noise import GnssErrorModel
+from vanpos.evaluation import consistency
+from vanpos.filter.integration import AidingOptions, IntegrationOptions, integrate
+from vanpos.filter.layout import estimate_slice
+from vanpos.filter.options import FilterOptions
 from vanpos.filter.smoother import smooth
 from vanpos.ins import mechanize
 from vanpos.io.atomic import atomic_open
 from vanpos.io.trajectory_csv import write_trajectory_csv
-from vanpos.report.errors import errors_against_truth
+from vanpos.evaluation import errors_against_truth
 from vanpos.rotation import attitude_error, wrap_pi
 from vanpos.sim import load_scenario, simulate, write_dataset
-from vanpos.sim.imu_errors import grade
-from vanpos.sim.scenario import build_segments
+from vanpos.simulated import dataset_inputs
 
 PAPER_TABLE_2 = {"roll": (0.0128, 0.0580), "pitch": (0.0292, 0.0583), "yaw": (0.1682, 0.3471)}
 """The paper's integrated attitude error, mean and sigma [deg]."""
@@ -61,21 +61,6 @@ def error_statistics(traj, truth, select=None):
     return stats
 
 
-def consistency(traj, truth, select):
-    """Fraction of samples with |error| <= 3 sigma, and RMS(error / sigma), per component."""
-    sigmas = {"position": traj.sd_ned, "velocity": traj.sd_v_n, "attitude": traj.sd_rph}
-    names = {"position": ("north", "east", "down"), "velocity": ("north", "east", "down"),
-             "attitude": ("roll", "pitch", "heading")}
-    out = {}
-    for key, err in errors_against_truth(traj, truth).items():
-        sd = sigmas[key][select]
-        e = err[select]
-        out[key] = {n: {"inside_3sd": float(np.mean(np.abs(e[:, i]) <= 3 * sd[:, i])),
-                        "rms_normalised": float(np.sqrt(np.mean((e[:, i] / sd[:, i]) ** 2)))}
-                    for i, n in enumerate(names[key])}
-    return out
-
-
 def first_turn_time(truth, after):
     """GPS time at which the vehicle has turned by 90 deg from its heading at ``after``.
 
@@ -85,13 +70,6 @@ def first_turn_time(truth, after):
     i0 = int(np.searchsorted(truth.time, after))
     turned = np.abs(wrap_pi(truth.rph[i0:, 2] - truth.rph[i0, 2])) >= np.radians(89.9)
     return float(truth.time[i0 + int(np.argmax(turned))]) if np.any(turned) else float(truth.time[-1])
-
-
-def static_windows(scenario, gps_time0):
-    """(start, end) GPS-second windows of the scenario's static segments (the operator's log)."""
-    segments = build_segments(scenario)
-    return [(gps_time0 + segments.start[i], gps_time0 + segments.start[i] + segments.duration[i])
-            for i, seg in enumerate(scenario.segments) if seg.kind == "static"]
 
 
 def run_demo(out="vanpos-demo", seed=1, progress=print, twin_antenna="alignment"):
@@ -108,22 +86,23 @@ def run_demo(out="vanpos-demo", seed=1, progress=print, twin_antenna="alignment"
     write_dataset(ds, out)
     truth = ds.truth
     imu = ds.imu
-    noise = NoiseModel.from_grade(grade(scenario.imu.grade), imu.rate_hz)
-    gnss_error = GnssErrorModel(tuple(scenario.gnss.sd_correlated_ned_m), scenario.gnss.correlation_time_s)
-    antennas = [Antenna(a.name, ds.gnss[a.name], a.lever_imu_to_antenna_b) for a in scenario.gnss.antennas]
-    windows = static_windows(scenario, truth.time[0])
+    inputs = dataset_inputs(ds, scenario)
+    noise, antennas, windows = inputs.noise, inputs.antennas, inputs.static_windows
 
     progress(f"2/{STEPS} alignment and forward filter, full21 + GNSS error + misalignment")
-    full = integrate(imu, antennas, windows, noise, "full21", gnss_error, misalignment=True,
-                     baseline_aiding=twin_antenna, run_smoother=False)
+    full = integrate(imu, antennas, windows, noise, IntegrationOptions(
+        FilterOptions("full21", inputs.gnss_error, misalignment=True), AidingOptions(twin_antenna=twin_antenna),
+        smoother=False))
     alignment = full.alignment
     nav_start = alignment.time
     turn = first_turn_time(truth, nav_start)
     progress(f"3/{STEPS} RTS smoother over the 21-state run")
     smoothed = smooth(full.forward)
     progress(f"4/{STEPS} forward filters: the paper's 19 states, and the plain 21")
-    paper = integrate(imu, antennas, windows, noise, "paper19", None, misalignment=False, run_smoother=False)
-    plain = integrate(imu, antennas, windows, noise, "full21", None, misalignment=False, run_smoother=False)
+    paper = integrate(imu, antennas, windows, noise,
+                      IntegrationOptions(FilterOptions("paper19", misalignment=False), smoother=False))
+    plain = integrate(imu, antennas, windows, noise,
+                      IntegrationOptions(FilterOptions("full21", misalignment=False), smoother=False))
     progress(f"5/{STEPS} pure INS from the fine alignment")
     start = int(np.searchsorted(imu.time, nav_start))
     pure = mechanize(imu, alignment.lla, np.zeros(3), alignment.rph, start=start)
@@ -204,16 +183,16 @@ def sensor_error_table(smoothed, forward, imu_errors, truth):
     """Estimated (forward and smoothed, at the end) against true sensor errors, datasheet units."""
     g_true = imu_errors.gyro.bias_history[len(smoothed) - 1]
     a_true = imu_errors.accel.bias_history[len(smoothed) - 1]
-    conv = {"gyro_bias_deg_per_h": (slice(0, 3), 1 / units.DEG_PER_H, g_true),
-            "accel_bias_mg": (slice(3, 6), 1 / units.MG, a_true),
-            "gyro_scale_factor_ppm": (slice(6, 9), 1e6, imu_errors.gyro.scale_factor),
-            "accel_scale_factor_ppm": (slice(9, 12), 1e6, imu_errors.accel.scale_factor)}
+    conv = {"gyro_bias_deg_per_h": ("bg", 1 / units.DEG_PER_H, g_true),
+            "accel_bias_mg": ("ba", 1 / units.MG, a_true),
+            "gyro_scale_factor_ppm": ("sg", 1e6, imu_errors.gyro.scale_factor),
+            "accel_scale_factor_ppm": ("sa", 1e6, imu_errors.accel.scale_factor)}
     out = {}
-    for key, (sl, scale, true) in conv.items():
+    for key, (block, scale, true) in conv.items():
         out[key] = {"true_at_end": (np.asarray(true) * scale).tolist(),
-                    "forward_at_end": (forward.extra["epoch_sensor"][-1, sl] * scale).tolist(),
-                    "smoothed_at_end": (smoothed.extra["sensor"][-1, sl] * scale).tolist(),
-                    "smoothed_sd": (smoothed.extra["epoch_sd_sensor"][-1, sl] * scale).tolist()}
+                    "forward_at_end": (forward.estimates[block].last[0] * scale).tolist(),
+                    "smoothed_at_end": (smoothed.extra["sensor"][-1, estimate_slice(block)] * scale).tolist(),
+                    "smoothed_sd": (smoothed.estimates[block].last[1] * scale).tolist()}
     return out
 
 

@@ -1,4 +1,7 @@
-"""Simulated GNSS outages and their score: withhold GNSS in windows, measure how far the van coasted.
+"""Scoring a trajectory: against the truth of a simulation, and by simulated GNSS outages on real data.
+
+``errors_against_truth`` and ``consistency`` score a simulated run (error, and the share of it inside
+3 sigma). Simulated GNSS outages: withhold GNSS in windows, measure how far the van coasted.
 
 The standard evaluation where no independent truth exists (a real drive with an RTK track): remove
 the GNSS solution over chosen windows, let the INS coast, and compare the trajectory's antenna with
@@ -13,11 +16,35 @@ import numpy as np
 from vanpos.containers import GnssSolution, Trajectory
 from vanpos.errors import VanposInputError
 from vanpos.geodesy import lla_difference_ned, lla_offset
-from vanpos.rotation import mat_from_rph
+from vanpos.rotation import attitude_error, mat_from_rph
 from vanpos.timescale import SECONDS_PER_WEEK
 
 FIXED = 1
 """RTKLIB's quality flag of a fixed-ambiguity solution: the only epochs the score trusts."""
+
+
+def errors_against_truth(traj, truth):
+    """Position (NED, m), velocity (NED, m/s) and attitude (roll, pitch, heading, rad) errors (N, 3) of
+    ``traj`` against ``truth`` at ``traj``'s time stamps (which are among the truth's)."""
+    idx = np.searchsorted(truth.time, traj.time)
+    return {"position": lla_difference_ned(traj.lla, truth.lla[idx]), "velocity": traj.v_n - truth.v_n[idx],
+            "attitude": attitude_error(traj.rph, truth.rph[idx])}
+
+
+def consistency(traj, truth, select):
+    """Per component of position, velocity and attitude: the fraction of the samples ``select`` (N,)
+    with |error| <= 3 sigma, and RMS(error / sigma)."""
+    sigmas = {"position": traj.sd_ned, "velocity": traj.sd_v_n, "attitude": traj.sd_rph}
+    names = {"position": ("north", "east", "down"), "velocity": ("north", "east", "down"),
+             "attitude": ("roll", "pitch", "heading")}
+    out = {}
+    for key, err in errors_against_truth(traj, truth).items():
+        sd = sigmas[key][select]
+        e = err[select]
+        out[key] = {n: {"inside_3sd": float(np.mean(np.abs(e[:, i]) <= 3 * sd[:, i])),
+                        "rms_normalised": float(np.sqrt(np.mean((e[:, i] / sd[:, i]) ** 2)))}
+                    for i, n in enumerate(names[key])}
+    return out
 
 
 def _parse_window(text, where):

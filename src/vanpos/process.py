@@ -18,9 +18,12 @@ from vanpos.containers import GnssSolution, ImuData
 from vanpos.errors import VanposInputError
 from vanpos.evaluation import horizontal_errors, in_windows, outage_score, parse_outages, seconds_of_week, \
     withhold
-from vanpos.filter import kernel
-from vanpos.filter.integration import Antenna, NonholonomicAid, OdometerAid, integrate
+from vanpos.filter.integration import AidingOptions, Antenna, HeadingSeries, IntegrationOptions, NonholonomicAid, \
+    OdometerAid, integrate
+from vanpos.filter.layout import estimate_slice
+from vanpos.filter.measurements import FORCED
 from vanpos.filter.noise import GnssErrorModel
+from vanpos.filter.options import FilterOptions
 from vanpos.filter.stops import detect_stops
 from vanpos.io.atomic import atomic_open
 from vanpos.io.table import Repairs
@@ -84,36 +87,33 @@ def _span(t):
 
 
 def _innovation_statistics(forward):
-    m = forward.measurements
     out = {}
-    for s, name in enumerate(m.sources):
-        sel = (m.source == s) & ((forward.status == kernel.USED) | (forward.status == kernel.FORCED))
-        if not np.any(sel):
+    for name in forward.measurements.sources:
+        _, innov, nis = forward.innovations(name)
+        if not len(nis):
             continue
-        rows = m.rows[sel].astype(bool)
-        innov = np.where(rows, forward.innovation[sel], np.nan)
-        dof = rows.sum(axis=1)
-        nis = forward.nis[sel] / dof
         out[name] = {"rms_per_row": [None if np.all(np.isnan(innov[:, r])) else float(np.sqrt(np.nanmean(innov[:, r] ** 2)))
-                                     for r in range(3)],
+                                     for r in range(innov.shape[1])],
                      "nis_per_dof_percentiles_50_90_99": np.percentile(nis, [50, 90, 99]).tolist()}
     return out
 
 
+_SUMMARY_UNITS = {"bg": ("gyro_bias_deg_per_h", units.DEG_PER_H), "ba": ("accel_bias_mg", units.MG),
+                  "sg": ("gyro_scale_factor_ppm", units.PPM), "sa": ("accel_scale_factor_ppm", units.PPM)}
+"""The sensor blocks in the log's datasheet units: key and the SI value of one unit."""
+
+
 def _sensor_summary(traj):
-    ex = traj.extra
-    last = {k: v[-1] for k, v in ex.items() if k.startswith("epoch_") and k != "epoch_time"}
-    s, sd = last["epoch_sensor"], last["epoch_sd_sensor"]
-    out = {"gyro_bias_deg_per_h": (s[0:3] / units.DEG_PER_H).tolist(),
-           "sd_gyro_bias_deg_per_h": (sd[0:3] / units.DEG_PER_H).tolist(),
-           "accel_bias_mg": (s[3:6] / units.MG).tolist(), "sd_accel_bias_mg": (sd[3:6] / units.MG).tolist(),
-           "gyro_scale_factor_ppm": (s[6:9] / units.PPM).tolist(), "sd_gyro_scale_factor_ppm": (sd[6:9] / units.PPM).tolist(),
-           "accel_scale_factor_ppm": (s[9:12] / units.PPM).tolist(),
-           "sd_accel_scale_factor_ppm": (sd[9:12] / units.PPM).tolist()}
-    for key in ("gnss_error", "gyro_misalignment", "accel_misalignment", "odometer_scale", "lever_arm"):
-        if f"epoch_{key}" in last:
-            out[key] = last[f"epoch_{key}"].tolist()
-            out["sd_" + key] = last[f"epoch_sd_{key}"].tolist()
+    """Every block's estimate at the last epoch: the sensor blocks in datasheet units, the others in SI
+    under their report keys."""
+    out = {}
+    for block, series in traj.estimates.items():
+        value, sd = series.last
+        if block in _SUMMARY_UNITS:
+            key, unit = _SUMMARY_UNITS[block]
+            out[key], out["sd_" + key] = (value / unit).tolist(), (sd / unit).tolist()
+        elif block not in ("dt", "dtr"):  # the time offset has its own entry
+            out[series.key], out["sd_" + series.key] = value.tolist(), sd.tolist()
     return out
 
 
@@ -128,8 +128,8 @@ def body_motion(traj, imu: ImuData, start):
     force = imu.f_b[start:start + n].copy()
     sensor = traj.extra.get("sensor")
     if sensor is not None:
-        rate -= sensor[:, 0:3]
-        force -= sensor[:, 3:6]
+        rate -= sensor[:, estimate_slice("bg")]
+        force -= sensor[:, estimate_slice("ba")]
     C = mat_from_rph(traj.rph)
     accel = force + np.einsum("nji,nj->ni", C, gravity_n(traj.lla[:, 0], traj.lla[:, 2]))
     return accel, rate
@@ -142,22 +142,52 @@ def _time_offset_log(project, forward, fwd_traj, smoothed, imu):
     for label, traj in (("forward_final", fwd_traj), ("smoothed", smoothed)):
         if traj is None:
             continue
-        ex = traj.extra
         row = -1 if label == "forward_final" else 0  # smoothed: constants, the same at every epoch
-        out[f"{label}_s"] = given + float(ex["epoch_time_offset"][row, 0])
-        out[f"{label}_sd_s"] = float(ex["epoch_sd_time_offset"][row, 0])
-        if "epoch_time_drift" in ex:
-            drift = float(ex["epoch_time_drift"][row, 0])
+        offset = traj.estimates["dt"]
+        out[f"{label}_s"] = given + float(offset.value[row, 0])
+        out[f"{label}_sd_s"] = float(offset.sd[row, 0])
+        if "dtr" in traj.estimates:
+            drift = float(traj.estimates["dtr"].value[row, 0])
             out[f"{label}_drift_ppm"] = drift * 1e6
-            out[f"{label}_drift_sd_ppm"] = float(ex["epoch_sd_time_drift"][row, 0]) * 1e6
+            out[f"{label}_drift_sd_ppm"] = float(traj.estimates["dtr"].sd[row, 0]) * 1e6
             span = float(imu.time[-1] - imu.time[forward.start])
             out[f"{label}_at_end_s"] = out[f"{label}_s"] + drift * span
     out["reference_time_tow_s"] = float(seconds_of_week(imu.time[forward.start:forward.start + 1])[0])
     return out
 
 
+def integration_options(project: Project, headings=(), odometer=None) -> IntegrationOptions:
+    """The run's :class:`IntegrationOptions` from the project file, in SI: built once, here.
+
+    ``headings``: the heading series read from the GNSS files (:class:`HeadingSeries`); ``odometer``:
+    the odometer's data (:class:`vanpos.containers.OdometerData`) where the project has one.
+    """
+    f, ai, imu = project.filter, project.aiding, project.imu
+    filter_options = FilterOptions(
+        layout=f.layout, gnss_error=GnssErrorModel(f.gnss_error_sd_m, f.gnss_error_tau_s) if f.gnss_error_sd_m else None,
+        misalignment=f.misalignment,
+        time_offset_sd_s=imu.time_offset_sd_s if imu.estimate_time_offset else None,
+        time_drift_sd=imu.time_drift_sd_ppm * 1e-6 if imu.estimate_time_drift else None,
+        lever_arm_sd_m=f.lever_arm_sd_m if f.lever_arm_sd_m > 0 else None,
+        gate_probability=f.gate_probability, max_interval_s=f.max_interval_s, max_rejections=f.max_rejections)
+    odo = None
+    if odometer is not None:
+        o = project.odometer
+        odo = OdometerAid(odometer, o.lever_arm_m, o.sd_mps, o.scale_sd, o.min_interval_s)
+    aiding = AidingOptions(
+        gnss_velocity=project.gnss[0].velocity, zero_velocity_sd_mps=ai.zero_velocity_sd_mps,
+        twin_antenna=ai.twin_antenna, heading=None if ai.heading_deg is None else np.radians(ai.heading_deg),
+        heading_sd=None if ai.heading_sd_deg is None else np.radians(ai.heading_sd_deg),
+        headings=tuple(headings),
+        nonholonomic=NonholonomicAid(ai.nonholonomic_lever_arm_m, ai.nonholonomic_sd_mps) if ai.nonholonomic else None,
+        odometer=odo)
+    return IntegrationOptions(filter_options, aiding, smoother=f.smoother)
+
+
 def run_project(project: Project, out_dir=None, outages=None, progress=print):
-    """Process ``project``; returns the log (also written as ``log.json``)."""
+    """Process ``project`` (a :class:`vanpos.project.Project`) into ``out_dir`` (default: the project's
+    output folder), withholding GNSS in the ``outages`` (start, end) windows [GPS s of week] besides
+    the project's own; returns the log (also written as ``log.json``)."""
     wall = _time.perf_counter()
     out = Path(out_dir) if out_dir is not None else project.output.dir
     repairs = Repairs()
@@ -200,30 +230,13 @@ def run_project(project: Project, out_dir=None, outages=None, progress=print):
     for g, hdt in zip(project.gnss, headings_all):
         if g.heading and hdt is not None:
             keep = ~in_windows(seconds_of_week(hdt[0]), windows)
-            headings.append((f"{g.name} heading", hdt[0][keep], hdt[1][keep] - np.radians(g.heading_offset_deg),
-                             np.radians(g.heading_sd_deg)))
-    f = project.filter
-    nonholonomic = NonholonomicAid(ai.nonholonomic_lever_arm_m, ai.nonholonomic_sd_mps) if ai.nonholonomic else None
-    odo = None
-    if odometer is not None:
-        o = project.odometer
-        odo = OdometerAid(odometer, o.lever_arm_m, o.sd_mps, o.scale_sd, o.min_interval_s)
-    gnss_error = GnssErrorModel(f.gnss_error_sd_m, f.gnss_error_tau_s) if f.gnss_error_sd_m else None
+            headings.append(HeadingSeries(f"{g.name} heading", hdt[0][keep],
+                                          hdt[1][keep] - np.radians(g.heading_offset_deg), np.radians(g.heading_sd_deg)))
+    options = integration_options(project, headings, odometer)
     progress(f"3/6 aligning in {stops[0][1] - stops[0][0]:.0f} s parked, filtering {len(imu)} IMU samples "
              f"({imu.time[-1] - imu.time[0]:.0f} s) and smoothing")
     t0 = _time.perf_counter()
-    result = integrate(
-        imu, antennas, stops, project.imu.noise_model(imu.rate_hz), state_layout=f.layout, gnss_error=gnss_error,
-        misalignment=f.misalignment,
-        time_offset=(0.0, project.imu.time_offset_sd_s) if project.imu.estimate_time_offset else None,
-        time_drift_sd=project.imu.time_drift_sd_ppm * 1e-6 if project.imu.estimate_time_drift else None,
-        baseline_aiding=ai.twin_antenna,
-        heading=None if ai.heading_deg is None else np.radians(ai.heading_deg),
-        sd_heading=None if ai.heading_sd_deg is None else np.radians(ai.heading_sd_deg),
-        nonholonomic=nonholonomic, odometer=odo, lever_sd=f.lever_arm_sd_m if f.lever_arm_sd_m > 0 else None,
-        gnss_velocity=project.gnss[0].velocity, headings=headings, run_smoother=f.smoother,
-        gate_probability=f.gate_probability, max_interval_s=f.max_interval_s, max_rejections=f.max_rejections,
-        zero_velocity_sd_mps=ai.zero_velocity_sd_mps)
+    result = integrate(imu, antennas, stops, project.imu.noise_model(imu.rate_hz), options)
     t_filter = _time.perf_counter() - t0
     forward = result.forward
     fwd_traj, smoothed = forward.trajectory, result.smoothed
@@ -241,7 +254,7 @@ def run_project(project: Project, out_dir=None, outages=None, progress=print):
            "stops": [dict(zip(("start_tow_s", "end_tow_s"), seconds_of_week(np.array(w)).tolist())) for w in stops],
            "state": forward.layout.description, "alignment": result.alignment.as_dict(),
            "measurements": forward.measurement_summary(), "innovations": _innovation_statistics(forward),
-           "rejected": forward.rejected()[:500], "forced": forward.rejected(kernel.FORCED)[:500],
+           "rejected": forward.rejected()[:500], "forced": forward.rejected(FORCED)[:500],
            "sensor_errors_forward_end": _sensor_summary(fwd_traj)}
     if smoothed is not None:
         log["sensor_errors_smoothed_end"] = _sensor_summary(smoothed)
@@ -249,7 +262,7 @@ def run_project(project: Project, out_dir=None, outages=None, progress=print):
         log["time_offset"] = _time_offset_log(project, forward, fwd_traj, smoothed, imu)
     lever = np.asarray(project.gnss[0].lever_arm_m, dtype=float)
     if forward.layout.has("lever"):
-        lever = lever + final.extra["epoch_lever_arm"][-1]
+        lever = lever + final.estimates["lever"].last[0]
     ref = gnss_all[0]
     evaluation = {}
     for label, traj in (("forward", fwd_traj), ("smoothed", smoothed)):

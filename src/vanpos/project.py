@@ -114,7 +114,7 @@ class ImuInput:
     def noise_model(self, rate_hz):
         """The filter's NoiseModel at the IMU's rate."""
         from vanpos.filter.noise import NoiseModel
-        from vanpos.sim.imu_errors import grade
+        from vanpos.grades import grade
 
         return NoiseModel.from_grade(grade(self.noise), rate_hz) if isinstance(self.noise, str) else self.noise
 
@@ -208,7 +208,7 @@ def _noise(sec: _Section):
     """A NoiseModel, or the name of a preset grade (its rounding noise depends on the IMU rate, known
     once the IMU is read: :func:`noise_model`)."""
     from vanpos.filter.noise import NoiseModel
-    from vanpos.sim.imu_errors import PRESETS
+    from vanpos.grades import PRESETS
 
     if sec.has("preset"):
         name = sec.get("preset", str, choices=tuple(PRESETS))

@@ -2,14 +2,37 @@
 
 Inside the package time is GPS seconds since 1980-01-06 00:00:00 GPST (float64). GPST has no leap
 seconds, so calendar GPST converts by plain date arithmetic; UTC is GPST minus the leap-second count
-(``GPS_UTC_LEAP_SECONDS`` for dates after 2017-01-01).
+of its date (:data:`LEAP_SECONDS`, every step since 1980: :func:`utc_to_gps`, :func:`gps_to_utc`).
 """
 
 import numpy as np
 
 SECONDS_PER_WEEK = 604800.0
-GPS_UTC_LEAP_SECONDS = 18
-"""GPST - UTC since 2017-01-01 (valid until the next leap second is announced)."""
+LEAP_SECONDS = (("1981-07-01", 1), ("1982-07-01", 2), ("1983-07-01", 3), ("1985-07-01", 4), ("1988-01-01", 5),
+                ("1990-01-01", 6), ("1991-01-01", 7), ("1992-07-01", 8), ("1993-07-01", 9), ("1994-07-01", 10),
+                ("1996-01-01", 11), ("1997-07-01", 12), ("1999-01-01", 13), ("2006-01-01", 14), ("2009-01-01", 15),
+                ("2012-07-01", 16), ("2015-07-01", 17), ("2017-01-01", 18))
+"""GPST - UTC [s] from 00:00:00 UTC of each date on (IERS Bulletin C; none announced after 2017-01-01 as
+of this writing: extend the table when one is). Before 1981-07-01 it is 0."""
+_LEAP_STEPS_UTC = np.array([(np.datetime64(d, "D") - np.datetime64("1980-01-06", "D")).astype(float) * 86400.0
+                            for d, _ in LEAP_SECONDS])
+_LEAP_COUNTS = np.array([0] + [n for _, n in LEAP_SECONDS], dtype=float)
+
+
+def utc_to_gps(utc):
+    """UTC counted as calendar seconds since 1980-01-06 00:00:00 (as plain date arithmetic gives it)
+    -> GPS seconds since the epoch: plus the leap seconds of its date. Scalar or array."""
+    utc = np.asarray(utc, dtype=float)
+    out = utc + _LEAP_COUNTS[np.searchsorted(_LEAP_STEPS_UTC, utc, side="right")]
+    return float(out) if out.ndim == 0 else out
+
+
+def gps_to_utc(gps):
+    """GPS seconds since the epoch -> UTC as calendar seconds since 1980-01-06 (:func:`utc_to_gps` inverted)."""
+    gps = np.asarray(gps, dtype=float)
+    steps_gps = _LEAP_STEPS_UTC + _LEAP_COUNTS[1:]
+    out = gps - _LEAP_COUNTS[np.searchsorted(steps_gps, gps, side="right")]
+    return float(out) if out.ndim == 0 else out
 UNIX_TO_GPS_S = 315964800.0
 """The GPS epoch (1980-01-06 00:00:00) on the Unix time line [s]: Unix seconds counted in GPST minus
 this are GPS seconds."""

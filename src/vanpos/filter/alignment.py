@@ -14,8 +14,11 @@ import numpy as np
 from vanpos import earth, rotation, units
 from vanpos.containers import GnssSolution, ImuData
 from vanpos.errors import VanposInputError
-from vanpos.filter.forward import ForwardResult, InitialConditions, Measurements, run_forward
-from vanpos.filter.noise import GnssErrorModel, NoiseModel
+from vanpos.filter.forward import ForwardResult, InitialConditions, run_forward
+from vanpos.filter.measurements import Measurements
+from vanpos.filter.noise import NoiseModel
+from vanpos.filter.layout import SENSOR_BLOCKS, estimate_slice
+from vanpos.filter.options import FilterOptions
 from vanpos.geodesy import lla_offset
 from vanpos.ins.alignment import coarse_level
 
@@ -47,10 +50,10 @@ class AlignmentResult:
             "coarse_deg": dict(zip(("roll", "pitch", "heading"), deg(self.coarse_rph).tolist())),
             "fine_deg": dict(zip(("roll", "pitch", "heading"), deg(self.rph).tolist())),
             "sd_deg": dict(zip(("roll", "pitch", "heading"), deg(self.sd_rph).tolist())),
-            "gyro_bias_deg_per_h": (self.sensor[0:3] / units.DEG_PER_H).tolist(),
-            "sd_gyro_bias_deg_per_h": (self.sd_sensor[0:3] / units.DEG_PER_H).tolist(),
-            "accel_bias_mg": (self.sensor[3:6] / units.MG).tolist(),
-            "sd_accel_bias_mg": (self.sd_sensor[3:6] / units.MG).tolist(),
+            "gyro_bias_deg_per_h": (self.sensor[estimate_slice("bg")] / units.DEG_PER_H).tolist(),
+            "sd_gyro_bias_deg_per_h": (self.sd_sensor[estimate_slice("bg")] / units.DEG_PER_H).tolist(),
+            "accel_bias_mg": (self.sensor[estimate_slice("ba")] / units.MG).tolist(),
+            "sd_accel_bias_mg": (self.sd_sensor[estimate_slice("ba")] / units.MG).tolist(),
         }
 
 
@@ -81,14 +84,15 @@ def initial_conditions(imu: ImuData, start, stop, gnss: GnssSolution, lever_imu_
 
 
 def fine_align(imu: ImuData, gnss: GnssSolution, lever_imu_to_antenna_b, window, noise: NoiseModel, heading,
-               sd_heading, baseline=None, heading_source="given", state_layout="full21",
-               gnss_error: GnssErrorModel | None = None, misalignment=False,
+               sd_heading, baseline=None, heading_source="given", options: FilterOptions = FilterOptions(),
                zero_velocity_sd_mps=0.01) -> AlignmentResult:
     """Fine alignment over the static ``window`` (start, end) [GPS s].
 
     Measurements: zero velocity at 10 Hz, the GNSS position, and the twin-antenna ``baseline``
-    (a :class:`vanpos.filter.integration.TwinAntennaBaseline`) where given.
+    (a :class:`vanpos.filter.integration.TwinAntennaBaseline`) where given. ``options``: the run's
+    filter options, less the blocks a parked vehicle cannot observe (:meth:`FilterOptions.parked`).
     """
+    options = options.parked()
     start = int(np.searchsorted(imu.time, window[0]))
     stop = int(np.searchsorted(imu.time, window[1], side="right"))
     if stop - start < 2:
@@ -96,12 +100,14 @@ def fine_align(imu: ImuData, gnss: GnssSolution, lever_imu_to_antenna_b, window,
                                field="static window")
     init = initial_conditions(imu, start, stop, gnss, lever_imu_to_antenna_b, heading, sd_heading, noise)
     meas = Measurements.empty()
-    meas.add_gnss("alignment", gnss, lever_imu_to_antenna_b, velocity=False)
+    meas.add_gnss("alignment", gnss, lever_imu_to_antenna_b, velocity=False,
+                  correlated_sd_ned=None if options.gnss_error is None else options.gnss_error.sd_ned)
     meas.add_zero_velocity(imu.time[start:stop], [window], sd_mps=zero_velocity_sd_mps)
     if baseline is not None:
         baseline.add_to(meas, "alignment baseline", window)
-    fwd = run_forward(imu, init, meas, noise, state_layout, gnss_error, misalignment, start=start, stop=stop)
+    fwd = run_forward(imu, init, meas, noise, options, start=start, stop=stop)
     traj = fwd.trajectory
-    return AlignmentResult(float(traj.time[-1]), traj.lla[-1], traj.rph[-1], traj.sd_rph[-1],
-                           traj.extra["epoch_sensor"][-1], traj.extra["epoch_sd_sensor"][-1], init.rph, heading_source,
-                           float(traj.time[-1] - traj.time[0]), fwd)
+    sensor = np.concatenate([traj.estimates[b].last[0] for b in SENSOR_BLOCKS])
+    sd_sensor = np.concatenate([traj.estimates[b].last[1] for b in SENSOR_BLOCKS])
+    return AlignmentResult(float(traj.time[-1]), traj.lla[-1], traj.rph[-1], traj.sd_rph[-1], sensor, sd_sensor,
+                           init.rph, heading_source, float(traj.time[-1] - traj.time[0]), fwd)

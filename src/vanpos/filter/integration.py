@@ -1,22 +1,24 @@
 """The whole integration of one drive: alignment while parked, the forward filter, the smoother.
 
-``integrate`` is what ``vanpos demo`` (and later ``vanpos process``) call: the first static window
+``integrate(imu, antennas, static_windows, noise, options)`` is what ``vanpos demo`` and
+``vanpos process`` call, with an :class:`IntegrationOptions` built once: the first static window
 aligns (levelling, heading from two antennas, a given value or the course, fine alignment on zero
 velocity), then the filter runs over all the data from the start with GNSS position and velocity
 of the primary antenna, zero velocity in every static window and the twin-antenna heading in the
 first, and the smoother runs back over it.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from vanpos.containers import GnssSolution, ImuData, Trajectory
 from vanpos.errors import VanposInputError
 from vanpos.filter.alignment import AlignmentResult, fine_align, initial_conditions
-from vanpos.filter.forward import DEFAULT_GATE_PROBABILITY, DEFAULT_MAX_INTERVAL_S, DEFAULT_MAX_REJECTIONS, \
-    ForwardResult, Measurements, run_forward
-from vanpos.filter.noise import GnssErrorModel, NoiseModel
+from vanpos.filter.forward import ForwardResult, run_forward
+from vanpos.filter.measurements import Measurements
+from vanpos.filter.noise import NoiseModel
+from vanpos.filter.options import FilterOptions
 from vanpos.filter.smoother import smooth
 from vanpos.ins.alignment import baseline_angles, baseline_headings, coarse_level, course_heading, mean_heading
 from vanpos.rotation import wrap_pi
@@ -61,8 +63,76 @@ class OdometerAid:
     min_interval_s: float = 0.1
 
 
+@dataclass(frozen=True)
+class HeadingSeries:
+    """Heading measurements of one source, e.g. a GNSS compass's HDT: ``time`` (M,) GPS s, ``heading``
+    (M,) of the body x axis [rad], ``sd`` [rad] (scalar or (M,))."""
+
+    name: str
+    time: np.ndarray
+    heading: np.ndarray
+    sd: object
+
+
+@dataclass(frozen=True)
+class HeightSeries:
+    """Height measurements of one source: ``time`` (M,) GPS s, ``height_m`` (M,) ellipsoidal height of
+    the point at ``lever_b`` (IMU to it, b [m]), ``sd_m`` [m] (scalar or (M,))."""
+
+    name: str
+    time: np.ndarray
+    height_m: np.ndarray
+    sd_m: object
+    lever_b: tuple = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class AidingOptions:
+    """Which aids the run uses and how (SI units, radians).
+
+    ``gnss_velocity``: use the primary antenna's velocity too (where its solution has one);
+    ``zero_velocity_sd_mps``: sigma of the zero-velocity updates in the static windows;
+    ``twin_antenna``: where two antennas give a baseline, use it in the alignment only
+    (``"alignment"``, the paper's use) or over the whole run (``"always"``); ``heading`` /
+    ``heading_sd``: a known initial heading [rad] and its sigma; ``headings``: heading measurements
+    (:class:`HeadingSeries`); ``heights``: height measurements (:class:`HeightSeries`);
+    ``nonholonomic`` / ``odometer``: the vehicle-motion aids, outside the static windows (the odometer
+    carries the non-holonomic rows too where both are on).
+    """
+
+    gnss_velocity: bool = True
+    zero_velocity_sd_mps: float = 0.01
+    twin_antenna: str = "alignment"
+    heading: float | None = None
+    heading_sd: float | None = None
+    headings: tuple = ()
+    heights: tuple = ()
+    nonholonomic: NonholonomicAid | None = None
+    odometer: OdometerAid | None = None
+
+    def __post_init__(self):
+        if self.twin_antenna not in ("alignment", "always"):
+            raise VanposInputError(f"expected 'alignment' or 'always', got {self.twin_antenna!r}",
+                                   field="twin_antenna")
+        if not self.zero_velocity_sd_mps > 0:
+            raise VanposInputError(f"expected a positive sigma, got {self.zero_velocity_sd_mps}",
+                                   field="zero_velocity_sd_mps")
+
+
+@dataclass(frozen=True)
+class IntegrationOptions:
+    """Everything :func:`integrate` is told besides the data: the filter's and the aids' options, and
+    whether to smooth."""
+
+    filter: FilterOptions = field(default_factory=FilterOptions)
+    aiding: AidingOptions = field(default_factory=AidingOptions)
+    smoother: bool = True
+
+
 @dataclass
 class IntegrationResult:
+    """The alignment, the forward run and the smoothed trajectory (None without the smoother)."""
+
     alignment: AlignmentResult
     forward: ForwardResult
     smoothed: Trajectory | None
@@ -121,69 +191,55 @@ def alignment_heading(imu: ImuData, antennas, window, heading=None, sd_heading=N
 
 
 def parked_heading(headings, window, min_count=3):
-    """(heading, sigma, description) from heading measurements (name, time, heading, sigma) inside the
+    """(heading, sigma, description) from heading measurements (:class:`HeadingSeries`) inside the
     parked ``window`` — a GNSS compass's HDT — or None. The sigma is one measurement's, not divided by
     the square root of their number: a compass's errors while parked are one error."""
-    for name, t_h, value_h, sd_h in headings:
-        inside = (np.asarray(t_h) >= window[0]) & (np.asarray(t_h) <= window[1])
+    for series in headings:
+        t_h = np.asarray(series.time)
+        inside = (t_h >= window[0]) & (t_h <= window[1])
         if np.count_nonzero(inside) >= min_count:
-            mean, _ = mean_heading(np.asarray(value_h)[inside])
-            return mean, float(np.max(sd_h)), f"{name} (mean of {np.count_nonzero(inside)} while parked)"
+            mean, _ = mean_heading(np.asarray(series.heading)[inside])
+            return mean, float(np.max(series.sd)), f"{series.name} (mean of {np.count_nonzero(inside)} while parked)"
     return None
 
 
-def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel, state_layout="full21",
-              gnss_error: GnssErrorModel | None = None, misalignment=None, time_offset=None,
-              baseline_aiding="alignment",
-              heading=None, sd_heading=None, nonholonomic: NonholonomicAid | None = None,
-              odometer: OdometerAid | None = None, lever_sd=None, gnss_velocity=True, headings=(),
-              time_drift_sd=None,
-              run_smoother=True, gate_probability=DEFAULT_GATE_PROBABILITY,
-              max_interval_s=DEFAULT_MAX_INTERVAL_S, max_rejections=DEFAULT_MAX_REJECTIONS,
-              zero_velocity_sd_mps=0.01) -> IntegrationResult:
+def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
+              options: IntegrationOptions = IntegrationOptions()) -> IntegrationResult:
     """Align in ``static_windows[0]``, filter forward over everything, smooth.
 
     ``antennas``: list of :class:`Antenna`, the first is the primary (its GNSS aids the filter);
     ``static_windows``: (start, end) GPS-second pairs in which the vehicle is parked, the first at
-    the start of the data. ``misalignment``: estimate the sensor axes' misalignment (default: when
-    the noise model gives it a sigma). ``baseline_aiding``: where two antennas give a baseline,
-    use it in the alignment only (``"alignment"``, the paper's use) or over the whole run
-    (``"always"``). ``time_offset``: (initial [s], sigma [s]) of the IMU time offset to estimate
-    (the IMU stamps run late by it); not used in the parked alignment, where it is unobservable.
-    ``nonholonomic`` / ``odometer``: the vehicle-motion aids, outside the static windows (the odometer
-    carries the non-holonomic rows too where both are on). ``lever_sd``: estimate the primary
-    antenna's lever arm with this prior sigma [m] (not in the parked alignment: unobservable there).
-    ``gnss_velocity``: use the solution's velocity too (where it has one). ``headings``: heading
-    measurements (name, time (M,), heading [rad] (M,), sigma [rad]), e.g. a GNSS compass's HDT.
-    ``time_drift_sd``: also estimate a drift of the time offset (an IMU clock at the wrong rate) [s/s].
+    the start of the data; ``noise``: the IMU's error model; ``options``: the filter, the aids and the
+    smoother (:class:`IntegrationOptions`). The time offset, its drift, the lever arm and the odometer
+    scale are not estimated in the parked alignment, where they are unobservable.
     """
-    if baseline_aiding not in ("alignment", "always"):
-        raise VanposInputError(f"expected 'alignment' or 'always', got {baseline_aiding!r}", field="baseline_aiding")
-    if misalignment is None:
-        misalignment = noise.has_misalignment
+    aid, filter_options = options.aiding, options.filter
     if not antennas:
         raise VanposInputError("no GNSS antenna given", field="gnss")
     if not static_windows:
         raise VanposInputError("no static window for the alignment", field="static window")
     window = static_windows[0]
     primary = antennas[0]
-    compass = parked_heading(headings, window) if heading is None and len(antennas) < 2 else None
+    heading, sd_heading = aid.heading, aid.heading_sd
+    compass = parked_heading(aid.headings, window) if heading is None and len(antennas) < 2 else None
     if compass is not None:
         heading, sd_heading = compass[0], compass[1]
     heading, sd, baseline, source = alignment_heading(imu, antennas, window, heading, sd_heading)
     if compass is not None:
         source = compass[2]
     alignment = fine_align(imu, primary.gnss, primary.lever_imu_to_antenna_b, window, noise, heading, sd,
-                           baseline, source, state_layout, gnss_error, misalignment, zero_velocity_sd_mps)
+                           baseline, source, filter_options, aid.zero_velocity_sd_mps)
     start = int(np.searchsorted(imu.time, window[0]))
     stop = int(np.searchsorted(imu.time, window[1], side="right"))
     init = initial_conditions(imu, start, stop, primary.gnss, primary.lever_imu_to_antenna_b, heading, sd, noise)
+    gnss_error = filter_options.gnss_error
     meas = Measurements.empty()
-    meas.add_gnss(primary.name, primary.gnss, primary.lever_imu_to_antenna_b, velocity=gnss_velocity)
-    meas.add_zero_velocity(imu.time, static_windows, sd_mps=zero_velocity_sd_mps)
+    meas.add_gnss(primary.name, primary.gnss, primary.lever_imu_to_antenna_b, velocity=aid.gnss_velocity,
+                  correlated_sd_ned=None if gnss_error is None else gnss_error.sd_ned)
+    meas.add_zero_velocity(imu.time, static_windows, sd_mps=aid.zero_velocity_sd_mps)
     if baseline is not None:
-        baseline.add_to(meas, "twin-antenna baseline", window if baseline_aiding == "alignment" else None)
-    odometer_scale = None
+        baseline.add_to(meas, "twin-antenna baseline", window if aid.twin_antenna == "alignment" else None)
+    nonholonomic, odometer = aid.nonholonomic, aid.odometer
     if odometer is not None:
         nhc_sd = None if nonholonomic is None else nonholonomic.sd_mps
         if nonholonomic is not None and not np.allclose(nonholonomic.lever_b, odometer.lever_b):
@@ -191,17 +247,16 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel, state_l
             meas.add_nonholonomic(imu.time, nonholonomic.lever_b, nonholonomic.sd_mps, nonholonomic.rate_hz,
                                   static_windows)
         meas.add_odometer(odometer.data, odometer.lever_b, odometer.sd_mps, nhc_sd, odometer.min_interval_s)
-        odometer_scale = (0.0, odometer.scale_sd)
+        filter_options = replace(filter_options, odometer_scale_sd=odometer.scale_sd)
     elif nonholonomic is not None:
         meas.add_nonholonomic(imu.time, nonholonomic.lever_b, nonholonomic.sd_mps, nonholonomic.rate_hz,
                               static_windows)
-    for name, t_h, value_h, sd_h in headings:
-        meas.add_heading(name, t_h, value_h, sd_h)
+    for series in aid.headings:
+        meas.add_heading(series.name, series.time, series.heading, series.sd)
+    for series in aid.heights:
+        meas.add_height(series.name, series.time, series.height_m, series.sd_m, series.lever_b)
     if source == "GNSS course":  # the heading itself, measured when the van first moves
         t_course, course, sd_course = course_heading(primary.gnss)
         meas.add_heading("GNSS course heading", [t_course], [course], np.hypot(sd_course, COURSE_SLIP_SD))
-    forward = run_forward(imu, init, meas, noise, state_layout, gnss_error, misalignment, time_offset,
-                          odometer_scale, lever_sd, time_drift_sd, start=start,
-                          gate_probability=gate_probability, max_interval_s=max_interval_s,
-                          max_rejections=max_rejections)
-    return IntegrationResult(alignment, forward, smooth(forward) if run_smoother else None)
+    forward = run_forward(imu, init, meas, noise, filter_options, start=start)
+    return IntegrationResult(alignment, forward, smooth(forward) if options.smoother else None)

@@ -56,8 +56,13 @@ def transition_from_rate_structured(A, m, out):
     with at most a Gauss-Markov decay); the powers then cost O(m^2 n) instead of O(n^3).
     """
     n = A.shape[0]
-    A2 = np.empty((n, n))
-    A3 = np.empty((n, n))
+    transition_into(A, m, out, np.empty((n, n)), np.empty((n, n)))
+
+
+@njit(cache=True)
+def transition_into(A, m, out, A2, A3):
+    """:func:`transition_from_rate_structured` with the workspace ``A2``, ``A3`` (n, n) given."""
+    n = A.shape[0]
     _structured_product(A, A, m, A2)
     _structured_product(A, A2, m, A3)
     for i in range(n):
@@ -70,20 +75,33 @@ def transition_from_rate_structured(A, m, out):
 def congruence_structured(Phi, P, m):
     """``Phi P Phi^T`` for ``Phi`` whose rows from ``m`` on hold only their diagonal, in O(m n^2)."""
     n = P.shape[0]
-    top = Phi[:m] @ P  # (m, n)
-    T = np.empty((n, n))
+    out = np.empty((n, n))
+    congruence_into(Phi, P, m, np.empty((n, n)), out)
+    return out
+
+
+@njit(cache=True)
+def congruence_into(Phi, P, m, T, out):
+    """:func:`congruence_structured` into ``out`` with the workspace ``T`` (n, n)."""
+    n = P.shape[0]
+    for i in range(m):
+        for j in range(n):
+            total = 0.0
+            for k in range(n):
+                total += Phi[i, k] * P[k, j]
+            T[i, j] = total
     for i in range(m, n):
         d = Phi[i, i]
         for j in range(n):
             T[i, j] = d * P[i, j]
-    T[:m] = top
-    out = np.empty((n, n))
-    out[:, :m] = T @ Phi[:m].T
-    for j in range(m, n):
-        d = Phi[j, j]
-        for i in range(n):
-            out[i, j] = T[i, j] * d
-    return out
+    for i in range(n):
+        for j in range(m):
+            total = 0.0
+            for k in range(n):
+                total += T[i, k] * Phi[j, k]
+            out[i, j] = total
+        for j in range(m, n):
+            out[i, j] = T[i, j] * Phi[j, j]
 
 
 @njit(cache=True)
@@ -91,8 +109,15 @@ def predict_structured(P, Phi, Qc_dt, m):
     """``P <- Phi P Phi^T + Qd`` with the trapezoidal ``Qd`` of :func:`discrete_noise`, for the
     structured ``Phi`` of :func:`transition_from_rate_structured`; in place, symmetrised."""
     n = P.shape[0]
-    T = congruence_structured(Phi, P, m)
-    Q = congruence_structured(Phi, Qc_dt, m)
+    predict_into(P, Phi, Qc_dt, m, np.empty((n, n)), np.empty((n, n)), np.empty((n, n)))
+
+
+@njit(cache=True)
+def predict_into(P, Phi, Qc_dt, m, work, T, Q):
+    """:func:`predict_structured` with the workspace ``work``, ``T``, ``Q`` (n, n) given."""
+    n = P.shape[0]
+    congruence_into(Phi, P, m, work, T)
+    congruence_into(Phi, Qc_dt, m, work, Q)
     for i in range(n):
         for j in range(i, n):
             value = 0.5 * (T[i, j] + T[j, i]) + 0.25 * (Q[i, j] + Q[j, i] + Qc_dt[i, j] + Qc_dt[j, i])
@@ -118,7 +143,8 @@ def innovation_statistics(P, H, R, innovation):
 def joseph_update(P, H, R, S, innovation):
     """Update ``P`` in place in Joseph form; returns the state correction ``dx = K innovation``.
 
-    ``innovation`` is measurement minus prediction, so the corrected state is ``x + dx``.
+    The filter's innovation is predicted minus measured (:mod:`vanpos.filter.kernel`), and the
+    correction is the estimated error, taken off the state by the closed-loop feedback.
     """
     n = P.shape[0]
     PHt = P @ H.T
@@ -133,6 +159,110 @@ def joseph_update(P, H, R, S, innovation):
             P[i, j] = value
             P[j, i] = value
     return K @ innovation
+
+
+@njit(cache=True)
+def cholesky_into(S, L):
+    """Lower Cholesky factor ``L`` of the symmetric ``S`` (m, m); False when ``S`` is not positive definite."""
+    m = S.shape[0]
+    for j in range(m):
+        total = S[j, j]
+        for k in range(j):
+            total -= L[j, k] * L[j, k]
+        if not total > 0.0:
+            return False
+        d = math.sqrt(total)
+        L[j, j] = d
+        for i in range(j + 1, m):
+            total = S[i, j]
+            for k in range(j):
+                total -= L[i, k] * L[j, k]
+            L[i, j] = total / d
+        for i in range(j):
+            L[i, j] = 0.0
+    return True
+
+
+@njit(cache=True)
+def cholesky_solve_into(L, b, y, x):
+    """``x = (L L^T)^-1 b`` (m,), with ``y`` (m,) as workspace."""
+    m = L.shape[0]
+    for i in range(m):
+        total = b[i]
+        for k in range(i):
+            total -= L[i, k] * y[k]
+        y[i] = total / L[i, i]
+    for i in range(m - 1, -1, -1):
+        total = y[i]
+        for k in range(i + 1, m):
+            total -= L[k, i] * x[k]
+        x[i] = total / L[i, i]
+
+
+@njit(cache=True)
+def innovation_into(P, H, R, innovation, PHt, S, L, y):
+    """:func:`innovation_statistics` without allocating: fills ``PHt = P H^T`` (n, m), ``S = H P H^T + R``
+    and its Cholesky factor ``L`` (m, m); returns the NIS (NaN where ``S`` is not positive definite).
+    ``y`` (m,) is workspace."""
+    n = P.shape[0]
+    m = H.shape[0]
+    for i in range(n):
+        for a in range(m):
+            total = 0.0
+            for k in range(n):
+                total += P[i, k] * H[a, k]
+            PHt[i, a] = total
+    for a in range(m):
+        for b in range(m):
+            total = R[a, b]
+            for k in range(n):
+                total += H[a, k] * PHt[k, b]
+            S[a, b] = total
+    for a in range(m):  # symmetric to rounding
+        for b in range(a + 1, m):
+            value = 0.5 * (S[a, b] + S[b, a])
+            S[a, b] = value
+            S[b, a] = value
+    if not cholesky_into(S, L):
+        return np.nan
+    nis = 0.0
+    for i in range(m):
+        total = innovation[i]
+        for k in range(i):
+            total -= L[i, k] * y[k]
+        y[i] = total / L[i, i]
+        nis += y[i] * y[i]
+    return nis
+
+
+@njit(cache=True)
+def joseph_update_into(P, PHt, S, L, innovation, K, KS, y, x, dx):
+    """:func:`joseph_update` without allocating, from the products :func:`innovation_into` left:
+    ``K`` (n, m), ``KS`` (n, m), ``y``, ``x`` (m,) workspace; the correction ``K innovation`` into ``dx`` (n,)."""
+    n = P.shape[0]
+    m = S.shape[0]
+    for i in range(n):  # K = P H^T S^-1, row by row: S k_i = (P H^T)_i
+        cholesky_solve_into(L, PHt[i], y, x)
+        for a in range(m):
+            K[i, a] = x[a]
+    for i in range(n):
+        for a in range(m):
+            total = 0.0
+            for b in range(m):
+                total += K[i, b] * S[b, a]
+            KS[i, a] = total
+    for i in range(n):
+        for j in range(i, n):
+            value = P[i, j]
+            for a in range(m):
+                value += -K[i, a] * PHt[j, a] - PHt[i, a] * K[j, a] + KS[i, a] * K[j, a]
+            P[i, j] = value
+            P[j, i] = value
+    for i in range(n):
+        total = 0.0
+        for a in range(m):
+            total += K[i, a] * innovation[a]
+        dx[i] = total
 
 
 @njit(cache=True)

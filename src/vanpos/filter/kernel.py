@@ -14,16 +14,13 @@ Error-state conventions are those of :mod:`vanpos.filter.layout` (error = filter
 angle in n). The Jacobians are the phi-angle model of Shin (2005) in the form KF-GINS uses, checked
 against finite differences of the mechanization in the tests.
 
-Measurement kinds: :data:`POSITION` (antenna lla, lever arm), :data:`VELOCITY` (antenna NED velocity,
-lever arm), :data:`ZERO_VELOCITY` (IMU point at rest), :data:`HEADING` (heading of the body x axis,
-``value[0]`` [rad], variance ``cov[0, 0]``), :data:`BASELINE` (azimuth ``atan2(dE, dN)`` and
-elevation ``atan2(-dD, |dNE|)`` of a twin-antenna baseline ``C_nb l``, the baseline ``l`` in b passed
-as the lever arm: the paper's eq. 1 without assuming the antennas on the body x axis of a level
-vehicle; ``value[0:2]`` [rad], covariance ``cov[0:2, 0:2]``), :data:`BODY_VELOCITY` (velocity in b
-of a point at the lever arm, ``v_b = C_bn v_n + omega_ib_b x l``: the non-holonomic constraint is its
-rows y and z with value 0, for the point where the wheels touch the road) and :data:`ODOMETER` (the
-same with row x the odometer's speed, divided by ``1 + k`` with ``k`` the estimated odometer scale
-factor).
+Nothing here reads the state schema from another module's globals (numba freezes those into its
+cache): the block offsets arrive as the array ``off`` indexed by this module's own block identities
+(:data:`KERNEL_BLOCKS`, built by :func:`block_offsets` from the registry), the misalignment pairs as
+``pairs``, the measurement-kind table as arrays (:func:`vanpos.filter.measurements.kind_arrays`). The
+measurement kinds' codes are those of :data:`vanpos.filter.measurements.KIND_TABLE`; the dispatcher
+:func:`measurement_model` calls one h-function per kind and raises on an unknown code. The innovation
+is predicted minus measured, ``z = h(x_hat) - y``, and ``H = dz / d(error)``.
 """
 
 import math
@@ -32,36 +29,36 @@ import numpy as np
 from numba import njit
 
 from vanpos import earth
-from vanpos.filter.kalman import chi2_gate, innovation_statistics, joseph_update, predict_structured, \
-    transition_from_rate_structured
-from vanpos.filter.layout import BLOCKS, FIRST_ESTIMATE, MISALIGNMENT_PAIRS, N_PHYSICAL
+from vanpos.filter.kalman import chi2_gate, innovation_into, joseph_update_into, predict_into, transition_into
+from vanpos.filter.layout import BLOCKS, MISALIGNMENT_PAIRS
+from vanpos.filter.measurements import NOT_REACHED, REJECTED, USED, FORCED
 from vanpos.ins.strapdown import dcm_from_quat, gravity, radii, step
 
-POSITION, VELOCITY, ZERO_VELOCITY, HEADING, BASELINE, BODY_VELOCITY, ODOMETER = 0, 1, 2, 3, 4, 5, 6
-KIND_NAMES = ("position", "velocity", "zero_velocity", "heading", "baseline_azimuth", "body_velocity", "odometer")
-N_ESTIMATES = N_PHYSICAL - FIRST_ESTIMATE
-"""Estimates the filter holds: bg, ba [SI], sg, sa [-], correlated GNSS position error NED [m],
-gyro and accelerometer misalignment [-] (the physical order from ``bg`` on)."""
-_NP = N_PHYSICAL
-_GNSS = BLOCKS["gnss"]
-_MG = BLOCKS["mg"]
-_MA = BLOCKS["ma"]
-_DT = BLOCKS["dt"]
-_ODO = BLOCKS["odo"]
-_LEVER = BLOCKS["lever"]
-_DTR = BLOCKS["dtr"]
-_PAIRS = np.array(MISALIGNMENT_PAIRS, dtype=np.int64)
+KERNEL_BLOCKS = ("pos", "vel", "att", "bg", "ba", "sg", "sa", "gnss", "mg", "ma", "dt", "odo", "lever", "dtr")
+"""The blocks the compiled code addresses, in the order of its identities below; their offsets come in
+as the argument ``off`` (:func:`block_offsets`)."""
+POS, VEL, ATT, BG, BA, SG, SA, GNSS, MG, MA, DT, ODO, LEVER, DTR = range(len(KERNEL_BLOCKS))
+
+# measurement-kind codes (vanpos.filter.measurements.KIND_TABLE; a test holds the two equal)
+_POSITION, _VELOCITY, _ZERO_VELOCITY, _HEADING, _BASELINE, _BODY_VELOCITY, _ODOMETER, _HEIGHT = range(8)
+_USED, _REJECTED, _NOT_REACHED, _FORCED = USED, REJECTED, NOT_REACHED, FORCED
 MAX_INFLATION = 1e4
 """Largest covariance inflation of one forced measurement."""
-USED, REJECTED, NOT_REACHED, FORCED = 1, 0, -1, 2
-"""Measurement status. FORCED: used after ``max_rejections`` consecutive rejections of its kind, with
-the covariance inflated so that its innovation fits: a filter that rejects everything it is told has
-lost its way, and inflating lets the measurements bring it back instead of leaving it to coast."""
 _RATE = earth.RATE
 
 
+def block_offsets():
+    """(len(KERNEL_BLOCKS),) start of each block the kernel addresses in the physical error vector."""
+    return np.array([BLOCKS[name] for name in KERNEL_BLOCKS], np.int64)
+
+
+def misalignment_pairs():
+    """(6, 2) (sensor i, axis j) of the misalignment elements (:data:`vanpos.filter.layout.MISALIGNMENT_PAIRS`)."""
+    return np.array(MISALIGNMENT_PAIRS, dtype=np.int64)
+
+
 @njit(cache=True, inline="always")
-def _set_skew(M, r, c, x, y, z, scale):
+def _add_skew(M, r, c, x, y, z, scale):
     """M[r:r+3, c:c+3] += scale * [v x]."""
     M[r, c + 1] -= scale * z
     M[r, c + 2] += scale * y
@@ -71,16 +68,59 @@ def _set_skew(M, r, c, x, y, z, scale):
     M[r + 2, c + 1] += scale * x
 
 
+@njit(cache=True, inline="always")
+def _skew(v, i, j):
+    """Element (i, j) of [v x]."""
+    if i == j:
+        return 0.0
+    if i == 0:
+        return -v[2] if j == 1 else v[1]
+    if i == 1:
+        return v[2] if j == 0 else -v[0]
+    return -v[1] if j == 0 else v[0]
+
+
+@njit(cache=True, inline="always")
+def _cross(a, b, out):
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+@njit(cache=True, inline="always")
+def _rotate(C, v, out):
+    for i in range(3):
+        out[i] = C[i, 0] * v[0] + C[i, 1] * v[1] + C[i, 2] * v[2]
+
+
+@njit(cache=True, inline="always")
+def _rotate_t(C, v, out):
+    for i in range(3):
+        out[i] = C[0, i] * v[0] + C[1, i] * v[1] + C[2, i] * v[2]
+
+
+@njit(cache=True, inline="always")
+def _omega_in_n(lat, h, v_n, out):
+    """``omega_in_n = omega_ie_n + omega_en_n`` (3,) [rad/s] at latitude ``lat``, height ``h``."""
+    rm, rn = radii(lat, h)
+    sl, cl = math.sin(lat), math.cos(lat)
+    out[0] = _RATE * cl + v_n[1] / rn
+    out[1] = -v_n[0] / rm
+    out[2] = -_RATE * sl - v_n[1] * sl / (cl * rn)
+
+
 @njit(cache=True)
-def error_rate_matrix(lat, h, vn, ve, vd, sum_C, sum_Gdv, sum_Gdth, sum_dvn, dt, tau, A):
+def error_rate_matrix(lat, h, vn, ve, vd, sum_C, sum_Gdv, sum_Gdth, sum_dvn, scale, dt, tau, off, pairs, A):
     """``A = F dt`` (N_PHYSICAL, N_PHYSICAL) of the physical error state over an interval of length ``dt``.
 
     The navigation-dependent terms use the state at the interval end; the attitude-dependent ones the
-    accumulated integrals (``sum_C = sum C_nb dt``, ``sum_Gdv[r, i, j] = sum C_nb[r, i] dv_b[j]``,
-    ``sum_Gdth`` the same with ``dtheta_b``, ``sum_dvn = sum C_nb dv_b``). ``tau`` (N_PHYSICAL,):
-    correlation times (inf = none).
+    accumulated integrals times ``scale`` (``sum_C = sum C_nb dt``, ``sum_Gdv[r, i, j] = sum C_nb[r, i]
+    dv_b[j]``, ``sum_Gdth`` the same with ``dtheta_b``, ``sum_dvn = sum C_nb dv_b``). ``tau``
+    (N_PHYSICAL,): correlation times (inf = none); ``off``: block offsets (:func:`block_offsets`).
     """
     A[:, :] = 0.0
+    p, v, a = off[POS], off[VEL], off[ATT]
+    bg, ba, sg, sa, mg, ma = off[BG], off[BA], off[SG], off[SA], off[MG], off[MA]
     rm, rn = radii(lat, h)
     sl, cl = math.sin(lat), math.cos(lat)
     tl = sl / cl
@@ -88,206 +128,263 @@ def error_rate_matrix(lat, h, vn, ve, vd, sum_C, sum_Gdv, sum_Gdth, sum_dvn, dt,
     g = gravity(lat, h)
     rm_min, rn_min = radii(lat, 0.0)
     # position
-    A[0, 0] = -vd / rm * dt
-    A[0, 2] = vn / rm * dt
-    A[1, 0] = ve * tl / rn * dt
-    A[1, 1] = -(vd + vn * tl) / rn * dt
-    A[1, 2] = ve / rn * dt
-    A[0, 3] = dt
-    A[1, 4] = dt
-    A[2, 5] = dt
+    A[p, p] = -vd / rm * dt
+    A[p, p + 2] = vn / rm * dt
+    A[p + 1, p] = ve * tl / rn * dt
+    A[p + 1, p + 1] = -(vd + vn * tl) / rn * dt
+    A[p + 1, p + 2] = ve / rn * dt
+    A[p, v] = dt
+    A[p + 1, v + 1] = dt
+    A[p + 2, v + 2] = dt
     # velocity
-    A[3, 0] = (-2.0 * ve * w * cl / rm - ve * ve / (rm * rn * cl * cl)) * dt
-    A[3, 2] = (vn * vd / (rm * rm) - ve * ve * tl / (rn * rn)) * dt
-    A[4, 0] = (2.0 * w * (vn * cl - vd * sl) / rm + vn * ve / (rm * rn * cl * cl)) * dt
-    A[4, 2] = (ve * vd + vn * ve * tl) / (rn * rn) * dt
-    A[5, 0] = 2.0 * w * ve * sl / rm * dt
-    A[5, 2] = (-ve * ve / (rn * rn) - vn * vn / (rm * rm) + 2.0 * g / (math.sqrt(rm_min * rn_min) + h)) * dt
-    A[3, 3] = vd / rm * dt
-    A[3, 4] = -2.0 * (w * sl + ve * tl / rn) * dt
-    A[3, 5] = vn / rm * dt
-    A[4, 3] = (2.0 * w * sl + ve * tl / rn) * dt
-    A[4, 4] = (vd + vn * tl) / rn * dt
-    A[4, 5] = (2.0 * w * cl + ve / rn) * dt
-    A[5, 3] = -2.0 * vn / rm * dt
-    A[5, 4] = -2.0 * (w * cl + ve / rn) * dt
-    _set_skew(A, 3, 6, sum_dvn[0], sum_dvn[1], sum_dvn[2], 1.0)
+    A[v, p] = (-2.0 * ve * w * cl / rm - ve * ve / (rm * rn * cl * cl)) * dt
+    A[v, p + 2] = (vn * vd / (rm * rm) - ve * ve * tl / (rn * rn)) * dt
+    A[v + 1, p] = (2.0 * w * (vn * cl - vd * sl) / rm + vn * ve / (rm * rn * cl * cl)) * dt
+    A[v + 1, p + 2] = (ve * vd + vn * ve * tl) / (rn * rn) * dt
+    A[v + 2, p] = 2.0 * w * ve * sl / rm * dt
+    A[v + 2, p + 2] = (-ve * ve / (rn * rn) - vn * vn / (rm * rm) + 2.0 * g / (math.sqrt(rm_min * rn_min) + h)) * dt
+    A[v, v] = vd / rm * dt
+    A[v, v + 1] = -2.0 * (w * sl + ve * tl / rn) * dt
+    A[v, v + 2] = vn / rm * dt
+    A[v + 1, v] = (2.0 * w * sl + ve * tl / rn) * dt
+    A[v + 1, v + 1] = (vd + vn * tl) / rn * dt
+    A[v + 1, v + 2] = (2.0 * w * cl + ve / rn) * dt
+    A[v + 2, v] = -2.0 * vn / rm * dt
+    A[v + 2, v + 1] = -2.0 * (w * cl + ve / rn) * dt
+    _add_skew(A, v, a, sum_dvn[0] * scale, sum_dvn[1] * scale, sum_dvn[2] * scale, 1.0)
     for r in range(3):
         for j in range(3):
-            A[3 + r, 12 + j] = sum_C[r, j]
-            A[3 + r, 18 + j] = sum_Gdv[r, j, j]
-            A[6 + r, 9 + j] = -sum_C[r, j]
-            A[6 + r, 15 + j] = -sum_Gdth[r, j, j]
-        for p in range(6):
-            i, j = _PAIRS[p, 0], _PAIRS[p, 1]
-            A[3 + r, _MA + p] = sum_Gdv[r, i, j]
-            A[6 + r, _MG + p] = -sum_Gdth[r, i, j]
+            A[v + r, ba + j] = sum_C[r, j] * scale
+            A[v + r, sa + j] = sum_Gdv[r, j, j] * scale
+            A[a + r, bg + j] = -sum_C[r, j] * scale
+            A[a + r, sg + j] = -sum_Gdth[r, j, j] * scale
+        for q in range(pairs.shape[0]):
+            i, j = pairs[q, 0], pairs[q, 1]
+            A[v + r, ma + q] = sum_Gdv[r, i, j] * scale
+            A[a + r, mg + q] = -sum_Gdth[r, i, j] * scale
     # attitude
-    A[6, 0] = -w * sl / rm * dt
-    A[6, 2] = ve / (rn * rn) * dt
-    A[7, 2] = -vn / (rm * rm) * dt
-    A[8, 0] = (-w * cl / rm - ve / (rm * rn * cl * cl)) * dt
-    A[8, 2] = -ve * tl / (rn * rn) * dt
-    A[6, 4] = dt / rn
-    A[7, 3] = -dt / rm
-    A[8, 4] = -tl / rn * dt
+    A[a, p] = -w * sl / rm * dt
+    A[a, p + 2] = ve / (rn * rn) * dt
+    A[a + 1, p + 2] = -vn / (rm * rm) * dt
+    A[a + 2, p] = (-w * cl / rm - ve / (rm * rn * cl * cl)) * dt
+    A[a + 2, p + 2] = -ve * tl / (rn * rn) * dt
+    A[a, v + 1] = dt / rn
+    A[a + 1, v] = -dt / rm
+    A[a + 2, v + 1] = -tl / rn * dt
     win_n, win_e, win_d = w * cl + ve / rn, -vn / rm, -w * sl - ve * tl / rn
-    _set_skew(A, 6, 6, win_n, win_e, win_d, -dt)
-    for i in range(FIRST_ESTIMATE, _NP):
+    _add_skew(A, a, a, win_n, win_e, win_d, -dt)
+    for i in range(off[BG], A.shape[0]):
         if math.isfinite(tau[i]):
             A[i, i] = -dt / tau[i]
 
 
 @njit(cache=True)
-def measurement_model(kind, lla, v_n, C_nb, lever_b, omega_ib_b, value, gnss_error, odo_scale, z, H):
-    """Predicted-minus-measured ``z`` (3,) and its Jacobian ``H`` (3, N_PHYSICAL) w.r.t. the physical error.
-
-    ``lla``, ``v_n``, ``C_nb``: the filter's navigation state at the measurement time; ``lever_b``: IMU
-    to antenna in b [m]; ``omega_ib_b``: body rate [rad/s]; ``value``: the measurement (lla for
-    :data:`POSITION`, NED velocity for :data:`VELOCITY`, ignored for :data:`ZERO_VELOCITY`, heading
-    [rad] in ``value[0]`` for :data:`HEADING`, body velocity for :data:`BODY_VELOCITY` and
-    :data:`ODOMETER`); ``gnss_error`` (3,): the estimated correlated GNSS position error NED [m],
-    taken off a position measurement; ``odo_scale``: the estimated odometer scale factor ``k``.
-    """
-    H[:, :] = 0.0
-    lx, ly, lz = lever_b[0], lever_b[1], lever_b[2]
-    ln = C_nb @ lever_b
+def _h_position(lla, C_nb, lever_b, value, estimates, off, rows, v_n, z, H):
+    """Position of the point at ``lever_b`` (rows 0..2 of n, e, d; ``rows == 1``: the down row alone, in
+    the down sense: a height). The estimated correlated GNSS error is taken off; ``H`` includes the
+    attitude through the lever arm and the IMU time offset (``-v_n``)."""
+    ln0 = C_nb[0, 0] * lever_b[0] + C_nb[0, 1] * lever_b[1] + C_nb[0, 2] * lever_b[2]
+    ln1 = C_nb[1, 0] * lever_b[0] + C_nb[1, 1] * lever_b[1] + C_nb[1, 2] * lever_b[2]
+    ln2 = C_nb[2, 0] * lever_b[0] + C_nb[2, 1] * lever_b[1] + C_nb[2, 2] * lever_b[2]
     lat, h = lla[0], lla[2]
     rm, rn = radii(lat, h)
-    if kind == POSITION:
-        z[0] = (lat + ln[0] / rm - value[0]) * rm
-        z[1] = (lla[1] + ln[1] / (rn * math.cos(lat)) - value[1]) * rn * math.cos(lat)
-        z[2] = -(h - ln[2] - value[2])
-        for i in range(3):
-            z[i] += gnss_error[i]
-            H[i, i] = 1.0
-            H[i, _GNSS + i] = -1.0
-        _set_skew(H, 0, 6, ln[0], ln[1], ln[2], 1.0)
-    elif kind == VELOCITY:
-        wx, wy, wz = omega_ib_b[0], omega_ib_b[1], omega_ib_b[2]
-        wl = np.array([wy * lz - wz * ly, wz * lx - wx * lz, wx * ly - wy * lx])  # omega_ib_b x lever_b
-        wl_n = C_nb @ wl
-        sl, cl = math.sin(lat), math.cos(lat)
-        win = np.array([_RATE * cl + v_n[1] / rn, -v_n[0] / rm, -_RATE * sl - v_n[1] * sl / (cl * rn)])
-        cross = np.array([win[1] * ln[2] - win[2] * ln[1], win[2] * ln[0] - win[0] * ln[2],
-                          win[0] * ln[1] - win[1] * ln[0]])
-        for i in range(3):
-            z[i] = v_n[i] + wl_n[i] - cross[i] - value[i]
-            H[i, 3 + i] = 1.0
-        _set_skew(H, 0, 6, wl_n[0], wl_n[1], wl_n[2], 1.0)
-        # - [win x][ln x] phi
-        Wx = np.zeros((3, 3))
-        Lx = np.zeros((3, 3))
-        _set_skew(Wx, 0, 0, win[0], win[1], win[2], 1.0)
-        _set_skew(Lx, 0, 0, ln[0], ln[1], ln[2], 1.0)
-        WL = Wx @ Lx
-        # d(C (omega x l)) / d(delta omega) = -C [l x]
-        lb = np.zeros((3, 3))
-        _set_skew(lb, 0, 0, lx, ly, lz, 1.0)
-        CL = C_nb @ lb
-        for i in range(3):
-            for j in range(3):
-                H[i, 6 + j] -= WL[i, j]
-                H[i, 9 + j] = -CL[i, j]
-                H[i, 15 + j] = -CL[i, j] * omega_ib_b[j]
-            for p in range(6):
-                H[i, _MG + p] = -CL[i, _PAIRS[p, 0]] * omega_ib_b[_PAIRS[p, 1]]
-    elif kind == ZERO_VELOCITY:
-        for i in range(3):
-            z[i] = v_n[i]
-            H[i, 3 + i] = 1.0
-    elif kind == BASELINE:
-        # azimuth atan2(u_e, u_n) and elevation atan2(-u_d, |u_ne|) of u = C_nb l; the filter's u is
-        # u + u x phi, so each row is (d angle / du) [u x] phi.
-        horiz2 = ln[0] * ln[0] + ln[1] * ln[1]
-        horiz = math.sqrt(horiz2)
-        norm2 = horiz2 + ln[2] * ln[2]
-        d = math.atan2(ln[1], ln[0]) - value[0]
-        z[0] = math.atan2(math.sin(d), math.cos(d))
-        z[1] = math.atan2(-ln[2], horiz) - value[1]
-        z[2] = 0.0
-        grads = ((-ln[1] / horiz2, ln[0] / horiz2, 0.0),
-                 (ln[2] * ln[0] / (horiz * norm2), ln[2] * ln[1] / (horiz * norm2), -horiz / norm2))
-        for row in range(2):
-            g0, g1, g2 = grads[row]
-            H[row, 6] = g1 * ln[2] - g2 * ln[1]
-            H[row, 7] = g2 * ln[0] - g0 * ln[2]
-            H[row, 8] = g0 * ln[1] - g1 * ln[0]
-    elif kind == BODY_VELOCITY or kind == ODOMETER:
-        # v_b = C_bn v_n + omega x l. Filter: C_bn (I + [phi x]) (v_n + dv) -> H_att = -C_bn [v_n x];
-        # the filter's rate is omega + bg (+ scale, misalignment): d(omega x l) = -[l x] d(omega).
-        wx, wy, wz = omega_ib_b[0], omega_ib_b[1], omega_ib_b[2]
-        wl = np.array([wy * lz - wz * ly, wz * lx - wx * lz, wx * ly - wy * lx])
-        vb = C_nb.T @ v_n
-        Vx = np.zeros((3, 3))
-        _set_skew(Vx, 0, 0, v_n[0], v_n[1], v_n[2], 1.0)
-        CV = C_nb.T @ Vx
-        lb = np.zeros((3, 3))
-        _set_skew(lb, 0, 0, lx, ly, lz, 1.0)
-        for i in range(3):
-            z[i] = vb[i] + wl[i] - value[i]
-            for j in range(3):
-                H[i, 3 + j] = C_nb[j, i]
-                H[i, 6 + j] = -CV[i, j]
-                H[i, 9 + j] = -lb[i, j]
-                H[i, 15 + j] = -lb[i, j] * omega_ib_b[j]
-            for p in range(6):
-                H[i, _MG + p] = -lb[i, _PAIRS[p, 0]] * omega_ib_b[_PAIRS[p, 1]]
-        if kind == ODOMETER:
-            # measured (1 + k) v, corrected by the estimate: v (1 + k) / (1 + k_hat) = v (1 + dk)
-            corrected = value[0] / (1.0 + odo_scale)
-            z[0] = vb[0] + wl[0] - corrected
-            H[0, _ODO] = -corrected
-    else:
-        # heading = atan2(C10, C00); its error is -(E^-1 phi)[2] with E the z-y-x Euler-rate matrix.
-        heading = math.atan2(C_nb[1, 0], C_nb[0, 0])
-        pitch = -math.asin(max(-1.0, min(1.0, C_nb[2, 0])))
-        d = heading - value[0]
-        z[0] = math.atan2(math.sin(d), math.cos(d))
-        z[1] = 0.0
-        z[2] = 0.0
-        tp = math.tan(pitch)
-        H[0, 6] = -tp * math.cos(heading)
-        H[0, 7] = -tp * math.sin(heading)
-        H[0, 8] = -1.0
+    p, a = off[POS], off[ATT]
+    if rows == 1:  # height: the down row
+        z[0] = -(h - ln2 - value[0])
+        H[0, p + 2] = 1.0
+        H[0, a] = -ln1  # row d of [ln x]
+        H[0, a + 1] = ln0
+        H[0, off[DT]] = -v_n[2]
+        return
+    z[0] = (lat + ln0 / rm - value[0]) * rm
+    z[1] = (lla[1] + ln1 / (rn * math.cos(lat)) - value[1]) * rn * math.cos(lat)
+    z[2] = -(h - ln2 - value[2])
+    gn = off[GNSS] - off[BG]
+    for i in range(3):
+        z[i] += estimates[gn + i]
+        H[i, p + i] = 1.0
+        H[i, off[GNSS] + i] = -1.0
+        H[i, off[DT]] = -v_n[i]
+        for j in range(3):  # the residual lever arm: -C_nb
+            H[i, off[LEVER] + j] = -C_nb[i, j]
+    _add_skew(H, 0, a, ln0, ln1, ln2, 1.0)
 
 
 @njit(cache=True)
-def lever_jacobian(kind, lla, v_n, C_nb, omega_ib_b, H):
-    """Columns of the residual lever arm (true = estimate + dl) in the position or velocity rows of
-    ``H``: ``-C_nb`` for a position, ``-(C_nb [omega x] - [w_in x] C_nb)`` for a velocity."""
-    if kind == POSITION:
-        for i in range(3):
-            for j in range(3):
-                H[i, _LEVER + j] = -C_nb[i, j]
-        return
-    rm, rn = radii(lla[0], lla[2])
-    sl, cl = math.sin(lla[0]), math.cos(lla[0])
-    Wb = np.zeros((3, 3))
-    _set_skew(Wb, 0, 0, omega_ib_b[0], omega_ib_b[1], omega_ib_b[2], 1.0)
-    Wn = np.zeros((3, 3))
-    _set_skew(Wn, 0, 0, _RATE * cl + v_n[1] / rn, -v_n[0] / rm, -_RATE * sl - v_n[1] * sl / (cl * rn), 1.0)
-    D = C_nb @ Wb - Wn @ C_nb
+def _h_velocity(lla, v_n, a_n, C_nb, lever_b, omega_ib_b, value, off, pairs, work, z, H):
+    """NED velocity of the point at ``lever_b``: ``v_n + C_nb (omega_ib_b x l) - omega_in_n x (C_nb l)``;
+    ``a_n`` (3,) the acceleration, for the time-offset column. ``work`` (6, 3) workspace."""
+    wl, wl_n, ln, win, cross = work[0], work[1], work[2], work[3], work[4]
+    _cross(omega_ib_b, lever_b, wl)
+    _rotate(C_nb, wl, wl_n)
+    _rotate(C_nb, lever_b, ln)
+    _omega_in_n(lla[0], lla[2], v_n, win)
+    _cross(win, ln, cross)
+    v, a, bg, sg, mg, lv = off[VEL], off[ATT], off[BG], off[SG], off[MG], off[LEVER]
+    for i in range(3):
+        z[i] = v_n[i] + wl_n[i] - cross[i] - value[i]
+        H[i, v + i] = 1.0
+        H[i, off[DT]] = -a_n[i]
+    _add_skew(H, 0, a, wl_n[0], wl_n[1], wl_n[2], 1.0)
     for i in range(3):
         for j in range(3):
-            H[i, _LEVER + j] = -D[i, j]
+            # - [win x][ln x] phi
+            wlx = 0.0
+            for k in range(3):
+                wlx += _skew(win, i, k) * _skew(ln, k, j)
+            H[i, a + j] -= wlx
+            # d(C (omega x l)) / d(delta omega) = -C [l x]
+            cl = 0.0
+            for k in range(3):
+                cl += C_nb[i, k] * _skew(lever_b, k, j)
+            H[i, bg + j] = -cl
+            H[i, sg + j] = -cl * omega_ib_b[j]
+            # the residual lever arm: -(C_nb [omega x] - [win x] C_nb)
+            d = 0.0
+            for k in range(3):
+                d += C_nb[i, k] * _skew(omega_ib_b, k, j) - _skew(win, i, k) * C_nb[k, j]
+            H[i, lv + j] = -d
+        for q in range(pairs.shape[0]):
+            cl = 0.0
+            for k in range(3):
+                cl += C_nb[i, k] * _skew(lever_b, k, pairs[q, 0])
+            H[i, mg + q] = -cl * omega_ib_b[pairs[q, 1]]
 
 
 @njit(cache=True)
-def apply_correction(state, estimates, dx):
-    """Feed the physical error estimate ``dx`` (N_PHYSICAL,) back: state (10,), estimates in place.
+def _h_zero_velocity(v_n, off, z, H):
+    """Velocity of the IMU point, measured zero."""
+    for i in range(3):
+        z[i] = v_n[i]
+        H[i, off[VEL] + i] = 1.0
+
+
+@njit(cache=True)
+def _h_heading(C_nb, value, off, z, H):
+    """Heading of the body x axis ``atan2(C10, C00)``; its error is ``-(E^-1 phi)[2]`` with ``E`` the
+    z-y-x Euler-rate matrix."""
+    heading = math.atan2(C_nb[1, 0], C_nb[0, 0])
+    pitch = -math.asin(max(-1.0, min(1.0, C_nb[2, 0])))
+    d = heading - value[0]
+    z[0] = math.atan2(math.sin(d), math.cos(d))
+    tp = math.tan(pitch)
+    a = off[ATT]
+    H[0, a] = -tp * math.cos(heading)
+    H[0, a + 1] = -tp * math.sin(heading)
+    H[0, a + 2] = -1.0
+
+
+@njit(cache=True)
+def _h_baseline(C_nb, baseline_b, value, off, z, H):
+    """Azimuth ``atan2(u_e, u_n)`` and elevation ``atan2(-u_d, |u_ne|)`` of ``u = C_nb l``; the filter's
+    ``u`` is ``u + u x phi``, so each row is ``(d angle / du) [u x] phi``."""
+    l0 = C_nb[0, 0] * baseline_b[0] + C_nb[0, 1] * baseline_b[1] + C_nb[0, 2] * baseline_b[2]
+    l1 = C_nb[1, 0] * baseline_b[0] + C_nb[1, 1] * baseline_b[1] + C_nb[1, 2] * baseline_b[2]
+    l2 = C_nb[2, 0] * baseline_b[0] + C_nb[2, 1] * baseline_b[1] + C_nb[2, 2] * baseline_b[2]
+    horiz2 = l0 * l0 + l1 * l1
+    horiz = math.sqrt(horiz2)
+    norm2 = horiz2 + l2 * l2
+    d = math.atan2(l1, l0) - value[0]
+    z[0] = math.atan2(math.sin(d), math.cos(d))
+    z[1] = math.atan2(-l2, horiz) - value[1]
+    a = off[ATT]
+    for row in range(2):
+        if row == 0:
+            g0, g1, g2 = -l1 / horiz2, l0 / horiz2, 0.0
+        else:
+            g0, g1, g2 = l2 * l0 / (horiz * norm2), l2 * l1 / (horiz * norm2), -horiz / norm2
+        H[row, a] = g1 * l2 - g2 * l1
+        H[row, a + 1] = g2 * l0 - g0 * l2
+        H[row, a + 2] = g0 * l1 - g1 * l0
+
+
+@njit(cache=True)
+def _h_body_velocity(v_n, C_nb, lever_b, omega_ib_b, value, off, pairs, work, z, H):
+    """``v_b = C_bn v_n + omega x l`` of the point at ``lever_b``. Filter: ``C_bn (I + [phi x]) (v_n + dv)``
+    gives ``H_att = -C_bn [v_n x]``; the filter's rate is omega + bg (+ scale, misalignment):
+    ``d(omega x l) = -[l x] d(omega)``."""
+    wl, vb = work[0], work[1]
+    _cross(omega_ib_b, lever_b, wl)
+    _rotate_t(C_nb, v_n, vb)
+    v, a, bg, sg, mg = off[VEL], off[ATT], off[BG], off[SG], off[MG]
+    for i in range(3):
+        z[i] = vb[i] + wl[i] - value[i]
+        for j in range(3):
+            H[i, v + j] = C_nb[j, i]
+            cv = 0.0
+            for k in range(3):
+                cv += C_nb[k, i] * _skew(v_n, k, j)
+            H[i, a + j] = -cv
+            lb = _skew(lever_b, i, j)
+            H[i, bg + j] = -lb
+            H[i, sg + j] = -lb * omega_ib_b[j]
+        for q in range(pairs.shape[0]):
+            H[i, mg + q] = -_skew(lever_b, i, pairs[q, 0]) * omega_ib_b[pairs[q, 1]]
+
+
+@njit(cache=True)
+def measurement_model(kind, lla, v_n, a_n, C_nb, lever_b, omega_ib_b, value, estimates, t_rel, off, pairs,
+                      work, z, H):
+    """Predicted-minus-measured ``z`` (r,) and its Jacobian ``H`` (r, N_PHYSICAL) w.r.t. the physical error.
+
+    ``kind``: a code of :data:`vanpos.filter.measurements.KIND_TABLE` (r its rows); ``lla``, ``v_n``,
+    ``C_nb``: the filter's navigation state at the measurement time, ``a_n`` its acceleration;
+    ``lever_b``: IMU to the measured point in b [m] (the baseline for a baseline); ``omega_ib_b``: body
+    rate [rad/s]; ``value`` (r,): the measurement; ``estimates`` (N_ESTIMATES,): the filter's estimates
+    (GNSS error, odometer scale, lever-arm residual); ``t_rel``: the measurement's time since the run's
+    start [s] (for the time-offset drift column); ``work`` (6, 3) workspace. Raises on an unknown kind.
+    """
+    for i in range(z.shape[0]):
+        z[i] = 0.0
+        for c in range(H.shape[1]):
+            H[i, c] = 0.0
+    if kind == _POSITION or kind == _VELOCITY:
+        # the antenna's lever arm with its estimated residual
+        lv = work[5]
+        e = off[LEVER] - off[BG]
+        for i in range(3):
+            lv[i] = lever_b[i] + estimates[e + i]
+        if kind == _POSITION:
+            _h_position(lla, C_nb, lv, value, estimates, off, 3, v_n, z, H)
+        else:
+            _h_velocity(lla, v_n, a_n, C_nb, lv, omega_ib_b, value, off, pairs, work, z, H)
+    elif kind == _HEIGHT:
+        _h_position(lla, C_nb, lever_b, value, estimates, off, 1, v_n, z, H)
+    elif kind == _ZERO_VELOCITY:
+        _h_zero_velocity(v_n, off, z, H)
+    elif kind == _HEADING:
+        _h_heading(C_nb, value, off, z, H)
+    elif kind == _BASELINE:
+        _h_baseline(C_nb, lever_b, value, off, z, H)
+    elif kind == _BODY_VELOCITY or kind == _ODOMETER:
+        _h_body_velocity(v_n, C_nb, lever_b, omega_ib_b, value, off, pairs, work, z, H)
+        if kind == _ODOMETER:
+            # measured (1 + k) v, corrected by the estimate: v (1 + k) / (1 + k_hat) = v (1 + dk)
+            corrected = value[0] / (1.0 + estimates[off[ODO] - off[BG]])
+            z[0] += value[0] - corrected
+            H[0, off[ODO]] = -corrected
+    else:
+        raise ValueError("unknown measurement kind")
+    # the time offset's drift: offset(t) = dt + dtr (t - t_ref)
+    for i in range(z.shape[0]):
+        H[i, off[DTR]] = H[i, off[DT]] * t_rel
+
+
+@njit(cache=True)
+def correct_navigation(state, dx, off):
+    """Feed the physical error estimate ``dx`` (N_PHYSICAL,) back into the navigation state (10,).
 
     The truth is the filter's value minus the error: position and velocity are shifted, the attitude
-    rotated by ``phi`` in n (``C_nb <- exp([phi x]) C_nb``), the residual sensor (and GNSS) errors
-    added to the estimates that compensate the raw increments (and the GNSS positions).
+    rotated by ``phi`` in n (``C_nb <- exp([phi x]) C_nb``).
     """
+    p, v, a = off[POS], off[VEL], off[ATT]
     rm, rn = radii(state[0], state[2])
-    state[0] -= dx[0] / rm
-    state[1] -= dx[1] / (rn * math.cos(state[0]))
-    state[2] += dx[2]
+    state[0] -= dx[p] / rm
+    state[1] -= dx[p + 1] / (rn * math.cos(state[0]))
+    state[2] += dx[p + 2]
     for i in range(3):
-        state[3 + i] -= dx[3 + i]
-    px, py, pz = dx[6], dx[7], dx[8]
+        state[3 + i] -= dx[v + i]
+    px, py, pz = dx[a], dx[a + 1], dx[a + 2]
     angle = math.sqrt(px * px + py * py + pz * pz)
     if angle > 0.0:
         s = math.sin(0.5 * angle) / angle
@@ -299,17 +396,26 @@ def apply_correction(state, estimates, dx):
         nz = aw * qz + ax * qy - ay * qx + az * qw
         norm = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
         state[6], state[7], state[8], state[9] = nw / norm, nx / norm, ny / norm, nz / norm
-    for i in range(N_ESTIMATES):
-        estimates[i] += dx[FIRST_ESTIMATE + i]
+
+
+@njit(cache=True)
+def apply_correction(state, estimates, dx, off):
+    """:func:`correct_navigation`, and the residual sensor (and other) errors of ``dx`` added to the
+    ``estimates`` that compensate the raw increments (and the GNSS positions), in place."""
+    correct_navigation(state, dx, off)
+    first = off[BG]
+    for i in range(estimates.shape[0]):
+        estimates[i] += dx[first + i]
 
 
 @njit(cache=True, inline="always")
-def _compensate(raw, bias, scale, mis, dt, out):
-    """Invert the sensor model: ``out = (I + S + M)^-1 (raw - b dt)`` (Cramer's rule, 3 x 3)."""
-    u0, u1, u2 = raw[0] - bias[0] * dt, raw[1] - bias[1] * dt, raw[2] - bias[2] * dt
-    a00, a01, a02 = 1.0 + scale[0], mis[0], mis[1]
-    a10, a11, a12 = mis[2], 1.0 + scale[1], mis[3]
-    a20, a21, a22 = mis[4], mis[5], 1.0 + scale[2]
+def _compensate(raw, est, b, s, m, dt, out):
+    """Invert the sensor model: ``out = (I + S + M)^-1 (raw - b dt)`` (Cramer's rule, 3 x 3), with the
+    bias, scale factor and misalignment at ``est[b:b+3]``, ``est[s:s+3]``, ``est[m:m+6]``."""
+    u0, u1, u2 = raw[0] - est[b] * dt, raw[1] - est[b + 1] * dt, raw[2] - est[b + 2] * dt
+    a00, a01, a02 = 1.0 + est[s], est[m], est[m + 1]
+    a10, a11, a12 = est[m + 2], 1.0 + est[s + 1], est[m + 3]
+    a20, a21, a22 = est[m + 4], est[m + 5], 1.0 + est[s + 2]
     c00 = a11 * a22 - a12 * a21
     c01 = a12 * a20 - a10 * a22
     c02 = a10 * a21 - a11 * a20
@@ -320,9 +426,9 @@ def _compensate(raw, bias, scale, mis, dt, out):
 
 
 @njit(cache=True, inline="always")
-def _offset(sensor, t, t_ref):
+def _offset(estimates, t, t_ref, off):
     """The estimated IMU time offset at time ``t``: dt + dtr (t - t_ref)."""
-    return sensor[_DT - FIRST_ESTIMATE] + sensor[_DTR - FIRST_ESTIMATE] * (t - t_ref)
+    return estimates[off[DT] - off[BG]] + estimates[off[DTR] - off[BG]] * (t - t_ref)
 
 
 @njit(cache=True, inline="always")
@@ -335,33 +441,51 @@ def _store(state, out_lla, out_v, out_q, k):
 
 
 @njit(cache=True)
-def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, vertical_reset,
-                m_time, m_kind, m_value, m_cov, m_lever, m_rows, m_gate, max_interval, max_rejections, parked,
-                out_lla, out_v, out_q, ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_sensor, m_innov, m_nis,
-                m_status):
+def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
     """The forward pass over all IMU samples; fills the output arrays and returns the epoch count.
 
-    Inputs: IMU ``time`` (N,), raw increments (N, 3); initial ``state0`` (10,), estimates ``sensor0``
-    (:data:`N_ESTIMATES`,: bg, ba [SI], sg, sa [-], GNSS error [m], misalignments [-]); ``P0`` (n, n)
-    for the ``active`` (n,) physical states; ``q_psd``, ``tau`` (N_PHYSICAL,); measurements sorted by
-    ``m_time`` (M,) with ``m_kind``, ``m_value`` (M, 3), ``m_cov`` (M, 3, 3), ``m_lever`` (M, 3),
-    ``m_rows`` (M, 3) rows to use, ``m_gate`` (M,) chi-square thresholds; ``max_rejections``: after
-    that many consecutive rejections of one kind the next is :data:`FORCED`; ``parked`` (N,) true
-    where the vehicle is known to stand still (zero-velocity windows).
+    ``imu`` = (time (N,), raw dtheta (N, 3), raw dv (N, 3), parked (N,) true where the vehicle is known to
+    stand still); ``start`` = (state0 (10,), estimates0 (N_ESTIMATES,), P0 (n, n) of the ``active``
+    states); ``model`` = (active (n,) physical indices, q_psd (N_PHYSICAL,), tau (N_PHYSICAL,), off
+    (:func:`block_offsets`), pairs (:func:`misalignment_pairs`), vertical_reset, max_interval [s],
+    max_rejections); ``kinds`` = (reset_state, reset_row, reset_sign) per kind code
+    (:func:`vanpos.filter.measurements.kind_arrays`); ``meas`` = (time (M,) sorted, kind (M,), source (M,),
+    lever_b (M, 3), row_start (M + 1,), value (R,), use (R,), cov_start (M + 1,), cov (flattened
+    blocks), gate (M,) chi-square thresholds); after ``max_rejections`` consecutive rejections of one
+    source the next is FORCED.
 
-    Outputs: the navigation states ``out_lla``, ``out_v`` (N, 3), ``out_q`` (N, 4); per epoch (E,)
-    the sample index, P before / after the update, Phi from the previous epoch (its navigation rows
-    (E, n_nav, n) and its diagonal (E, n): the other rows are diagonal), the physical correction
-    (N_PHYSICAL,) and the estimates after the update; per measurement the innovation, NIS and status
-    (:data:`USED`, :data:`REJECTED`, :data:`FORCED`, :data:`NOT_REACHED`).
+    Outputs: ``nav_out`` = (lla, v_n (N, 3), q_nb (N, 4)); ``epoch_out`` = per epoch (E,) the sample index,
+    P before / after the update, Phi from the previous epoch (its navigation rows (E, n_nav, n) and
+    its diagonal (E, n): the other rows are diagonal), the physical correction (E, N_PHYSICAL) and the
+    estimates after the update; ``meas_out`` = (innovation (R,), NIS (M,), status (M,): USED, REJECTED,
+    FORCED, NOT_REACHED).
     """
+    time, dtheta, dv, parked = imu
+    state0, sensor0, P0 = start
+    active, q_psd, tau, off, pairs, vertical_reset, max_interval, max_rejections = model
+    reset_state, reset_row, reset_sign = kinds
+    m_time, m_kind, m_source, m_lever, m_row_start, m_value, m_use, m_cov_start, m_cov, m_gate = meas
+    out_lla, out_v, out_q = nav_out
+    ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_sensor = epoch_out
+    m_innov, m_nis, m_status = meas_out
+    n_physical = q_psd.shape[0]
+    first = off[BG]
+    vel, att = off[VEL], off[ATT]
+    gb, ab = off[BG] - first, off[BA] - first
+    gs, as_ = off[SG] - first, off[SA] - first
+    gm, am = off[MG] - first, off[MA] - first
     n_samples = time.shape[0]
     n = active.shape[0]
     n_nav = 0  # navigation states come first; the rest have only a diagonal in the error model
     for i in range(n):
-        if active[i] < FIRST_ESTIMATE:
+        if active[i] < first:
             n_nav += 1
     n_meas = m_time.shape[0]
+    n_sources = 1
+    max_rows = 1
+    for j in range(n_meas):
+        n_sources = max(n_sources, m_source[j] + 1)
+        max_rows = max(max_rows, m_row_start[j + 1] - m_row_start[j])
     state = state0.copy()
     prev = state0.copy()
     sensor = sensor0.copy()
@@ -371,42 +495,57 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
     sum_Gdv = np.zeros((3, 3, 3))
     sum_Gdth = np.zeros((3, 3, 3))
     sum_dvn = np.zeros(3)
-    A = np.zeros((_NP, _NP))
+    A = np.zeros((n_physical, n_physical))
     Ar = np.zeros((n, n))
     Phi = np.zeros((n, n))
     Qc = np.zeros((n, n))
+    W1, W2, W3 = np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
     dth_c = np.empty(3)
     dv_c = np.empty(3)
     dth_p = np.empty(3)
     dv_p = np.empty(3)
-    z = np.empty(3)
-    H = np.zeros((3, _NP))
-    dxp = np.zeros(_NP)
-    dx_total = np.zeros(_NP)
+    # measurement workspace, sized once for the largest measurement
+    z = np.empty(max_rows)
+    H = np.zeros((max_rows, n_physical))
+    Hr = np.zeros((max_rows, n))
+    Rr = np.zeros((max_rows, max_rows))
+    zr = np.zeros(max_rows)
+    PHt = np.zeros((n, max_rows))
+    S = np.zeros((max_rows, max_rows))
+    L = np.zeros((max_rows, max_rows))
+    K = np.zeros((n, max_rows))
+    KS = np.zeros((n, max_rows))
+    y1 = np.zeros(max_rows)
+    y2 = np.zeros(max_rows)
+    dx = np.zeros(n)
+    work = np.zeros((6, 3))
+    dxp = np.zeros(n_physical)
+    dx_total = np.zeros(n_physical)
     lla = np.empty(3)
     v_n = np.empty(3)
+    a_n = np.empty(3)
     q = np.empty(4)
     omega = np.empty(3)
     interp = np.empty(10)
-    lever = np.empty(3)
+    eye = np.eye(n)
     for j in range(n_meas):
-        m_status[j] = NOT_REACHED
+        m_status[j] = _NOT_REACHED
         m_nis[j] = np.nan
     _store(state, out_lla, out_v, out_q, 0)
     ep_k[0] = 0
     ep_Pm[0] = P
     ep_Pp[0] = P
-    ep_Phi[0] = np.eye(n)[:n_nav]
+    ep_Phi[0] = eye[:n_nav]
     ep_Phi_diag[0, :] = 1.0
     ep_dx[0, :] = 0.0
     ep_sensor[0, :] = sensor
     e = 1
     j = 0
     t_ref = time[0]
-    while j < n_meas and m_time[j] + _offset(sensor, m_time[j], t_ref) <= time[0]:
+    while j < n_meas and m_time[j] + _offset(sensor, m_time[j], t_ref, off) <= time[0]:
         j += 1
     acc_dt = 0.0
-    rejections = np.zeros(len(KIND_NAMES), np.int64)  # consecutive, per measurement kind
+    rejections = np.zeros(n_sources, np.int64)  # consecutive, per measurement source
     # First-estimate Jacobian while parked: the error model keeps the linearisation of the first
     # epoch of each parked stretch. Relinearising at the corrected states there would rotate the
     # unobservable tilt / accelerometer-bias direction and invent information the data do not hold.
@@ -414,14 +553,14 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
     fr_Gdv = np.zeros((3, 3, 3))
     fr_Gdth = np.zeros((3, 3, 3))
     fr_dvn = np.zeros(3)
+    f_b = np.zeros(3)
+    w_b = np.zeros(3)
     fr_lat, fr_h = 0.0, 0.0
     frozen = False
     for k in range(1, n_samples):
         dt = time[k] - time[k - 1]
-        _compensate(dtheta[k], sensor[0:3], sensor[6:9], sensor[_MG - FIRST_ESTIMATE:_MG - FIRST_ESTIMATE + 6],
-                    dt, dth_c)
-        _compensate(dv[k], sensor[3:6], sensor[9:12], sensor[_MA - FIRST_ESTIMATE:_MA - FIRST_ESTIMATE + 6],
-                    dt, dv_c)
+        _compensate(dtheta[k], sensor, gb, gs, gm, dt, dth_c)
+        _compensate(dv[k], sensor, ab, as_, am, dt, dv_c)
         if k == 1:
             dth_p[:] = dth_c
             dv_p[:] = dv_c
@@ -438,7 +577,7 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
         dth_p[:] = dth_c
         dv_p[:] = dv_c
         # a measurement at GNSS time t meets the IMU stamp t + tau (the stamps run late by tau)
-        due = j < n_meas and m_time[j] + _offset(sensor, m_time[j], t_ref) <= time[k]
+        due = j < n_meas and m_time[j] + _offset(sensor, m_time[j], t_ref, off) <= time[k]
         if due or acc_dt >= max_interval - 1e-9 or k == n_samples - 1:
             if not parked[k]:
                 frozen = False
@@ -450,34 +589,35 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
                 frozen = True
                 fr_lat, fr_h = state[0], state[2]
                 dcm_from_quat(state[6:10], C)
-                w_n = np.array([_RATE * math.cos(fr_lat), 0.0, -_RATE * math.sin(fr_lat)])
-                f_n = np.array([0.0, 0.0, -gravity(fr_lat, fr_h)])
-                f_b = C.T @ f_n
-                w_b = C.T @ w_n
+                g = gravity(fr_lat, fr_h)
+                w_n0, w_n2 = _RATE * math.cos(fr_lat), -_RATE * math.sin(fr_lat)
+                for c in range(3):
+                    f_b[c] = -C[2, c] * g
+                    w_b[c] = C[0, c] * w_n0 + C[2, c] * w_n2
                 fr_C[:, :] = C
-                fr_dvn[:] = f_n
+                fr_dvn[0], fr_dvn[1], fr_dvn[2] = 0.0, 0.0, -g
                 for r in range(3):
                     for c in range(3):
                         for axis in range(3):
                             fr_Gdv[r, c, axis] = C[r, c] * f_b[axis]
                             fr_Gdth[r, c, axis] = C[r, c] * w_b[axis]
             if frozen:
-                error_rate_matrix(fr_lat, fr_h, 0.0, 0.0, 0.0, fr_C * acc_dt, fr_Gdv * acc_dt, fr_Gdth * acc_dt,
-                                  fr_dvn * acc_dt, acc_dt, tau, A)
+                error_rate_matrix(fr_lat, fr_h, 0.0, 0.0, 0.0, fr_C, fr_Gdv, fr_Gdth, fr_dvn, acc_dt, acc_dt, tau,
+                                  off, pairs, A)
             else:
                 error_rate_matrix(state[0], state[2], state[3], state[4], state[5], sum_C, sum_Gdv, sum_Gdth,
-                                  sum_dvn, acc_dt, tau, A)
+                                  sum_dvn, 1.0, acc_dt, tau, off, pairs, A)
             for r in range(n):
                 for c in range(n):
                     Ar[r, c] = A[active[r], active[c]]
-            transition_from_rate_structured(Ar, n_nav, Phi)
+            transition_into(Ar, n_nav, Phi, W1, W2)
             # Continuous noise in n: velocity and attitude noise rotated by the mean C_nb.
             Qc[:, :] = 0.0
             for r in range(n):
                 pr = active[r]
-                if pr >= 9:
+                if pr >= first:
                     Qc[r, r] = q_psd[pr] * acc_dt
-            for blk in (3, 6):
+            for blk in (vel, att):
                 for r in range(n):
                     pr = active[r] - blk
                     if pr < 0 or pr > 2:
@@ -490,14 +630,14 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
                         for a in range(3):
                             total += sum_C[pr, a] * sum_C[pc, a] * q_psd[blk + a]
                         Qc[r, c] = total / acc_dt
-            predict_structured(P, Phi, Qc, n_nav)
-            for i in range(FIRST_ESTIMATE, _NP):
+            predict_into(P, Phi, Qc, n_nav, W1, W2, W3)
+            for i in range(first, n_physical):
                 if math.isfinite(tau[i]):  # a Gauss-Markov estimate decays with its process
-                    sensor[i - FIRST_ESTIMATE] *= math.exp(-acc_dt / tau[i])
+                    sensor[i - first] *= math.exp(-acc_dt / tau[i])
             ep_Pm[e] = P
             dx_total[:] = 0.0
-            while j < n_meas and m_time[j] + _offset(sensor, m_time[j], t_ref) <= time[k]:
-                alpha = (m_time[j] + _offset(sensor, m_time[j], t_ref) - time[k - 1]) / dt
+            while j < n_meas and m_time[j] + _offset(sensor, m_time[j], t_ref, off) <= time[k]:
+                alpha = (m_time[j] + _offset(sensor, m_time[j], t_ref, off) - time[k - 1]) / dt
                 alpha = min(max(alpha, 0.0), 1.0)
                 for i in range(10):
                     interp[i] = prev[i] + alpha * (state[i] - prev[i])
@@ -505,61 +645,49 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
                 for i in range(3):
                     lla[i] = interp[i]
                     v_n[i] = interp[3 + i]
+                    a_n[i] = (state[3 + i] - prev[3 + i]) / dt
                     omega[i] = dth_c[i] / dt
                 for i in range(4):
                     q[i] = interp[6 + i] / norm
                 dcm_from_quat(q, C)
                 kind = m_kind[j]
-                for i in range(3):
-                    lever[i] = m_lever[j, i]
-                if kind == POSITION or kind == VELOCITY:  # the estimated residual lever arm
-                    for i in range(3):
-                        lever[i] += sensor[_LEVER - FIRST_ESTIMATE + i]
-                measurement_model(kind, lla, v_n, C, lever, omega, m_value[j],
-                                  sensor[_GNSS - FIRST_ESTIMATE:_GNSS - FIRST_ESTIMATE + 3],
-                                  sensor[_ODO - FIRST_ESTIMATE], z, H)
-                # time offset: the filter reads the state at t + tau_hat for the truth at t + tau, so
-                # z moves by -(rate of the measured quantity) (tau - tau_hat)
-                if kind == POSITION or kind == VELOCITY:
-                    lever_jacobian(kind, lla, v_n, C, omega, H)
-                if kind == POSITION:
-                    for i in range(3):
-                        H[i, _DT] = -v_n[i]
-                elif kind == VELOCITY:
-                    for i in range(3):
-                        H[i, _DT] = -(state[3 + i] - prev[3 + i]) / dt
-                for i in range(3):  # the offset's drift: offset(t) = dt + dtr (t - t_ref)
-                    H[i, _DTR] = H[i, _DT] * (m_time[j] - t_ref)
-                if vertical_reset and kind <= ZERO_VELOCITY and m_rows[j, 2] == 0:
+                r0 = m_row_start[j]
+                nr = m_row_start[j + 1] - r0
+                c0 = m_cov_start[j]
+                zj = z[:nr]
+                Hj = H[:nr]
+                measurement_model(kind, lla, v_n, a_n, C, m_lever[j], omega, m_value[r0:r0 + nr], sensor,
+                                  m_time[j] - t_ref, off, pairs, work, zj, Hj)
+                if vertical_reset and reset_state[kind] >= 0:
                     # The paper's vertical channel: height / down velocity set from the GNSS directly.
-                    idx = 2 if kind == POSITION else 5
-                    sign = 1.0 if kind == POSITION else -1.0
-                    state[idx] += sign * z[2]
-                    prev[idx] += sign * z[2]
+                    shift = reset_sign[kind] * zj[reset_row[kind]]
+                    state[reset_state[kind]] += shift
+                    prev[reset_state[kind]] += shift
                 m = 0
-                for r in range(3):
-                    m += m_rows[j, r]
-                Hr = np.zeros((m, n))
-                R = np.zeros((m, m))
-                zr = np.zeros(m)
-                a = 0
-                for r in range(3):
-                    if m_rows[j, r]:
-                        zr[a] = z[r]
+                for r in range(nr):
+                    if m_use[r0 + r]:
+                        zr[m] = zj[r]
                         for c in range(n):
-                            Hr[a, c] = H[r, active[c]]
+                            Hr[m, c] = Hj[r, active[c]]
                         b = 0
-                        for s in range(3):
-                            if m_rows[j, s]:
-                                R[a, b] = m_cov[j, r, s]
+                        for s in range(nr):
+                            if m_use[r0 + s]:
+                                Rr[m, b] = m_cov[c0 + r * nr + s]
                                 b += 1
-                        a += 1
-                S, nis = innovation_statistics(P, Hr, R, zr)
-                for r in range(3):
-                    m_innov[j, r] = z[r]
+                        m += 1
+                for r in range(nr):
+                    m_innov[r0 + r] = zj[r]
+                src = m_source[j]
+                if m == 0:
+                    m_status[j] = _USED
+                    j += 1
+                    continue
+                Hm, Rm, zm = Hr[:m], Rr[:m, :m], zr[:m]
+                PHm, Sm, Lm, Km, KSm = PHt[:, :m], S[:m, :m], L[:m, :m], K[:, :m], KS[:, :m]
+                nis = innovation_into(P, Hm, Rm, zm, PHm, Sm, Lm, y1[:m])
                 m_nis[j] = nis
                 passed = chi2_gate(nis, m_gate[j])
-                forced = not passed and math.isfinite(nis) and rejections[kind] >= max_rejections
+                forced = not passed and math.isfinite(nis) and rejections[src] >= max_rejections
                 if forced:
                     # Scale the navigation block of P by c so that the innovation fits: that adds the
                     # positive semi-definite (c - 1) P_nav as process noise, which the smoother sees in
@@ -569,22 +697,22 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
                         for c in range(n_nav):
                             P[r, c] *= inflation
                             ep_Pm[e, r, c] *= inflation
-                    S, nis = innovation_statistics(P, Hr, R, zr)
+                    nis = innovation_into(P, Hm, Rm, zm, PHm, Sm, Lm, y1[:m])
+                    forced = math.isfinite(nis)
                 if passed or forced:
-                    rejections[kind] = 0
-                    dx = joseph_update(P, Hr, R, S, zr)
+                    rejections[src] = 0
+                    joseph_update_into(P, PHm, Sm, Lm, zm, Km, KSm, y1[:m], y2[:m], dx)
                     dxp[:] = 0.0
                     for c in range(n):
                         dxp[active[c]] = dx[c]
-                    apply_correction(state, sensor, dxp)
-                    sensor_dummy = sensor.copy()
-                    apply_correction(prev, sensor_dummy, dxp)
-                    for i in range(_NP):
+                    apply_correction(state, sensor, dxp, off)
+                    correct_navigation(prev, dxp, off)
+                    for i in range(n_physical):
                         dx_total[i] += dxp[i]
-                    m_status[j] = FORCED if forced else USED
+                    m_status[j] = _FORCED if forced else _USED
                 else:
-                    rejections[kind] += 1
-                    m_status[j] = REJECTED
+                    rejections[src] += 1
+                    m_status[j] = _REJECTED
                 j += 1
             ep_k[e] = k
             ep_Pp[e] = P
@@ -605,7 +733,8 @@ def run_forward(time, dtheta, dv, state0, sensor0, P0, active, q_psd, tau, verti
 
 @njit(cache=True)
 def sample_sigmas(var_after, var_before, att_after, att_before, e0, e1, w, rph, sd_pos, sd_vel, sd_rph):
-    """Sigmas at every sample from epoch covariances, interpolated as :func:`interpolate_rows`.
+    """Sigmas at every sample from epoch covariances, interpolated between epochs as
+    :func:`vanpos.filter.forward.epoch_interpolation` says.
 
     ``var_*`` (E, 6) position and velocity variances, ``att_*`` (E, 3, 3) covariance of phi; ``rph``
     (N, 3) the attitude the roll / pitch / heading sigmas refer to. Fills ``sd_pos``, ``sd_vel``,
@@ -632,18 +761,18 @@ def sample_sigmas(var_after, var_before, att_after, att_before, e0, e1, w, rph, 
 
 
 @njit(cache=True)
-def smoothed_states(lla, v_n, q_nb, sensor_epochs, e0, e1, w, err_after, err_before, out_lla, out_v, out_q,
-                    out_sensor):
+def smoothed_states(lla, v_n, q_nb, sensor_epochs, e0, e1, w, err_after, err_before, off, n_physical, out_lla,
+                    out_v, out_q, out_sensor):
     """Apply the smoothed error, interpolated between epochs, to every forward state.
 
     ``lla``, ``v_n`` (N, 3), ``q_nb`` (N, 4) the forward states; ``sensor_epochs`` (E, N_ESTIMATES)
     the estimates after each epoch;
-    ``err_after`` / ``err_before`` (E, FIRST_ESTIMATE + 12) the smoothed error relative to the state
-    after / before each epoch's correction. Fills ``out_lla``, ``out_v`` (N, 3), ``out_q`` (N, 4) and
-    ``out_sensor`` (N, 12).
+    ``err_after`` / ``err_before`` (E, m) the first ``m`` physical elements of the smoothed error relative
+    to the state after / before each epoch's correction; ``off``: :func:`block_offsets`. Fills ``out_lla``,
+    ``out_v`` (N, 3), ``out_q`` (N, 4) and ``out_sensor`` (N, k): the first ``k`` estimates.
     """
-    full = np.zeros(_NP)
-    scratch = np.zeros(N_ESTIMATES)
+    full = np.zeros(n_physical)
+    scratch = np.zeros(sensor_epochs.shape[1])
     state = np.zeros(10)
     m = err_after.shape[1]
     for k in range(lla.shape[0]):
@@ -655,9 +784,9 @@ def smoothed_states(lla, v_n, q_nb, sensor_epochs, e0, e1, w, err_after, err_bef
             state[3 + i] = v_n[k, i]
         for i in range(4):
             state[6 + i] = q_nb[k, i]
-        for i in range(N_ESTIMATES):
+        for i in range(scratch.shape[0]):
             scratch[i] = sensor_epochs[a, i]
-        apply_correction(state, scratch, full)
+        apply_correction(state, scratch, full, off)
         _store(state, out_lla, out_v, out_q, k)
-        for i in range(12):
+        for i in range(out_sensor.shape[1]):
             out_sensor[k, i] = scratch[i]

@@ -1,30 +1,16 @@
-"""Error-state layouts: which physical error quantities a filter carries, addressed by named blocks.
+"""Error-state blocks and layouts: which physical error quantities a filter carries, addressed by name.
 
-Every layout is a selection from one *physical* error vector, so the compiled model builds one
-matrix and each layout picks its rows and columns. Physical order (the 21 of the paper's model,
-then the extension blocks):
+:data:`BLOCK_TABLE` is the one owner of the error-state schema: each :class:`Block` row gives the
+name, the axes, the SI unit, the key its estimate is reported under and its meaning. Offsets in
+the physical error vector, the physical-state count, state names, report keys and units are all
+derived from it; the compiled loop receives the offsets as an argument
+(:func:`vanpos.filter.kernel.block_offsets`), never as a global frozen in numba's cache.
 
-=====  =======  ==========================================================================
-block  size     meaning (error = filter's value minus truth)
-=====  =======  ==========================================================================
-pos    3        position error of the IMU point, north / east / down [m]
-vel    3        velocity error, NED [m/s]
-att    3        attitude error phi in n [rad]: ``C_nb(filter) = (I - [phi x]) C_nb(true)``
-bg     3        residual gyro bias of the compensated output, body axes [rad/s]
-ba     3        residual accelerometer bias [m/s^2]
-sg     3        residual gyro scale-factor error [-]
-sa     3        residual accelerometer scale-factor error [-]
-gnss   3        residual correlated GNSS position error (Gauss-Markov), NED [m]
-mg     6        residual gyro axis misalignment, off-diagonal elements ``m_ij`` [-]
-ma     6        residual accelerometer axis misalignment [-]
-dt     1        residual IMU time offset: the IMU stamps run late by ``tau``, true = estimate + dt [s]
-odo    1        residual odometer scale-factor error: odometer distance = (1 + k) true distance [-]
-lever  3        residual IMU-to-antenna lever arm of the GNSS position and velocity, b [m]
-dtr    1        residual drift of the IMU time offset: offset(t) = dt + dtr (t - t_start) [s/s]
-=====  =======  ==========================================================================
+Every layout is a selection from the one *physical* error vector, so the compiled model builds one
+matrix and each layout picks its rows and columns. Error = filter's value minus truth.
 
 A misalignment element ``m_ij`` adds ``m_ij x_j`` to sensor ``i`` (``x`` the true rate or specific
-force); the six are ordered (x,y) (x,z) (y,x) (y,z) (z,x) (z,y).
+force); the six are ordered (x,y) (x,z) (y,x) (y,z) (z,x) (z,y) (:data:`MISALIGNMENT_PAIRS`).
 
 ``paper19`` is the paper's model: no vertical position and velocity errors (the vertical channel is
 reset from DGPS), 21 - 2 = 19 states. ``full21`` keeps them. Either can carry extension blocks
@@ -39,32 +25,98 @@ import numpy as np
 
 from vanpos.errors import VanposInputError
 
-BLOCKS = {"pos": 0, "vel": 3, "att": 6, "bg": 9, "ba": 12, "sg": 15, "sa": 18, "gnss": 21, "mg": 24, "ma": 30,
-          "dt": 36, "odo": 37, "lever": 38, "dtr": 41}
-"""Start of each block in the physical error vector."""
-SIZES = {"mg": 6, "ma": 6, "dt": 1, "odo": 1, "dtr": 1}
-"""Block sizes other than 3."""
-N_PHYSICAL = 42
-MISALIGNMENT_PAIRS = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))
-"""(sensor i, axis j) of the six misalignment elements of a block."""
-FIRST_ESTIMATE = 9
-"""Physical states from here on are estimates the filter holds (sensor errors, GNSS error), not
+_PAIR_AXES = ("xy", "xz", "yx", "yz", "zx", "zy")
+
+
+@dataclass(frozen=True)
+class Block:
+    """One block of the physical error vector.
+
+    ``axes``: one label per element (``"ned"`` is n, e, d); ``unit``: SI unit of the error;
+    ``report_key``: the name of its estimate in results and ``log.json``; ``navigation``: the block is
+    a correction to the navigation state (position, velocity, attitude), not an estimate the filter
+    holds.
+    """
+
+    name: str
+    axes: tuple
+    unit: str
+    report_key: str
+    meaning: str
+    navigation: bool = False
+
+    @property
+    def size(self):
+        return len(self.axes)
+
+
+BLOCK_TABLE = (
+    Block("pos", tuple("ned"), "m", "position", "position error of the IMU point, north / east / down", True),
+    Block("vel", tuple("ned"), "m/s", "velocity", "velocity error, NED", True),
+    Block("att", tuple("ned"), "rad", "attitude",
+          "attitude error phi in n: C_nb(filter) = (I - [phi x]) C_nb(true)", True),
+    Block("bg", tuple("xyz"), "rad/s", "gyro_bias", "residual gyro bias of the compensated output, body axes"),
+    Block("ba", tuple("xyz"), "m/s^2", "accel_bias", "residual accelerometer bias, body axes"),
+    Block("sg", tuple("xyz"), "1", "gyro_scale_factor", "residual gyro scale-factor error"),
+    Block("sa", tuple("xyz"), "1", "accel_scale_factor", "residual accelerometer scale-factor error"),
+    Block("gnss", tuple("ned"), "m", "gnss_error", "residual correlated GNSS position error (Gauss-Markov), NED"),
+    Block("mg", _PAIR_AXES, "1", "gyro_misalignment", "residual gyro axis misalignment, off-diagonal m_ij"),
+    Block("ma", _PAIR_AXES, "1", "accel_misalignment", "residual accelerometer axis misalignment"),
+    Block("dt", ("s",), "s", "time_offset",
+          "residual IMU time offset: the IMU stamps run late by tau, true = estimate + dt"),
+    Block("odo", ("scale",), "1", "odometer_scale",
+          "residual odometer scale-factor error: odometer distance = (1 + k) true distance"),
+    Block("lever", tuple("xyz"), "m", "lever_arm", "residual IMU-to-antenna lever arm of the GNSS, b"),
+    Block("dtr", ("rate",), "s/s", "time_drift",
+          "residual drift of the IMU time offset: offset(t) = dt + dtr (t - t_start)"),
+)
+"""The physical error vector, block by block, in order."""
+
+BLOCK = {b.name: b for b in BLOCK_TABLE}
+"""Block by name."""
+BLOCKS = {}
+"""Start of each block in the physical error vector (derived from :data:`BLOCK_TABLE`)."""
+_start = 0
+for _b in BLOCK_TABLE:
+    BLOCKS[_b.name] = _start
+    _start += _b.size
+N_PHYSICAL = _start
+"""Length of the physical error vector."""
+SIZES = {b.name: b.size for b in BLOCK_TABLE}
+AXES = {b.name: b.axes for b in BLOCK_TABLE}
+FIRST_ESTIMATE = sum(b.size for b in BLOCK_TABLE if b.navigation)
+"""Physical states from here on are estimates the filter holds (sensor errors, GNSS error, ...), not
 corrections to the navigation state."""
-AXES = {"pos": "ned", "vel": "ned", "att": "ned", "bg": "xyz", "ba": "xyz", "sg": "xyz", "sa": "xyz",
-        "gnss": "ned", "mg": ("xy", "xz", "yx", "yz", "zx", "zy"), "ma": ("xy", "xz", "yx", "yz", "zx", "zy"),
-        "dt": ("s",), "odo": ("scale",), "lever": "xyz", "dtr": ("rate",)}
-
-
-def block_slice(name):
-    """Slice of block ``name`` in the physical error vector."""
-    return slice(BLOCKS[name], BLOCKS[name] + SIZES.get(name, 3))
+if any(b.navigation for b in BLOCK_TABLE[len([b for b in BLOCK_TABLE if b.navigation]):]):
+    raise AssertionError("navigation blocks must come first in BLOCK_TABLE")
+N_ESTIMATES = N_PHYSICAL - FIRST_ESTIMATE
+"""Length of the estimates vector the filter holds (the physical order from the first estimate on)."""
+SENSOR_BLOCKS = ("bg", "ba", "sg", "sa")
+"""The sensor-error blocks compensated at the IMU rate (their smoothed values are kept per sample);
+they are the first estimates, in this order."""
+if [b.name for b in BLOCK_TABLE if not b.navigation][:len(SENSOR_BLOCKS)] != list(SENSOR_BLOCKS):
+    raise AssertionError("the sensor blocks must be the first estimates in BLOCK_TABLE")
+MISALIGNMENT_PAIRS = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))
+"""(sensor i, axis j) of the six misalignment elements of a block, in the order of their axes labels."""
 POS_D = BLOCKS["pos"] + 2
 VEL_D = BLOCKS["vel"] + 2
 
 
+def block_slice(name):
+    """Slice of block ``name`` in the physical error vector."""
+    return slice(BLOCKS[name], BLOCKS[name] + SIZES[name])
+
+
+def estimate_slice(name):
+    """Slice of block ``name`` in the estimates vector (:data:`N_ESTIMATES`,)."""
+    if BLOCK[name].navigation:
+        raise ValueError(f"block '{name}' is a navigation correction, not an estimate")
+    return slice(BLOCKS[name] - FIRST_ESTIMATE, BLOCKS[name] - FIRST_ESTIMATE + SIZES[name])
+
+
 def physical_names():
     """Names of the physical error quantities, e.g. ``pos_n``, ``att_d``, ``bg_x``."""
-    return [f"{block}_{axis}" for block, axes in AXES.items() for axis in axes]
+    return [f"{b.name}_{axis}" for b in BLOCK_TABLE for axis in b.axes]
 
 
 @dataclass(frozen=True)
@@ -82,6 +134,11 @@ class StateLayout:
     @property
     def n(self):
         return len(self.active)
+
+    @property
+    def n_navigation(self):
+        """How many of the states are navigation corrections (they come first)."""
+        return sum(1 for i in self.active if i < FIRST_ESTIMATE)
 
     @property
     def index(self):
@@ -107,9 +164,14 @@ class StateLayout:
         return BLOCKS[name] in self.active
 
     @property
+    def extension_blocks(self):
+        """Names of the blocks beyond the 21 of the paper's model that this layout carries, in order."""
+        return [b.name for b in BLOCK_TABLE if BLOCKS[b.name] >= BLOCKS["gnss"] and self.has(b.name)]
+
+    @property
     def description(self):
         """e.g. ``full21 + gnss (3) + mg (6) + ma (6) = 36 states``."""
-        extra = [f"{b} ({SIZES.get(b, 3)})" for b in ("gnss", "mg", "ma", "dt", "dtr", "odo", "lever") if self.has(b)]
+        extra = [f"{b} ({SIZES[b]})" for b in self.extension_blocks]
         return " + ".join([self.name] + extra) + f" = {self.n} states"
 
     @property
@@ -119,9 +181,9 @@ class StateLayout:
 
 
 LAYOUTS = {
-    "paper19": StateLayout("paper19", tuple(i for i in range(21) if i not in (POS_D, VEL_D)),
+    "paper19": StateLayout("paper19", tuple(i for i in range(BLOCKS["gnss"]) if i not in (POS_D, VEL_D)),
                            vertical_reset=True),
-    "full21": StateLayout("full21", tuple(range(21))),
+    "full21": StateLayout("full21", tuple(range(BLOCKS["gnss"]))),
 }
 
 

@@ -106,14 +106,12 @@ class NoiseModel:
         tau[BLOCKS["ba"]:BLOCKS["ba"] + 3] = self.accel.bias_tau
         return tau
 
-    def sensor_sd(self):
-        """(12,) initial sigma of bg, ba, sg, sa."""
-        return np.repeat([self.gyro.bias_sd, self.accel.bias_sd, self.gyro.scale_factor_sd,
-                          self.accel.scale_factor_sd], 3)
-
-    def misalignment_sd(self):
-        """(12,) initial sigma of the gyro and accelerometer misalignment elements."""
-        return np.repeat([self.gyro.misalignment_sd, self.accel.misalignment_sd], 6)
+    def block_sd(self):
+        """Initial sigma of each sensor-error block by name: ``bg``, ``ba``, ``sg``, ``sa`` (3,), ``mg``,
+        ``ma`` (6,)."""
+        return {"bg": np.full(3, self.gyro.bias_sd), "ba": np.full(3, self.accel.bias_sd),
+                "sg": np.full(3, self.gyro.scale_factor_sd), "sa": np.full(3, self.accel.scale_factor_sd),
+                "mg": np.full(6, self.gyro.misalignment_sd), "ma": np.full(6, self.accel.misalignment_sd)}
 
     @property
     def has_misalignment(self):
@@ -125,7 +123,8 @@ class GnssErrorModel:
     """Time-correlated GNSS position error: first-order Gauss-Markov per NED axis.
 
     ``sd_ned`` (3,) [m] is the correlated part's sigma, ``tau`` [s] its correlation time. The
-    solution's reported covariance is taken as the total; the filter uses the rest as white noise.
+    solution's reported covariance is taken as the total: the ``gnss`` state carries this part, and
+    the position's measurement noise is the rest (:func:`vanpos.filter.measurements.white_part`).
     """
 
     sd_ned: tuple

@@ -16,10 +16,10 @@ import numpy as np
 from numba import njit
 
 from vanpos.containers import Trajectory
-from vanpos.filter.forward import ForwardResult, build_trajectory, epoch_extras, epoch_interpolation, \
+from vanpos.filter.forward import ForwardResult, build_trajectory, epoch_interpolation, estimate_series, \
     physical_covariance_parts, resample_states, time_offset_at
-from vanpos.filter.kernel import smoothed_states
-from vanpos.filter.layout import FIRST_ESTIMATE, N_PHYSICAL
+from vanpos.filter.kernel import block_offsets, smoothed_states
+from vanpos.filter.layout import FIRST_ESTIMATE, N_PHYSICAL, SENSOR_BLOCKS, SIZES
 
 
 def smooth_epochs(result: ForwardResult):
@@ -50,7 +50,8 @@ def _backward(P_minus, P_plus, Phi_top, Phi_diag, dx):
 
 def smooth(result: ForwardResult) -> Trajectory:
     """The smoothed trajectory at the IMU rate, with sigmas; ``extra["sensor"]`` (N, 12) the smoothed
-    sensor errors at the IMU rate, their sigmas and the other blocks per epoch (``extra["epoch_*"]``)."""
+    sensor errors bg, ba, sg, sa at the IMU rate; every block's smoothed estimate and sigma per epoch in
+    ``estimates``."""
     e, Ps = smooth_epochs(result)
     lay = result.layout
     active = list(lay.active)
@@ -61,20 +62,21 @@ def smooth(result: ForwardResult) -> Trajectory:
     fwd = result.trajectory
     n_samples = len(fwd)
     e0, e1, w = epoch_interpolation(result.epoch_k, n_samples)
-    used = FIRST_ESTIMATE + 12  # navigation and sensor errors; the other blocks are kept per epoch
+    n_sensor = sum(SIZES[b] for b in SENSOR_BLOCKS)  # the sensor blocks come first among the estimates
+    used = FIRST_ESTIMATE + n_sensor  # navigation and sensor errors; the other blocks are kept per epoch
     lla, v_n, q_nb = np.empty((n_samples, 3)), np.empty((n_samples, 3)), np.empty((n_samples, 4))
-    sensor = np.empty((n_samples, 12))
+    sensor = np.empty((n_samples, n_sensor))
     states = result.states if result.states is not None else (fwd.lla, fwd.v_n, fwd.extra["q_nb"])
-    smoothed_states(*states, result.sensor, e0, e1, w,
-                    np.ascontiguousarray(err[:, :used]), np.ascontiguousarray(before[:, :used]), lla, v_n, q_nb,
-                    sensor)
+    smoothed_states(*states, result.estimates, e0, e1, w,
+                    np.ascontiguousarray(err[:, :used]), np.ascontiguousarray(before[:, :used]), block_offsets(),
+                    N_PHYSICAL, lla, v_n, q_nb, sensor)
     var_s, att_s = physical_covariance_parts(Ps, lay)
     vertical = (fwd.sd_ned[:, 2], fwd.sd_v_n[:, 2]) if lay.vertical_reset else None
     time = result.imu.time[result.start:result.start + n_samples]
     if lay.has("dt"):
         # The IMU stamps run late by tau: the trajectory goes on GPS time. The smoothed state at stamp
         # t_k is that of GPS time t_k - tau(t_k) (smoothed offset and drift, constants), read there.
-        smoothed = result.sensor + err[:, FIRST_ESTIMATE:]
+        smoothed = result.estimates + err[:, FIRST_ESTIMATE:]
         t_ref = time[0]
         t_epoch = time[result.epoch_k]
         tau_epoch = time_offset_at(smoothed, t_epoch, t_ref)
@@ -84,5 +86,5 @@ def smooth(result: ForwardResult) -> Trajectory:
         lla, v_n, q_nb = resample_states(held, lla, v_n, q_nb, time)
     traj = build_trajectory(time, lla, v_n, q_nb, var_s, var_s, att_s, att_s, e0, e1, w, lay, vertical)
     traj.extra["sensor"] = sensor
-    traj.extra.update(epoch_extras(result, Ps, result.sensor + err[:, FIRST_ESTIMATE:], traj.time))
+    traj.estimates = estimate_series(result, Ps, result.estimates + err[:, FIRST_ESTIMATE:], traj.time)
     return traj

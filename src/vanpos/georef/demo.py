@@ -10,19 +10,18 @@ the road-side points; place the laser returns and write them to LAS.
 
 import numpy as np
 
-from vanpos.filter import NoiseModel
-from vanpos.filter.integration import Antenna, NonholonomicAid, OdometerAid, integrate
-from vanpos.filter.noise import GnssErrorModel
+from vanpos.filter.integration import AidingOptions, IntegrationOptions, NonholonomicAid, OdometerAid, integrate
+from vanpos.filter.options import FilterOptions
 from vanpos.filter.stops import detect_stops
 from vanpos.georef import export
 from vanpos.georef.calibrate import boresight_error, calibrate_mount
 from vanpos.georef.crs import MappingGrid
 from vanpos.georef.exterior import Mount, exterior_orientation
 from vanpos.georef.intersect import intersect
-from vanpos.georef.project import AXES
+from vanpos.georef.exterior import AXES
 from vanpos.sim import load_scenario, simulate
 from vanpos.sim.cameras import ground_returns
-from vanpos.sim.imu_errors import grade
+from vanpos.simulated import dataset_inputs
 
 NOMINAL_CAMERA_MOUNT = Mount.from_angles((0.8, 0.6, -1.9), (0.0, 0.0, 0.0), np.array(AXES["right"], float))
 """What a user would enter before calibrating: the drawing's lever arm, the nominal axes."""
@@ -40,13 +39,13 @@ def run_georef_demo(out, seed=1, progress=print):
     scenario = load_scenario("mapping-van")
     ds = simulate(scenario, np.random.default_rng(seed), seed=seed)
     truth = ds.truth
-    noise = NoiseModel.from_grade(grade(scenario.imu.grade), ds.imu.rate_hz)
-    antennas = [Antenna(a.name, ds.gnss[a.name], a.lever_imu_to_antenna_b) for a in scenario.gnss.antennas]
+    inputs = dataset_inputs(ds, scenario)
+    antennas = inputs.antennas
     stops = detect_stops(ds.gnss[antennas[0].name], ds.imu)
-    result = integrate(ds.imu, antennas, stops, noise, "full21",
-                       GnssErrorModel(tuple(scenario.gnss.sd_correlated_ned_m), scenario.gnss.correlation_time_s),
-                       nonholonomic=NonholonomicAid(),
-                       odometer=OdometerAid(ds.odometer, tuple(scenario.odometer.lever_imu_to_odometer_b)))
+    aiding = AidingOptions(nonholonomic=NonholonomicAid(),
+                           odometer=OdometerAid(ds.odometer, tuple(scenario.odometer.lever_imu_to_odometer_b)))
+    result = integrate(ds.imu, antennas, stops, inputs.noise,
+                       IntegrationOptions(FilterOptions("full21", inputs.gnss_error), aiding))
     smoothed = result.smoothed
     grid = MappingGrid.for_positions(truth.lla)
     t0 = truth.time[0]

@@ -25,6 +25,16 @@ from vanpos.georef.crs import MappingGrid
 from vanpos.rotation import mat_from_quat, quat_from_rph, skew
 
 
+AXES = {
+    "forward": [[0, 0, 1], [1, 0, 0], [0, 1, 0]],
+    "backward": [[0, 0, -1], [-1, 0, 0], [0, 1, 0]],
+    "right": [[-1, 0, 0], [0, 0, 1], [0, 1, 0]],
+    "left": [[1, 0, 0], [0, 0, -1], [0, 1, 0]],
+    "down": [[0, -1, 0], [1, 0, 0], [0, 0, 1]],
+}
+"""Nominal C_bc (camera x right, y down, z along the optical axis -> body axes) of a camera looking
+forward / backward / right / left (image upright) or down (image top forward)."""
+
 @dataclass(frozen=True)
 class Mount:
     """Where a sensor sits on the body: ``lever_b`` IMU to its origin [m], ``C_bc`` its axes to body

@@ -11,19 +11,9 @@ import numpy as np
 
 from vanpos.errors import VanposInputError
 from vanpos.georef.camera import CameraModel
-from vanpos.georef.exterior import Mount
+from vanpos.georef.exterior import AXES, Mount
 from vanpos.project import _Section
 from vanpos.timescale import gps_seconds
-
-AXES = {
-    "forward": [[0, 0, 1], [1, 0, 0], [0, 1, 0]],
-    "backward": [[0, 0, -1], [-1, 0, 0], [0, 1, 0]],
-    "right": [[-1, 0, 0], [0, 0, 1], [0, 1, 0]],
-    "left": [[1, 0, 0], [0, 0, -1], [0, 1, 0]],
-    "down": [[0, -1, 0], [1, 0, 0], [0, 0, 1]],
-}
-"""Nominal C_bc (camera x right, y down, z along the optical axis -> body axes) of a camera looking
-forward / backward / right / left (image upright) or down (image top forward)."""
 
 EXPORTS = ("metashape", "pix4d", "odm", "colmap", "csv", "gpkg")
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from vanpos.containers import ImuData
 from vanpos.io.csv_table import check_increasing, read_numeric_csv, write_numeric_csv
-from vanpos.timescale import GPS_UTC_LEAP_SECONDS, UNIX_TO_GPS_S, gps_seconds, week_tow
+from vanpos.timescale import UNIX_TO_GPS_S, gps_seconds, utc_to_gps, week_tow
 
 COLUMNS = ("gps_week", "gps_tow_s", "dtheta_x_rad", "dtheta_y_rad", "dtheta_z_rad",
            "dv_x_mps", "dv_y_mps", "dv_z_mps")
@@ -167,7 +167,9 @@ def read_imu_table(path, fmt: ImuTableFormat, repairs=None) -> ImuData:
         week = col["week"] if fmt.week is not None else float(fmt.gps_week)
         t = gps_seconds(week, t)
     elif fmt.time_reference in ("unix_gpst", "unix_utc"):
-        t = t - UNIX_TO_GPS_S + (GPS_UTC_LEAP_SECONDS if fmt.time_reference == "unix_utc" else 0.0)
+        t = t - UNIX_TO_GPS_S
+        if fmt.time_reference == "unix_utc":
+            t = utc_to_gps(t)
     keep = order_in_time(path, t, lines, repairs, spec["time"] if isinstance(spec["time"], str) else "time")
     t, lines = t[keep], lines[keep]
     gyro = np.column_stack([col[k][keep] for k in ("gx", "gy", "gz")])

@@ -19,7 +19,7 @@ import numpy as np
 from vanpos.containers import GnssSolution
 from vanpos.errors import VanposInputError
 from vanpos.io.table import Repairs
-from vanpos.timescale import GPS_UTC_LEAP_SECONDS, gps_seconds_from_calendar
+from vanpos.timescale import gps_seconds_from_calendar, utc_to_gps
 
 GGA_TO_Q = {4: 1, 5: 2, 2: 4, 1: 5, 3: 5, 9: 3}
 SD_BY_QUALITY = {1: 0.02, 2: 0.3, 3: 1.0, 4: 0.7, 5: 2.5}
@@ -95,7 +95,7 @@ def read_nmea(path, date=None, repairs: Repairs | None = None) -> NmeaLog:
                     if day is None or not fields[1]:
                         continue
                     sod = _seconds_of_day(fields[1])
-                    current = day * 86400.0 + sod + GPS_UTC_LEAP_SECONDS
+                    current = utc_to_gps(day * 86400.0 + sod)
                     last_sod = sod
                     if fields[2] == "A" and fields[7] and fields[8]:
                         motion[round(current, 3)] = (float(fields[7]) * KNOT, np.radians(float(fields[8])))
@@ -109,7 +109,7 @@ def read_nmea(path, date=None, repairs: Repairs | None = None) -> NmeaLog:
                     if last_sod is not None and sod < last_sod - 43200.0:
                         day += 1  # midnight passed without an RMC to say so
                     last_sod = sod
-                    current = day * 86400.0 + sod + GPS_UTC_LEAP_SECONDS
+                    current = utc_to_gps(day * 86400.0 + sod)
                     q = int(fields[6])
                     if q not in GGA_TO_Q:
                         continue

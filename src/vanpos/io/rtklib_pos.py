@@ -20,7 +20,7 @@ from vanpos import geodesy
 from vanpos.containers import GnssSolution
 from vanpos.errors import VanposInputError
 from vanpos.io.atomic import atomic_open
-from vanpos.timescale import GPS_UTC_LEAP_SECONDS, calendar_strings, gps_seconds, gps_seconds_from_calendar
+from vanpos.timescale import calendar_strings, gps_seconds, gps_seconds_from_calendar, utc_to_gps
 
 
 def _signed_square(x):
@@ -94,7 +94,7 @@ def read_pos(path) -> GnssSolution:
         raise VanposInputError(f"expected a time as {expected}, got {' '.join(cells[row, :2])!r}", path,
                                lines[row], "time") from None
     if time_system == "UTC":
-        time = time + GPS_UTC_LEAP_SECONDS
+        time = utc_to_gps(time)
     bad = np.flatnonzero(np.diff(time) <= 0)
     if bad.size:
         raise VanposInputError("time stamps must increase strictly", path, lines[bad[0] + 1], "time")

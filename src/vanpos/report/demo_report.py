@@ -10,7 +10,8 @@ import numpy as np
 
 from vanpos import geodesy, units
 from vanpos.io.atomic import atomic_open
-from vanpos.report.errors import errors_against_truth
+from vanpos.evaluation import errors_against_truth
+from vanpos.filter.layout import estimate_slice
 from vanpos.report.plots import _pyplot
 
 
@@ -37,8 +38,9 @@ def _thin(traj, points=MAX_POINTS):
                      None if traj.sd_ned is None else traj.sd_ned[sel],
                      None if traj.sd_v_n is None else traj.sd_v_n[sel],
                      None if traj.sd_rph is None else traj.sd_rph[sel])
-    out.extra = {k: (v[sel] if len(v) == len(traj) and not k.startswith("epoch_") else v)
-                 for k, v in traj.extra.items() if isinstance(v, np.ndarray)}
+    out.extra = {k: (v[sel] if len(v) == len(traj) else v) for k, v in traj.extra.items()
+                 if isinstance(v, np.ndarray)}
+    out.estimates = traj.estimates
     return out
 
 
@@ -118,22 +120,21 @@ def plots(out, truth, runs, imu_errors, windows):
 
     smoothed, forward = runs["smoothed full21"], runs["forward full21"]
     n = len(smoothed)
-    true = {"gyro bias [deg/h]": (bias_g[:n], 1 / units.DEG_PER_H, slice(0, 3)),
-            "accel bias [mg]": (bias_a[:n], 1 / units.MG, slice(3, 6)),
-            "gyro scale factor [ppm]": (np.broadcast_to(imu_errors.gyro.scale_factor, (n, 3)), 1e6, slice(6, 9)),
-            "accel scale factor [ppm]": (np.broadcast_to(imu_errors.accel.scale_factor, (n, 3)), 1e6, slice(9, 12))}
+    true = {"gyro bias [deg/h]": (bias_g[:n], 1 / units.DEG_PER_H, "bg"),
+            "accel bias [mg]": (bias_a[:n], 1 / units.MG, "ba"),
+            "gyro scale factor [ppm]": (np.broadcast_to(imu_errors.gyro.scale_factor, (n, 3)), 1e6, "sg"),
+            "accel scale factor [ppm]": (np.broadcast_to(imu_errors.accel.scale_factor, (n, 3)), 1e6, "sa")}
     fig, axes = plt.subplots(4, 3, figsize=(15, 11), sharex=True)
     t = smoothed.time - t0
-    for r, (title, (values, scale, sl)) in enumerate(true.items()):
+    for r, (title, (values, scale, block)) in enumerate(true.items()):
         for c, axis in enumerate("xyz"):
             ax = axes[r, c]
-            est = smoothed.extra["sensor"][:, sl][:, c] * scale
-            sd = np.interp(smoothed.time, smoothed.extra["epoch_time"],
-                           smoothed.extra["epoch_sd_sensor"][:, sl][:, c]) * scale
+            est = smoothed.extra["sensor"][:, estimate_slice(block)][:, c] * scale
+            sm, fw = smoothed.estimates[block], forward.estimates[block]
+            sd = np.interp(smoothed.time, sm.time, sm.sd[:, c]) * scale
             ax.fill_between(t, est - 3 * sd, est + 3 * sd, color="0.85", label="smoothed ±3σ")
             ax.plot(t, values[:, c] * scale, "k-", lw=1.5, label="true")
-            ax.step(forward.extra["epoch_time"] - t0, forward.extra["epoch_sensor"][:, sl][:, c] * scale,
-                    where="post", lw=0.7, label="forward")
+            ax.step(fw.time - t0, fw.value[:, c] * scale, where="post", lw=0.7, label="forward")
             ax.plot(t, est, lw=0.9, label="smoothed")
             ax.set_title(f"{title} {axis}", fontsize=9)
     axes[0, 0].legend(fontsize=7)

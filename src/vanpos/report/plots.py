@@ -4,7 +4,7 @@ import numpy as np
 
 from vanpos import geodesy
 from vanpos.errors import VanposInputError
-from vanpos.report.errors import errors_against_truth
+from vanpos.evaluation import errors_against_truth
 
 
 def _pyplot():

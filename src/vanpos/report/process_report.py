@@ -13,7 +13,7 @@ import numpy as np
 from vanpos import geodesy, units
 from vanpos.errors import VanposInputError
 from vanpos.evaluation import in_windows, seconds_of_week
-from vanpos.filter import kernel
+from vanpos.filter.measurements import REJECTED
 from vanpos.io.atomic import atomic_open
 from vanpos.report.demo_report import _save, _thin, measurement_table
 
@@ -80,16 +80,15 @@ def _plots(out, ref, used, fwd, smo, forward, windows):
     for traj, label, style in ((fwd, "forward", "-"), (smo, "smoothed", "--")):
         if traj is None:
             continue
-        ev = _every(len(traj.extra["epoch_time"]))
-        te = traj.extra["epoch_time"][ev] - t0
-        s, sd = traj.extra["epoch_sensor"][ev], traj.extra["epoch_sd_sensor"][ev]
+        gyro, accel = traj.estimates["bg"], traj.estimates["ba"]
+        ev = _every(len(gyro))
+        te = gyro.time[ev] - t0
         for i, c in enumerate("xyz"):
-            axes[0].plot(te, np.degrees(s[:, i]), style, lw=0.8, label=f"{label} {c}")
-            axes[1].plot(te, s[:, 3 + i] / units.MG, style, lw=0.8, label=f"{label} {c}")
-            if label == "smoothed":
-                axes[0].fill_between(te, np.degrees(s[:, i] - sd[:, i]), np.degrees(s[:, i] + sd[:, i]), alpha=0.15)
-                axes[1].fill_between(te, (s[:, 3 + i] - sd[:, 3 + i]) / units.MG, (s[:, 3 + i] + sd[:, 3 + i]) / units.MG,
-                                     alpha=0.15)
+            for ax, series, scale in ((axes[0], gyro, 1 / units.DEG_PER_S), (axes[1], accel, 1 / units.MG)):
+                value, sd = series.value[ev, i] * scale, series.sd[ev, i] * scale
+                ax.plot(te, value, style, lw=0.8, label=f"{label} {c}")
+                if label == "smoothed":
+                    ax.fill_between(te, value - sd, value + sd, alpha=0.15)
     names.append(_finish(fig, axes, ("gyro bias [deg/s]", "accelerometer bias [mg]"), out / "sensor_errors.png",
                          plt))
 
@@ -100,11 +99,11 @@ def _plots(out, ref, used, fwd, smo, forward, windows):
         if not sel.size:
             continue
         sel = sel[_every(sel.size)]
-        dof = np.maximum(m.rows[sel].sum(axis=1), 1)
+        dof = np.maximum(m.used_rows[sel], 1)
         ax.semilogy(m.time[sel] - t0, forward.nis[sel] / dof, ".", ms=2, label=name)
-    rejected = forward.status == kernel.REJECTED
+    rejected = forward.status == REJECTED
     if np.any(rejected):
-        dof = np.maximum(m.rows[rejected].sum(axis=1), 1)
+        dof = np.maximum(m.used_rows[rejected], 1)
         ax.semilogy(m.time[rejected] - t0, forward.nis[rejected] / dof, "o", mfc="none", color="red", ms=4,
                     label="rejected")
     ax.axhline(1.0, color="k", lw=0.5)

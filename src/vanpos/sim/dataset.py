@@ -23,7 +23,8 @@ from vanpos.io.odometer_csv import read_odometer_csv, write_odometer_csv
 from vanpos.io.rtklib_pos import read_pos, write_pos
 from vanpos.io.trajectory_csv import read_trajectory_csv, write_trajectory_csv
 from vanpos.sim.gnss import simulate_gnss
-from vanpos.sim.imu_errors import ImuErrors, ImuGrade, grade
+from vanpos.grades import ImuGrade, grade
+from vanpos.sim.imu_errors import ImuErrors
 from vanpos.sim.odometer import simulate_odometer
 from vanpos.sim.scenario import Scenario, build_segments
 from vanpos.timescale import week_tow
@@ -64,7 +65,7 @@ def simulate_cameras(scenario, truth, rng):
     """The scenario's cameras on the true trajectory: (cameras, targets, road-side points)."""
     from vanpos.georef.camera import CameraModel
     from vanpos.georef.exterior import Mount
-    from vanpos.georef.project import AXES
+    from vanpos.georef.exterior import AXES
     from vanpos.sim.cameras import observe, points_beside_path, target_ring
 
     segments = build_segments(scenario)

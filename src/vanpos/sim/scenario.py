@@ -30,7 +30,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from vanpos.errors import VanposInputError
-from vanpos.sim.imu_errors import PRESETS
+from vanpos.grades import PRESETS
 from vanpos.sim.motion import HEADING, PITCH, SPEED, Motion, MotionSegments
 from vanpos.timescale import gps_seconds
 
@@ -309,7 +309,7 @@ def _parse_gnss(path, text, data):
 
 
 def _parse_camera(table):
-    from vanpos.georef.project import AXES
+    from vanpos.georef.exterior import AXES
 
     intrinsics = {key: table.get(key, float, required=True, positive=True) for key in ("fx_px", "fy_px", "cx_px",
                                                                                       "cy_px")}

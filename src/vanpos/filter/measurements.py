@@ -1,0 +1,371 @@
+"""Measurement kinds and the measurements of one run, in columns.
+
+:data:`KIND_TABLE` is the one owner of the measurement schema: each :class:`MeasurementKind` row
+gives its code, name, row names and units, and which row (if any) resets the slaved vertical channel
+of a vertical-reset layout (``paper19``). The compiled loop gets that table as arrays
+(:func:`kind_arrays`) and one h-function per kind (:mod:`vanpos.filter.kernel`); an unknown code is
+an error on the Python side and in the loop. Adding a kind is one row here, one h-function and one
+branch of the kernel's dispatcher, and one builder on :class:`Measurements`.
+
+A measurement has any number of rows. :class:`Measurements` keeps what the builders add as chunks
+(one source, one kind, a fixed row count each) and packs them once, sorted by time, into ragged
+columns for the loop (:meth:`Measurements.pack`): values ``(R,)`` with ``row_start`` ``(M + 1,)``,
+covariances flattened row-major with ``cov_start`` ``(M + 1,)``. Results come back per measurement
+(status, NIS) and per row (innovation), and :meth:`Measurements.rows_of` turns a source's rows back
+into an ``(M_s, rows)`` table.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vanpos.errors import VanposInputError
+
+USED, REJECTED, NOT_REACHED, FORCED = 1, 0, -1, 2
+"""Measurement status. FORCED: used after ``max_rejections`` consecutive rejections of its source, with
+the covariance inflated so that its innovation fits: a filter that rejects everything it is told has
+lost its way, and inflating lets the measurements bring it back instead of leaving it to coast."""
+
+
+@dataclass(frozen=True)
+class MeasurementKind:
+    """One kind of measurement.
+
+    ``rows``: the row names (in the order of ``value``); ``units``: SI unit of each row;
+    ``reset_block`` / ``reset_row``: in a vertical-reset layout the row ``reset_row`` does not enter the
+    filter but sets the vertical element of block ``reset_block`` (``pos``: the height, ``vel``: the
+    down velocity) directly, the innovation times ``reset_sign`` added to it (the innovation is in the
+    down sense: +1 for the height, -1 for the down velocity).
+    """
+
+    code: int
+    name: str
+    rows: tuple
+    units: tuple
+    meaning: str
+    reset_block: str | None = None
+    reset_row: int = -1
+    reset_sign: float = 1.0
+
+
+KIND_TABLE = (
+    MeasurementKind(0, "position", ("n", "e", "d"), ("m",) * 3,
+                    "antenna lla through the lever arm (value: lat, lon [rad], h [m]; covariance NED)",
+                    "pos", 2, 1.0),
+    MeasurementKind(1, "velocity", ("n", "e", "d"), ("m/s",) * 3, "antenna NED velocity through the lever arm",
+                    "vel", 2, -1.0),
+    MeasurementKind(2, "zero_velocity", ("n", "e", "d"), ("m/s",) * 3, "IMU point at rest: v_n = 0",
+                    "vel", 2, -1.0),
+    MeasurementKind(3, "heading", ("heading",), ("rad",), "heading of the body x axis"),
+    MeasurementKind(4, "baseline", ("azimuth", "elevation"), ("rad", "rad"),
+                    "azimuth atan2(dE, dN) and elevation atan2(-dD, |dNE|) of a twin-antenna baseline C_nb l "
+                    "(the baseline l in b given as the lever arm): the paper's eq. 1 for any mounting"),
+    MeasurementKind(5, "body_velocity", ("x", "y", "z"), ("m/s",) * 3,
+                    "velocity in b of the point at the lever arm, v_b = C_bn v_n + omega_ib_b x l (the "
+                    "non-holonomic constraint: rows y and z, value 0)"),
+    MeasurementKind(6, "odometer", ("x", "y", "z"), ("m/s",) * 3,
+                    "body velocity with row x the odometer's speed divided by 1 + k (k: the odometer scale)"),
+    MeasurementKind(7, "height", ("h",), ("m",),
+                    "ellipsoidal height of the point at the lever arm: a known height (a surveyed "
+                    "benchmark, a road of known profile) or a calibrated barometer", "pos", 0, 1.0),
+)
+"""Every measurement kind, by code (the code is the row's index)."""
+KIND = {k.name: k for k in KIND_TABLE}
+POSITION, VELOCITY, ZERO_VELOCITY, HEADING, BASELINE, BODY_VELOCITY, ODOMETER, HEIGHT = (
+    KIND[name].code for name in ("position", "velocity", "zero_velocity", "heading", "baseline", "body_velocity",
+                                 "odometer", "height"))
+if any(k.code != i for i, k in enumerate(KIND_TABLE)):
+    raise AssertionError("KIND_TABLE codes must be 0, 1, 2, ... in order")
+
+
+_VERTICAL_NAV_STATE = {"pos": 2, "vel": 5}
+"""Where the down element of a block sits in the navigation state (lat, lon, h, v_n, q_nb) of
+:mod:`vanpos.ins.strapdown`: the height and the down velocity."""
+
+
+def kind_arrays():
+    """The kind table for the compiled loop: per kind code, the navigation-state index its
+    vertical-reset row sets (-1: none), that row, and the sign of the innovation's share."""
+    state = np.array([-1 if k.reset_block is None else _VERTICAL_NAV_STATE[k.reset_block] for k in KIND_TABLE],
+                     np.int64)
+    row = np.array([k.reset_row for k in KIND_TABLE], np.int64)
+    sign = np.array([k.reset_sign for k in KIND_TABLE], float)
+    return state, row, sign
+
+
+@dataclass
+class _Chunk:
+    source: str
+    kind: int
+    time: np.ndarray       # (M,)
+    value: np.ndarray      # (M, r)
+    cov: np.ndarray        # (M, r, r)
+    lever_b: np.ndarray    # (M, 3)
+    use: np.ndarray        # (M, r) rows that enter the filter
+
+
+@dataclass
+class PackedMeasurements:
+    """Measurements in ragged columns sorted by time (stable: equal times keep the order they were added).
+
+    Per measurement (M,): ``time`` GPS s, ``kind``, ``source`` (index into ``sources``), ``lever_b``
+    (M, 3); ``row_start`` (M + 1,) into the per-row ``value``, ``use`` (R,); ``cov_start`` (M + 1,) into
+    ``cov`` (row-major blocks).
+    """
+
+    time: np.ndarray
+    kind: np.ndarray
+    source: np.ndarray
+    lever_b: np.ndarray
+    row_start: np.ndarray
+    value: np.ndarray
+    use: np.ndarray
+    cov_start: np.ndarray
+    cov: np.ndarray
+    sources: list
+
+    def __len__(self):
+        return len(self.time)
+
+    @property
+    def row_count(self):
+        """(M,) rows of each measurement."""
+        return np.diff(self.row_start)
+
+    @property
+    def used_rows(self):
+        """(M,) rows of each measurement that enter the filter."""
+        return np.add.reduceat(self.use, self.row_start[:-1]) if len(self.use) else np.zeros(len(self), np.int64)
+
+    def rows_of(self, per_row, select):
+        """A per-row array (R,) as a table (K, r) for the measurements ``select`` (K,), which must all
+        have the same row count ``r`` (those of one source do)."""
+        idx = np.flatnonzero(select) if np.asarray(select).dtype == bool else np.asarray(select)
+        if len(idx) == 0:
+            return np.zeros((0, 0))
+        counts = self.row_count[idx]
+        if np.any(counts != counts[0]):
+            raise ValueError("measurements of different row counts")
+        return np.asarray(per_row)[self.row_start[idx][:, None] + np.arange(counts[0])]
+
+    def variance_of_row(self, select, row):
+        """(K,) variance of row ``row`` of the measurements ``select``."""
+        idx = np.flatnonzero(select) if np.asarray(select).dtype == bool else np.asarray(select)
+        r = self.row_count[idx]
+        return self.cov[self.cov_start[idx] + row * r + row]
+
+
+@dataclass
+class Measurements:
+    """The measurements of one run, added by source; see :data:`KIND_TABLE` for the kinds.
+
+    Builders take SI units, GPS seconds and body-frame lever arms ``lever_b`` (IMU to the measured
+    point, b [m]); ``parked_windows`` are the (start, end) GPS-second windows given to
+    :meth:`add_zero_velocity` (the vehicle stands still there).
+    """
+
+    chunks: list = field(default_factory=list)
+    sources: list = field(default_factory=list)
+    parked_windows: list = field(default_factory=list)
+    _packed: PackedMeasurements | None = field(default=None, repr=False)
+
+    @classmethod
+    def empty(cls):
+        return cls()
+
+    def add(self, source, kind, time, value, cov, lever_b, use=None):
+        """Measurements of one ``source`` and ``kind`` (code or name): ``time`` (M,), ``value`` (M, r),
+        ``cov`` (M, r, r), ``lever_b`` (3,) or (M, 3), ``use`` (r,) or (M, r) rows that enter the filter
+        (default all)."""
+        code = KIND[kind].code if isinstance(kind, str) else int(kind)
+        if not 0 <= code < len(KIND_TABLE):
+            raise VanposInputError(f"unknown measurement kind {kind!r}; expected one of: "
+                                   f"{', '.join(k.name for k in KIND_TABLE)}", field="measurement kind")
+        time = np.asarray(time, dtype=float).reshape(-1)
+        n = len(time)
+        r = len(KIND_TABLE[code].rows)
+        value = np.asarray(value, dtype=float).reshape(n, r)
+        cov = np.asarray(cov, dtype=float).reshape(n, r, r)
+        use = np.broadcast_to(np.ones(r, np.int64) if use is None else np.asarray(use, np.int64), (n, r))
+        lever = np.broadcast_to(np.asarray(lever_b, dtype=float), (n, 3))
+        if source not in self.sources:  # one source per name: the report counts by source
+            self.sources.append(source)
+        self.chunks.append(_Chunk(source, code, time, value, cov, lever, use))
+        self._packed = None
+        return self
+
+    def pack(self) -> PackedMeasurements:
+        """Everything added so far in ragged columns sorted by time (computed once, then kept)."""
+        if self._packed is not None:
+            return self._packed
+        chunks = self.chunks
+        if not chunks:
+            empty = np.zeros(0)
+            self._packed = PackedMeasurements(empty, np.zeros(0, np.int64), np.zeros(0, np.int64),
+                                              np.zeros((0, 3)), np.zeros(1, np.int64), empty,
+                                              np.zeros(0, np.int64), np.zeros(1, np.int64), empty, list(self.sources))
+            return self._packed
+        time = np.concatenate([c.time for c in chunks])
+        order = np.argsort(time, kind="stable")
+        kind = np.concatenate([np.full(len(c.time), c.kind, np.int64) for c in chunks])[order]
+        source = np.concatenate([np.full(len(c.time), self.sources.index(c.source), np.int64)
+                                 for c in chunks])[order]
+        lever = np.concatenate([c.lever_b for c in chunks])[order]
+        rows = np.concatenate([np.full(len(c.time), c.value.shape[1], np.int64) for c in chunks])[order]
+        # rows of the measurement that ends up at position i: gather each chunk's flat rows in order
+        chunk_of = np.concatenate([np.full(len(c.time), k) for k, c in enumerate(chunks)])[order]
+        local = np.concatenate([np.arange(len(c.time)) for c in chunks])[order]
+        row_start = np.concatenate([[0], np.cumsum(rows)])
+        cov_start = np.concatenate([[0], np.cumsum(rows * rows)])
+        value = np.empty(row_start[-1])
+        use = np.empty(row_start[-1], np.int64)
+        cov = np.empty(cov_start[-1])
+        for k, c in enumerate(chunks):
+            at = np.flatnonzero(chunk_of == k)
+            r = c.value.shape[1]
+            pos = local[at]
+            dest = row_start[at][:, None] + np.arange(r)
+            value[dest] = c.value[pos]
+            use[dest] = c.use[pos]
+            cov[cov_start[at][:, None] + np.arange(r * r)] = c.cov[pos].reshape(len(pos), r * r)
+        self._packed = PackedMeasurements(time[order], kind, source, np.ascontiguousarray(lever), row_start, value,
+                                          use, cov_start, cov, list(self.sources))
+        return self._packed
+
+    # --- builders, one per kind -------------------------------------------------------------------
+
+    def add_gnss(self, name, gnss, lever_imu_to_antenna_b, velocity=True, correlated_sd_ned=None):
+        """GNSS position (and velocity, where the solution has it) of one antenna.
+
+        ``correlated_sd_ned`` (3,) [m]: the sigma of a correlated GNSS position error the filter carries
+        as a state (:class:`vanpos.filter.noise.GnssErrorModel`). The solution's covariance is the total
+        error; the state carries the correlated part, so the position's R is the rest (the total minus
+        the correlated variance on the diagonal, at least :data:`WHITE_FLOOR` of the total), counted once.
+        """
+        lever = np.asarray(lever_imu_to_antenna_b, dtype=float)
+        cov = gnss.cov_ned
+        if correlated_sd_ned is not None:
+            cov = white_part(cov, correlated_sd_ned)
+        self.add(f"{name} position", POSITION, gnss.time, gnss.lla, cov, lever)
+        if velocity and gnss.v_n is not None:
+            self.add(f"{name} velocity", VELOCITY, gnss.time, gnss.v_n, gnss.cov_v_ned, lever)
+        return self
+
+    def add_heading(self, name, time, heading, sd):
+        """Heading of the body x axis [rad] with sigma ``sd`` [rad] ((M,) or scalar)."""
+        time = np.asarray(time, dtype=float)
+        var = np.broadcast_to(np.asarray(sd, dtype=float) ** 2, time.shape)
+        return self.add(name, HEADING, time, np.asarray(heading, dtype=float), var, np.zeros(3))
+
+    def add_baseline(self, name, time, azimuth, elevation, sd_azimuth, sd_elevation, baseline_b):
+        """Azimuth and elevation [rad] of a twin-antenna baseline ``baseline_b`` (secondary -> primary,
+        b, [m]) with their sigmas [rad] ((M,) or scalars); ``elevation`` None uses the azimuth only."""
+        time = np.asarray(time, dtype=float)
+        n = len(time)
+        value = np.zeros((n, 2))
+        cov = np.zeros((n, 2, 2))
+        value[:, 0] = azimuth
+        cov[:, 0, 0] = np.broadcast_to(np.asarray(sd_azimuth, dtype=float) ** 2, n)
+        if elevation is None:
+            cov[:, 1, 1] = 1.0
+            use = (1, 0)
+        else:
+            value[:, 1] = elevation
+            cov[:, 1, 1] = np.broadcast_to(np.asarray(sd_elevation, dtype=float) ** 2, n)
+            use = (1, 1)
+        return self.add(name, BASELINE, time, value, cov, np.asarray(baseline_b, dtype=float), use)
+
+    def add_height(self, name, time, height_m, sd_m, lever_b=(0.0, 0.0, 0.0)):
+        """Ellipsoidal height [m] of the point at ``lever_b`` (IMU to it, b [m]) with sigma ``sd_m`` [m]
+        ((M,) or scalars)."""
+        time = np.asarray(time, dtype=float)
+        sd = np.broadcast_to(np.asarray(sd_m, dtype=float), time.shape)
+        if not np.all(np.isfinite(sd) & (sd > 0)):
+            raise VanposInputError(f"expected positive height sigmas, got {sd_m}", field="height sd_m")
+        return self.add(name, HEIGHT, time, np.broadcast_to(np.asarray(height_m, dtype=float), time.shape), sd ** 2,
+                        np.asarray(lever_b, dtype=float))
+
+    def add_nonholonomic(self, imu_time, lever_b, sd_mps=(0.1, 0.1), rate_hz=10.0, skip_windows=()):
+        """The non-holonomic constraint: zero lateral and vertical velocity in b of the point at
+        ``lever_b`` (IMU to where the rear wheels touch the road, b [m]), every ``1 / rate_hz`` s over
+        the IMU span outside ``skip_windows`` (parked: zero velocity covers it). ``sd_mps``: sigmas of
+        the lateral and vertical rows, allowing for side slip, bumps and a residual mounting angle."""
+        sd_y, sd_z = np.broadcast_to(np.asarray(sd_mps, dtype=float), (2,))
+        if not (sd_y > 0 and sd_z > 0 and rate_hz > 0):
+            raise VanposInputError(f"expected positive sigmas and rate, got {sd_mps}, {rate_hz}",
+                                   field="nonholonomic")
+        t = np.arange(imu_time[0], imu_time[-1], 1.0 / rate_hz)[1:]
+        keep = np.ones(len(t), bool)
+        for start, end in skip_windows:
+            keep &= ~((t >= start) & (t <= end))
+        t = t[keep]
+        cov = np.zeros((len(t), 3, 3))
+        cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2] = 1.0, sd_y ** 2, sd_z ** 2
+        return self.add("non-holonomic constraint", BODY_VELOCITY, t, np.zeros((len(t), 3)), cov,
+                        np.asarray(lever_b, dtype=float), (0, 1, 1))
+
+    def add_odometer(self, odometer, lever_b, sd_mps=0.05, nonholonomic_sd_mps=None, min_interval_s=0.0):
+        """Odometer speed (distance increment over its interval, at the interval's middle) of the
+        wheel point at ``lever_b`` (IMU to it, b [m]), sigma ``sd_mps``; with ``nonholonomic_sd_mps``
+        (lateral, vertical) the same rows carry the non-holonomic constraint. Increments are summed
+        over at least ``min_interval_s`` (a fine-grained odometer counts few ticks per sample)."""
+        time = np.asarray(odometer.time, dtype=float)
+        dist = np.asarray(odometer.distance, dtype=float)
+        if len(time) < 2:
+            raise VanposInputError("fewer than two odometer samples", field="odometer")
+        ends = [0]
+        for k in range(1, len(time)):
+            if time[k] - time[ends[-1]] >= min_interval_s:
+                ends.append(k)
+        ends = np.array(ends)
+        cum = np.cumsum(dist)
+        speed = np.diff(cum[ends]) / np.diff(time[ends])
+        t = 0.5 * (time[ends[1:]] + time[ends[:-1]])
+        n = len(t)
+        value = np.zeros((n, 3))
+        value[:, 0] = speed
+        cov = np.zeros((n, 3, 3))
+        cov[:, 0, 0] = sd_mps ** 2
+        use = (1, 0, 0)
+        if nonholonomic_sd_mps is not None:
+            sd_y, sd_z = np.broadcast_to(np.asarray(nonholonomic_sd_mps, dtype=float), (2,))
+            cov[:, 1, 1], cov[:, 2, 2] = sd_y ** 2, sd_z ** 2
+            use = (1, 1, 1)
+        else:
+            cov[:, 1, 1] = cov[:, 2, 2] = 1.0
+        return self.add("odometer", ODOMETER, t, value, cov, np.asarray(lever_b, dtype=float), use)
+
+    def add_zero_velocity(self, imu_time, windows, sd_mps=0.01, rate_hz=10.0):
+        """Zero-velocity updates every ``1 / rate_hz`` s inside each (start, end) window [GPS s]."""
+        for start, end in windows:
+            if not end > start:
+                raise VanposInputError(f"zero-velocity window ends before it starts: {start}..{end}",
+                                       field="static window")
+            self.parked_windows.append((float(start), float(end)))
+            t = np.arange(start, end + 1e-9, 1.0 / rate_hz)
+            t = t[(t > imu_time[0]) & (t <= imu_time[-1])]
+            n = len(t)
+            self.add("zero velocity", ZERO_VELOCITY, t, np.zeros((n, 3)),
+                     np.broadcast_to(np.eye(3) * sd_mps ** 2, (n, 3, 3)), np.zeros(3))
+        return self
+
+
+WHITE_FLOOR = 0.1
+"""Smallest share of a GNSS position's reported variance left as white noise when a correlated part
+is carried as a state: a declared correlated sigma at or above the reported one would otherwise
+leave a measurement with no noise of its own."""
+
+
+def white_part(cov_ned, correlated_sd_ned):
+    """(M, 3, 3) reported covariance minus the correlated variance on the diagonal, each diagonal
+    element at least :data:`WHITE_FLOOR` of the reported one."""
+    cov = np.array(cov_ned, dtype=float)
+    corr = np.asarray(correlated_sd_ned, dtype=float) ** 2
+    for i in range(3):
+        total = cov[:, i, i]
+        white = np.maximum(total - corr[i], WHITE_FLOOR * total)
+        scale = np.sqrt(np.divide(white, total, out=np.ones_like(total), where=total > 0))
+        # scale the row and column of axis i so the correlation between axes is kept
+        cov[:, i, :] *= scale[:, None]
+        cov[:, :, i] *= scale[:, None]
+    return cov

@@ -1,0 +1,62 @@
+"""Where numba keeps the compiled loops, keyed by the sources they are built from.
+
+numba's own cache is invalidated only by a change of the file that defines a function, not by a
+change of a module whose functions it calls or whose constants it reads (a block offset in
+``filter/layout.py``, an Earth constant in ``earth.py``). So the cache folder's name carries a
+hash of every source the compiled code depends on: any edit there gives a fresh folder, and a stale
+machine code is never loaded. The folder is under the user's cache folder (``$XDG_CACHE_HOME`` or
+``~/.cache``), or a temporary one where that cannot be written (a read-only home or package).
+A ``NUMBA_CACHE_DIR`` set by the user is left alone.
+"""
+
+import hashlib
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+COMPILED_SOURCES = ("earth.py", "ins/strapdown.py", "filter/kalman.py", "filter/layout.py", "filter/measurements.py",
+                    "filter/kernel.py", "filter/smoother.py")
+"""The package's files (relative to the package folder) that compiled code is built from or reads."""
+
+
+def cache_key(root=None, sources=COMPILED_SOURCES):
+    """12 hex digits of the hash of ``sources`` under ``root`` (default: this package's folder)."""
+    root = Path(root) if root is not None else Path(__file__).parent
+    digest = hashlib.sha1()
+    for name in sources:
+        digest.update(name.encode())
+        try:
+            digest.update((root / name).read_bytes())
+        except OSError:
+            digest.update(b"(absent)")
+    return digest.hexdigest()[:12]
+
+
+def _writable(folder: Path):
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".probe-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+        return True
+    except OSError:
+        return False
+
+
+def configure():
+    """Point numba's cache at the keyed folder (once, before any compiled function is defined)."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return os.environ["NUMBA_CACHE_DIR"]
+    name = f"numba-{cache_key()}"
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "vanpos"
+    folder = base / name
+    if not _writable(folder):
+        folder = Path(tempfile.gettempdir()) / f"vanpos-{os.getuid() if hasattr(os, 'getuid') else 'user'}" / name
+        _writable(folder)
+    os.environ["NUMBA_CACHE_DIR"] = str(folder)
+    if "numba" in sys.modules:  # imported before us: its configuration is read already
+        from numba.core import config
+
+        config.CACHE_DIR = str(folder)
+    return str(folder)

@@ -1,0 +1,145 @@
+"""The shape of the code: imports flow one way, level by level, and the compiled loops read no schema
+from another module's globals.
+
+Levels (a module may import lower levels and, without a cycle, its own level; the algorithms are
+independent of each other): base <- io <- ins and the camera / mount models <- filter, sim, georef
+algorithms, evaluation <- pipelines (project files, process, georef run, reports) <- cli and demos.
+So the simulator uses the camera and mount models but never a project-file reader or the filter.
+Function-level imports count too: a cycle hidden in a function is still a cycle.
+"""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parents[1] / "src" / "vanpos"
+LEVELS = [
+    ("base", ["vanpos", "vanpos.units", "vanpos.earth", "vanpos.geodesy", "vanpos.rotation", "vanpos.timescale",
+              "vanpos.errors", "vanpos.containers", "vanpos.grades", "vanpos.numba_cache"]),
+    ("io", ["vanpos.io"]),
+    ("models", ["vanpos.ins", "vanpos.georef.camera", "vanpos.georef.angles", "vanpos.georef.crs",
+                "vanpos.georef.exterior"]),
+    ("algorithms", ["vanpos.filter", "vanpos.sim", "vanpos.georef.calibrate", "vanpos.georef.intersect",
+                    "vanpos.georef.products", "vanpos.georef.export", "vanpos.evaluation"]),
+    ("pipelines", ["vanpos.project", "vanpos.process", "vanpos.simulated", "vanpos.georef.project",
+                   "vanpos.georef.run", "vanpos.georef", "vanpos.report"]),
+    ("front", ["vanpos.cli", "vanpos.demo", "vanpos.georef.demo"]),
+]
+
+
+def _modules():
+    out = {}
+    for path in SRC.rglob("*.py"):
+        parts = path.relative_to(SRC.parent).with_suffix("").parts
+        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        out[name] = path
+    return out
+
+
+def _place(name):
+    """(level index, group prefix) of a module: the longest prefix named in LEVELS."""
+    best = None
+    for index, (_, prefixes) in enumerate(LEVELS):
+        for prefix in prefixes:
+            if (name == prefix or name.startswith(prefix + ".")) and (best is None or len(prefix) > len(best[1])):
+                best = (index, prefix)
+    return best
+
+
+def _imports(modules):
+    edges = {}
+    for name, path in modules.items():
+        package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
+        found = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    parts = package.split(".")[:len(package.split(".")) - node.level + 1]
+                    base = ".".join(parts + ([base] if base else []))
+                if base.startswith("vanpos"):
+                    for alias in node.names:
+                        full = f"{base}.{alias.name}"
+                        found.add(full if full in modules else base)
+            elif isinstance(node, ast.Import):
+                found.update(a.name for a in node.names if a.name.startswith("vanpos"))
+        edges[name] = found
+    return edges
+
+
+def test_every_module_has_a_level():
+    unplaced = [name for name in _modules() if _place(name) is None]
+    assert not unplaced, f"give these modules a level in LEVELS: {unplaced}"
+
+
+def test_imports_flow_one_way():
+    modules = _modules()
+    wrong = []
+    for importer, imported in _imports(modules).items():
+        level, group = _place(importer)
+        for target in imported:
+            t_level, t_group = _place(target)
+            if t_group == group:
+                continue
+            independent = LEVELS[level][0] == "algorithms"
+            if t_level > level or (t_level == level and independent):
+                wrong.append(f"{importer} ({LEVELS[level][0]}) imports {target} ({LEVELS[t_level][0]})")
+    assert not wrong, "\n".join(sorted(wrong))
+
+
+def test_no_import_cycle_between_groups():
+    modules = _modules()
+    graph = {}
+    for importer, imported in _imports(modules).items():
+        a = _place(importer)[1]
+        graph.setdefault(a, set()).update(_place(t)[1] for t in imported if _place(t)[1] != a)
+    seen, stack = set(), []
+
+    def visit(node, path):
+        if node in path:
+            pytest.fail("import cycle: " + " -> ".join(path[path.index(node):] + [node]))
+        if node in seen:
+            return
+        seen.add(node)
+        for nxt in sorted(graph.get(node, ())):
+            visit(nxt, path + [node])
+
+    for node in sorted(graph):
+        visit(node, stack)
+
+
+def test_compiled_code_reads_no_schema_global():
+    """Inside the compiled functions of the kernel, no name imported from the block or kind registries
+    is read: numba would freeze it into its cache. Offsets and tables come in as arguments."""
+    path = SRC / "filter" / "kernel.py"
+    tree = ast.parse(path.read_text())
+    registry_names = set()
+    for node in tree.body:
+        if isinstance(node, ast.ImportFrom) and node.module in ("vanpos.filter.layout", "vanpos.filter.measurements"):
+            registry_names.update(a.asname or a.name for a in node.names)
+    compiled = [f for f in tree.body if isinstance(f, ast.FunctionDef)
+                and any("njit" in ast.unparse(d) for d in f.decorator_list)]
+    assert len(compiled) > 5
+    for func in compiled:
+        used = {n.id for n in ast.walk(func) if isinstance(n, ast.Name)}
+        assert not used & registry_names, (func.name, used & registry_names)
+
+
+def test_the_numba_cache_folder_changes_with_any_compiled_source(tmp_path):
+    from vanpos import numba_cache
+
+    for name in numba_cache.COMPILED_SOURCES:
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text((SRC / name).read_text())
+    key = numba_cache.cache_key(tmp_path)
+    assert key == numba_cache.cache_key(SRC)
+    for name in numba_cache.COMPILED_SOURCES:
+        original = (tmp_path / name).read_text()
+        (tmp_path / name).write_text(original + "\n# edited\n")
+        assert numba_cache.cache_key(tmp_path) != key, name
+        (tmp_path / name).write_text(original)
+    # every module with compiled code, and every module those import names from, is in the key
+    for path in SRC.rglob("*.py"):
+        if "@njit" in path.read_text():
+            assert str(path.relative_to(SRC)) in numba_cache.COMPILED_SOURCES, path
