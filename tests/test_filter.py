@@ -12,7 +12,8 @@ from vanpos.containers import GnssSolution, ImuData
 from vanpos.evaluation import consistency
 from vanpos.filter import NoiseModel
 from vanpos.filter.alignment import fine_align
-from vanpos.filter.integration import AidingOptions, Antenna, IntegrationOptions, alignment_heading, integrate
+from vanpos.filter.integration import AidingOptions, Antenna, HeightSeries, IntegrationOptions, alignment_heading, \
+    integrate
 from vanpos.filter.options import FilterOptions
 from vanpos.simulated import dataset_inputs, static_windows
 from vanpos.filter.layout import estimate_slice, layout
@@ -335,3 +336,30 @@ def test_imu_clock_drift_is_estimated(short_van_scenario):
         inside = (ds.truth.time > traj.time[0] + 1) & (ds.truth.time < traj.time[-1] - 1)
         d = lla_difference_ned(lla[inside], ds.truth.lla[inside])
         assert np.sqrt(np.mean(d[:, 0] ** 2 + d[:, 1] ** 2)) < 0.3
+
+
+def test_a_known_height_pins_the_vertical_channel(short_van_scenario):
+    """The height kind: with the GNSS height withheld (its down row given an enormous variance), heights
+    of the IMU point known to 3 cm at 1 Hz bring the down error from metres to centimetres, inside 3 sigma."""
+    ds, noise, _, antennas, windows = _setup(short_van_scenario, 13)
+    g = antennas[0].gnss
+    cov = g.cov_ned.copy()
+    cov[:, 2, :] = cov[:, :, 2] = 0.0
+    cov[:, 2, 2] = 1e4  # 100 m: no height from the GNSS
+    loose = [Antenna(antennas[0].name, GnssSolution(g.time, g.lla, cov, g.v_n, g.cov_v_ned * 1e4, g.quality,
+                                                     g.n_sat), antennas[0].lever_imu_to_antenna_b)]
+    rng = np.random.default_rng(0)
+    t = ds.truth.time[::int(ds.imu.rate_hz)]
+    h = ds.truth.lla[::int(ds.imu.rate_hz), 2] + rng.normal(0.0, 0.03, len(t))
+    without = integrate(ds.imu, loose, windows, noise, _options(None, smoother=False, misalignment=False))
+    aided = integrate(ds.imu, loose, windows, noise, _options(
+        None, smoother=False, misalignment=False, aiding=AidingOptions(heights=(HeightSeries("benchmark", t, h, 0.03),))))
+    late = ds.truth.time > windows[0][1] + 30
+    down = {label: lla_difference_ned(r.forward.trajectory.lla, ds.truth.lla)[late, 2]
+            for label, r in (("without", without), ("aided", aided))}
+    rms = {k: float(np.sqrt(np.mean(v ** 2))) for k, v in down.items()}
+    print(f"down RMS without the heights {rms['without']:.3f} m, with them {rms['aided']:.3f} m")
+    assert rms["aided"] < 0.05 < rms["without"], rms
+    sd = aided.forward.trajectory.sd_ned[late, 2]
+    assert np.mean(np.abs(down["aided"]) <= 3 * sd) > 0.95
+    assert aided.forward.measurement_summary()["benchmark"]["used"] > 0.9 * len(t)

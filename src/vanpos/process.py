@@ -400,6 +400,9 @@ def _jsonable(x):
 
 
 def process_file(config, out_dir=None, outages_text=None, outage_file=None, progress=print):
+    """``vanpos process CONFIG``: read the project file ``config``, withhold GNSS in the outage windows of
+    ``outages_text`` (``S:E,...``, GPS seconds of week) and ``outage_file``, run it into ``out_dir``;
+    returns the log (:func:`run_project`)."""
     project = load_project(config)
     outages = parse_outages(outages_text, outage_file) if (outages_text or outage_file) else []
     return run_project(project, out_dir, outages, progress)

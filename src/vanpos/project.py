@@ -325,6 +325,8 @@ def read_toml(path):
 
 
 def load_project(path) -> Project:
+    """Read and check the project file at ``path`` into a :class:`Project` (SI units, absolute paths);
+    every mistake is a :class:`~vanpos.errors.VanposInputError` naming the file and the key."""
     path = Path(path)
     data = read_toml(path)
     root = _Section(data, "", path)

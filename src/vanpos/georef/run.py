@@ -23,6 +23,9 @@ SCAN_COLUMNS = ("gps_week", "gps_tow_s", "x_m", "y_m", "z_m")
 
 
 def run_georef(config, out=None, progress=print, only_points=False):
+    """``vanpos georef CONFIG``: every exposure's exterior orientation and its exports, the image
+    catalogue, object points and laser returns of the project file ``config``, into ``out``;
+    ``only_points``: object points only (``vanpos intersect``). Returns the run's summary."""
     from vanpos.georef import export
     from vanpos.georef.exterior import exterior_orientation
     from vanpos.georef.intersect import intersect
