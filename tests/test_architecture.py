@@ -110,20 +110,27 @@ def test_no_import_cycle_between_groups():
 
 
 def test_compiled_code_reads_no_schema_global():
-    """Inside the compiled functions of the kernel, no name imported from the block or kind registries
-    is read: numba would freeze it into its cache. Offsets and tables come in as arguments."""
+    """Inside the compiled functions of the kernel, no value of the block or kind registries is read,
+    neither a name imported from them nor a module-level name computed from one: numba would freeze it
+    into its cache. Offsets and tables come in as arguments."""
     path = SRC / "filter" / "kernel.py"
     tree = ast.parse(path.read_text())
-    registry_names = set()
+    derived = set()
     for node in tree.body:
         if isinstance(node, ast.ImportFrom) and node.module in ("vanpos.filter.layout", "vanpos.filter.measurements"):
-            registry_names.update(a.asname or a.name for a in node.names)
+            derived.update(a.asname or a.name for a in node.names)
+    for node in tree.body:  # module-level names assigned from them, however indirectly
+        if isinstance(node, (ast.Assign, ast.AnnAssign)) and node.value is not None:
+            if {n.id for n in ast.walk(node.value) if isinstance(n, ast.Name)} & derived:
+                targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+                derived.update(n.id for t in targets for n in ast.walk(t) if isinstance(n, ast.Name))
+    assert {"BLOCKS", "MISALIGNMENT_PAIRS"} <= derived
     compiled = [f for f in tree.body if isinstance(f, ast.FunctionDef)
                 and any("njit" in ast.unparse(d) for d in f.decorator_list)]
     assert len(compiled) > 5
     for func in compiled:
         used = {n.id for n in ast.walk(func) if isinstance(n, ast.Name)}
-        assert not used & registry_names, (func.name, used & registry_names)
+        assert not used & derived, (func.name, used & derived)
 
 
 def test_the_numba_cache_folder_changes_with_any_compiled_source(tmp_path):

@@ -13,7 +13,8 @@ from scipy.spatial.transform import Rotation
 
 from vanpos.filter import kernel
 from vanpos.filter.layout import BLOCKS, MISALIGNMENT_PAIRS, N_ESTIMATES, N_PHYSICAL, block_slice, estimate_slice
-from vanpos.filter.measurements import KIND_TABLE, BASELINE, HEADING, HEIGHT, ODOMETER, POSITION, VELOCITY
+from vanpos.filter.measurements import BASELINE, FORCED, HEADING, HEIGHT, KIND_TABLE, NOT_REACHED, ODOMETER, \
+    POSITION, REJECTED, USED
 from vanpos.geodesy import lla_difference_ned
 from vanpos.ins.strapdown import initial_state, integrate_states
 from vanpos.rotation import mat_from_rph
@@ -161,6 +162,8 @@ def test_the_kernel_and_the_registries_agree():
     assert [BLOCKS[name] for name in kernel.KERNEL_BLOCKS] == OFF.tolist()
     assert (kernel._POSITION, kernel._VELOCITY, kernel._ZERO_VELOCITY, kernel._HEADING, kernel._BASELINE,
             kernel._BODY_VELOCITY, kernel._ODOMETER, kernel._HEIGHT) == tuple(k.code for k in KIND_TABLE)
+    assert (kernel._USED, kernel._REJECTED, kernel._NOT_REACHED, kernel._FORCED) == (USED, REJECTED, NOT_REACHED,
+                                                                                   FORCED)
     assert _VERTICAL_NAV_STATE == {"pos": strapdown.HEIGHT, "vel": strapdown.VD}
 
 
@@ -168,7 +171,6 @@ def test_an_unknown_measurement_kind_is_an_error():
     state = np.zeros(10)
     state[6] = 1.0
     with pytest.raises(ValueError, match="unknown measurement kind"):
-        _measure_raw = kernel.measurement_model
-        _measure_raw(len(KIND_TABLE), state[0:3], state[3:6], np.zeros(3), np.eye(3), np.zeros(3), np.zeros(3),
-                     np.zeros(1), np.zeros(N_ESTIMATES), 0.0, OFF, PAIRS, np.zeros((6, 3)), np.zeros(1),
-                     np.zeros((1, N_PHYSICAL)))
+        kernel.measurement_model(len(KIND_TABLE), state[0:3], state[3:6], np.zeros(3), np.eye(3), np.zeros(3),
+                                 np.zeros(3), np.zeros(1), np.zeros(N_ESTIMATES), 0.0, OFF, PAIRS, np.zeros((6, 3)),
+                                 np.zeros(1), np.zeros((1, N_PHYSICAL)))

@@ -12,11 +12,12 @@ from vanpos.containers import GnssSolution, ImuData
 from vanpos.evaluation import consistency
 from vanpos.filter import NoiseModel
 from vanpos.filter.alignment import fine_align
-from vanpos.filter.integration import AidingOptions, Antenna, HeightSeries, IntegrationOptions, alignment_heading, \
-    integrate
+from vanpos.filter.integration import AidingOptions, Antenna, HeadingSeries, HeightSeries, IntegrationOptions, \
+    alignment_heading, integrate
 from vanpos.filter.options import FilterOptions
 from vanpos.simulated import dataset_inputs, static_windows
 from vanpos.filter.layout import estimate_slice, layout
+from vanpos.filter.measurements import FORCED
 from vanpos.filter.noise import GnssErrorModel
 from vanpos.filter.smoother import smooth_epochs
 from vanpos.geodesy import lla_difference_ned
@@ -265,10 +266,8 @@ def test_alignment_heading_sources(short_van_scenario):
 
 def test_a_lost_filter_is_brought_back_by_forced_measurements(short_van_scenario):
     """Started 20 deg off in heading with a 0.5 deg sigma, the filter rejects every GNSS fix once the
-    van moves; after five in a row of one kind the next is forced in with the covariance inflated to
+    van moves; after five in a row of one source the next is forced in with the covariance inflated to
     fit, and the filter converges. With forcing switched off it stays lost."""
-    from vanpos.filter.kernel import FORCED
-
     ds, noise, gnss_error, antennas, windows = _setup(short_van_scenario, 10)
     wrong = ds.truth.rph[0, 2] + np.radians(20.0)
     runs = {}
@@ -363,3 +362,21 @@ def test_a_known_height_pins_the_vertical_channel(short_van_scenario):
     sd = aided.forward.trajectory.sd_ned[late, 2]
     assert np.mean(np.abs(down["aided"]) <= 3 * sd) > 0.95
     assert aided.forward.measurement_summary()["benchmark"]["used"] > 0.9 * len(t)
+
+
+def test_rejections_are_counted_per_source(short_van_scenario):
+    """Two heading sources of the same kind, one right and one 30 deg off, interleaved: the wrong one's
+    run of rejections is its own (counted per source, not per kind), so after five it is forced in and
+    reported so; the right one is never rejected before that."""
+    ds, noise, gnss_error, antennas, windows = _setup(short_van_scenario, 14)
+    t = ds.truth.time[::int(ds.imu.rate_hz)]
+    t = t[(t > windows[0][1] + 5) & (t < windows[0][1] + 40)]
+    idx = np.searchsorted(ds.truth.time, t)
+    good = HeadingSeries("compass", t, ds.truth.rph[idx, 2], np.radians(0.5))
+    bad = HeadingSeries("broken compass", t + 0.5, ds.truth.rph[idx, 2] + np.radians(30.0), np.radians(0.5))
+    result = integrate(ds.imu, antennas, windows, noise, _options(
+        gnss_error, smoother=False, aiding=AidingOptions(headings=(good, bad))))
+    summary = result.forward.measurement_summary()
+    assert summary["broken compass"]["rejected"] >= 5 and summary["broken compass"]["forced"] > 0, summary
+    first_forced = min(r["time"] for r in result.forward.rejected(FORCED) if r["source"] == "broken compass")
+    assert not [r for r in result.forward.rejected() if r["source"] == "compass" and r["time"] < first_forced]

@@ -3,6 +3,7 @@
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 from scipy.linalg import expm
 
 from vanpos.filter.kalman import chi2_gate, innovation_statistics, joseph_update, predict, rts_step, \
@@ -132,3 +133,40 @@ def test_structured_prediction_equals_the_dense_one(rng):
     predict(expected, dense, discrete_noise(dense, Q))
     predict_structured(P, structured, Q, m)
     assert np.allclose(P, expected, rtol=1e-12, atol=1e-14)
+
+
+def test_a_correlated_gnss_error_state_takes_its_share_of_the_reported_covariance_once():
+    """The reported GNSS covariance is the total: with a correlated-error state of sigma s, the fix's R
+    is the total minus s^2 on each axis (never below 10 % of the total), axis correlations kept."""
+    from vanpos.containers import GnssSolution
+    from vanpos.filter.measurements import WHITE_FLOOR, Measurements, white_part
+    from vanpos.filter.noise import GnssErrorModel
+
+    sd = np.array([0.05, 0.04, 0.08])
+    corr = np.array([[1.0, 0.3, -0.2], [0.3, 1.0, 0.1], [-0.2, 0.1, 1.0]])
+    total = (sd[:, None] * corr * sd[None, :])[None]
+    white = white_part(total, (0.03, 0.04, 0.02))[0]
+    np.testing.assert_allclose(np.diag(white), [0.05 ** 2 - 0.03 ** 2, WHITE_FLOOR * 0.04 ** 2, 0.08 ** 2 - 0.02 ** 2])
+    d = np.sqrt(np.diag(white))
+    np.testing.assert_allclose(white / np.outer(d, d), corr, atol=1e-12)
+    gnss = GnssSolution(np.array([0.0, 1.0]), np.zeros((2, 3)), np.repeat(total, 2, axis=0))
+    packed = Measurements().add_gnss("rover", gnss, np.zeros(3), correlated=GnssErrorModel((0.03, 0.04, 0.02), 60.0)).pack()
+    np.testing.assert_allclose(packed.cov[:9].reshape(3, 3), white)
+    plain = Measurements().add_gnss("rover", gnss, np.zeros(3)).pack()
+    np.testing.assert_allclose(plain.cov[:9].reshape(3, 3), total[0])
+
+
+def test_a_measurement_believed_exactly_or_never_usable_is_an_error():
+    from vanpos.containers import GnssSolution
+    from vanpos.errors import VanposInputError
+    from vanpos.filter.measurements import Measurements
+
+    cov = np.repeat(np.eye(3)[None] * 1e-4, 3, axis=0)
+    cov[1, 2, 2] = 0.0  # a zero sigma in the file
+    gnss = GnssSolution(np.array([0.0, 1.0, 2.0]), np.zeros((3, 3)), cov)
+    with pytest.raises(VanposInputError, match="rover position.*week 0, 1.000 s of week"):
+        Measurements().add_gnss("rover", gnss, np.zeros(3))
+    with pytest.raises(VanposInputError, match="benchmark"):
+        Measurements().add_height("benchmark", [0.0, 1.0], [1600.0, np.nan], 0.03)
+    # an unused row may hold anything: the baseline's elevation row when only the azimuth is given
+    Measurements().add_baseline("baseline", [0.0], [0.1], None, 0.01, None, np.array([1.0, 0.0, 0.0]))

@@ -25,7 +25,7 @@ from vanpos import units
 from vanpos.errors import VanposInputError
 from vanpos.evaluation import consistency
 from vanpos.filter.integration import AidingOptions, IntegrationOptions, integrate
-from vanpos.filter.layout import estimate_slice
+from vanpos.filter.layout import BLOCK, estimate_slice
 from vanpos.filter.options import FilterOptions
 from vanpos.filter.smoother import smooth
 from vanpos.ins import mechanize
@@ -181,18 +181,17 @@ def alignment_summary(alignment, smoothed, truth, imu_errors):
 
 def sensor_error_table(smoothed, forward, imu_errors, truth):
     """Estimated (forward and smoothed, at the end) against true sensor errors, datasheet units."""
-    g_true = imu_errors.gyro.bias_history[len(smoothed) - 1]
-    a_true = imu_errors.accel.bias_history[len(smoothed) - 1]
-    conv = {"gyro_bias_deg_per_h": ("bg", 1 / units.DEG_PER_H, g_true),
-            "accel_bias_mg": ("ba", 1 / units.MG, a_true),
-            "gyro_scale_factor_ppm": ("sg", 1e6, imu_errors.gyro.scale_factor),
-            "accel_scale_factor_ppm": ("sa", 1e6, imu_errors.accel.scale_factor)}
+    k = len(smoothed) - 1
+    true = {"bg": imu_errors.gyro.bias_history[k], "ba": imu_errors.accel.bias_history[k],
+            "sg": imu_errors.gyro.scale_factor, "sa": imu_errors.accel.scale_factor}
     out = {}
-    for key, (block, scale, true) in conv.items():
-        out[key] = {"true_at_end": (np.asarray(true) * scale).tolist(),
-                    "forward_at_end": (forward.estimates[block].last[0] * scale).tolist(),
-                    "smoothed_at_end": (smoothed.extra["sensor"][-1, estimate_slice(block)] * scale).tolist(),
-                    "smoothed_sd": (smoothed.estimates[block].last[1] * scale).tolist()}
+    for name, value in true.items():
+        b = BLOCK[name]
+        out[b.datasheet_key] = {
+            "true_at_end": b.to_datasheet(value).tolist(),
+            "forward_at_end": b.to_datasheet(forward.estimates[name].last[0]).tolist(),
+            "smoothed_at_end": b.to_datasheet(smoothed.extra["sensor"][-1, estimate_slice(name)]).tolist(),
+            "smoothed_sd": b.to_datasheet(smoothed.estimates[name].last[1]).tolist()}
     return out
 
 

@@ -34,14 +34,12 @@ def cache_key(root=None, sources=COMPILED_SOURCES):
 
 
 def _writable(folder: Path):
+    """Whether ``folder`` exists (made if need be) and can be written to."""
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        probe = folder / f".probe-{os.getpid()}"
-        probe.write_bytes(b"")
-        probe.unlink()
-        return True
     except OSError:
         return False
+    return os.access(folder, os.W_OK | os.X_OK)
 
 
 def configure():

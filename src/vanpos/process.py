@@ -13,14 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
-from vanpos import units
 from vanpos.containers import GnssSolution, ImuData
 from vanpos.errors import VanposInputError
 from vanpos.evaluation import horizontal_errors, in_windows, outage_score, parse_outages, seconds_of_week, \
     withhold
 from vanpos.filter.integration import AidingOptions, Antenna, HeadingSeries, IntegrationOptions, NonholonomicAid, \
     OdometerAid, integrate
-from vanpos.filter.layout import estimate_slice
+from vanpos.filter.layout import BLOCK, estimate_slice
 from vanpos.filter.measurements import FORCED
 from vanpos.filter.noise import GnssErrorModel
 from vanpos.filter.options import FilterOptions
@@ -98,22 +97,16 @@ def _innovation_statistics(forward):
     return out
 
 
-_SUMMARY_UNITS = {"bg": ("gyro_bias_deg_per_h", units.DEG_PER_H), "ba": ("accel_bias_mg", units.MG),
-                  "sg": ("gyro_scale_factor_ppm", units.PPM), "sa": ("accel_scale_factor_ppm", units.PPM)}
-"""The sensor blocks in the log's datasheet units: key and the SI value of one unit."""
-
-
 def _sensor_summary(traj):
-    """Every block's estimate at the last epoch: the sensor blocks in datasheet units, the others in SI
-    under their report keys."""
+    """Every block's estimate at the last epoch under its report key: the sensor blocks in datasheet
+    units (``gyro_bias_deg_per_h``), the others in SI; the time offset has its own entry."""
     out = {}
     for block, series in traj.estimates.items():
+        if block in ("dt", "dtr"):
+            continue
+        b = BLOCK[block]
         value, sd = series.last
-        if block in _SUMMARY_UNITS:
-            key, unit = _SUMMARY_UNITS[block]
-            out[key], out["sd_" + key] = (value / unit).tolist(), (sd / unit).tolist()
-        elif block not in ("dt", "dtr"):  # the time offset has its own entry
-            out[series.key], out["sd_" + series.key] = value.tolist(), sd.tolist()
+        out[b.datasheet_key], out["sd_" + b.datasheet_key] = b.to_datasheet(value).tolist(), b.to_datasheet(sd).tolist()
     return out
 
 

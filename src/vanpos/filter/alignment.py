@@ -11,13 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vanpos import earth, rotation, units
+from vanpos import earth, rotation
 from vanpos.containers import GnssSolution, ImuData
 from vanpos.errors import VanposInputError
 from vanpos.filter.forward import ForwardResult, InitialConditions, run_forward
 from vanpos.filter.measurements import Measurements
 from vanpos.filter.noise import NoiseModel
-from vanpos.filter.layout import SENSOR_BLOCKS, estimate_slice
+from vanpos.filter.layout import BLOCK, SENSOR_BLOCKS, estimate_slice
 from vanpos.filter.options import FilterOptions
 from vanpos.geodesy import lla_offset
 from vanpos.ins.alignment import coarse_level
@@ -45,16 +45,17 @@ class AlignmentResult:
     def as_dict(self):
         """Degrees and datasheet units, for reports (the paper's table 3 and the sensor errors)."""
         deg = np.degrees
-        return {
+        out = {
             "time_gps_s": self.time, "duration_s": self.duration_s, "heading_source": self.heading_source,
             "coarse_deg": dict(zip(("roll", "pitch", "heading"), deg(self.coarse_rph).tolist())),
             "fine_deg": dict(zip(("roll", "pitch", "heading"), deg(self.rph).tolist())),
             "sd_deg": dict(zip(("roll", "pitch", "heading"), deg(self.sd_rph).tolist())),
-            "gyro_bias_deg_per_h": (self.sensor[estimate_slice("bg")] / units.DEG_PER_H).tolist(),
-            "sd_gyro_bias_deg_per_h": (self.sd_sensor[estimate_slice("bg")] / units.DEG_PER_H).tolist(),
-            "accel_bias_mg": (self.sensor[estimate_slice("ba")] / units.MG).tolist(),
-            "sd_accel_bias_mg": (self.sd_sensor[estimate_slice("ba")] / units.MG).tolist(),
         }
+        for name in ("bg", "ba"):  # gyro_bias_deg_per_h, accel_bias_mg and their sigmas
+            block, sl = BLOCK[name], estimate_slice(name)
+            out[block.datasheet_key] = block.to_datasheet(self.sensor[sl]).tolist()
+            out["sd_" + block.datasheet_key] = block.to_datasheet(self.sd_sensor[sl]).tolist()
+        return out
 
 
 def initial_conditions(imu: ImuData, start, stop, gnss: GnssSolution, lever_imu_to_antenna_b, heading,
@@ -101,7 +102,7 @@ def fine_align(imu: ImuData, gnss: GnssSolution, lever_imu_to_antenna_b, window,
     init = initial_conditions(imu, start, stop, gnss, lever_imu_to_antenna_b, heading, sd_heading, noise)
     meas = Measurements.empty()
     meas.add_gnss("alignment", gnss, lever_imu_to_antenna_b, velocity=False,
-                  correlated_sd_ned=None if options.gnss_error is None else options.gnss_error.sd_ned)
+                  correlated=options.gnss_error)
     meas.add_zero_velocity(imu.time[start:stop], [window], sd_mps=zero_velocity_sd_mps)
     if baseline is not None:
         baseline.add_to(meas, "alignment baseline", window)

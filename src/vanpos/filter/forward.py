@@ -9,7 +9,7 @@ gate, with its normalised innovation). The measurements are built with
 :class:`vanpos.filter.options.FilterOptions`.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.special import chdtri
@@ -20,7 +20,7 @@ from vanpos.errors import VanposInputError
 from vanpos.filter import kernel
 from vanpos.filter.layout import BLOCK_TABLE, BLOCKS, MISALIGNMENT_PAIRS, N_ESTIMATES, \
     N_PHYSICAL, SENSOR_BLOCKS, StateLayout, block_slice, estimate_slice
-from vanpos.filter.measurements import FORCED, KIND_TABLE, NOT_REACHED, REJECTED, USED, Measurements, \
+from vanpos.filter.measurements import FORCED, KIND, KIND_TABLE, NOT_REACHED, REJECTED, USED, Measurements, \
     PackedMeasurements, kind_arrays
 from vanpos.filter.noise import NoiseModel
 from vanpos.filter.options import FilterOptions
@@ -105,8 +105,10 @@ class ForwardResult:
     ``P_minus`` / ``P_plus`` (E, n, n) before / after the update; the transition from the previous epoch
     as its navigation rows ``Phi_top`` (E, n_nav, n) and its diagonal ``Phi_diag`` (E, n) (its other
     rows are diagonal); ``dx`` (E, N_PHYSICAL) the correction applied; ``estimates`` (E, N_ESTIMATES) the
-    estimates after it (the physical order from ``bg`` on). ``status`` / ``nis`` (M,) per packed
-    measurement of ``measurements`` (:meth:`Measurements.pack`), ``innovation`` (R,) per row.
+    estimates after it (the physical order from ``bg`` on). ``measurements``: the packed measurements
+    (:meth:`Measurements.pack`) as the filter used them (``use``: the rows that entered it, without the
+    vertical-reset rows of ``paper19``); ``status`` / ``nis`` (M,) per measurement, ``innovation`` (R,)
+    per row.
     """
 
     layout: StateLayout
@@ -225,13 +227,13 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
     parked = np.zeros(n_samples, np.bool_)
     for a, b in measurements.parked_windows:
         parked[(time >= a) & (time <= b)] = True
-    use = meas.use.copy()
-    if state_layout.vertical_reset:  # the reset rows do not enter the filter
+    if state_layout.vertical_reset:  # the reset rows do not enter the filter: the result says so too
+        use = meas.use.copy()
         for k in KIND_TABLE:
             if k.reset_block is not None:
-                rows = meas.row_start[:-1][meas.kind == k.code] + k.reset_row
-                use[rows] = 0
-    dof = np.add.reduceat(use, meas.row_start[:-1]) if n_meas else np.zeros(0, np.int64)
+                use[meas.row_start[:-1][meas.kind == k.code] + k.reset_row] = 0
+        meas = replace(meas, use=use)
+    dof = meas.used_rows
     imu_in = (time, np.ascontiguousarray(imu.dtheta_b[start:stop]), np.ascontiguousarray(imu.dv_b[start:stop]),
               parked)
     start_in = (initial_state(init.lla, init.v_n, init.rph), init.estimates(options),
@@ -239,7 +241,7 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
     model = (np.asarray(state_layout.active, np.int64), q_psd, tau, kernel.block_offsets(),
              kernel.misalignment_pairs(), bool(state_layout.vertical_reset), float(options.max_interval_s),
              int(options.max_rejections))
-    meas_in = (meas.time, meas.kind, meas.source, meas.lever_b, meas.row_start, meas.value, use, meas.cov_start,
+    meas_in = (meas.time, meas.kind, meas.source, meas.lever_b, meas.row_start, meas.value, meas.use, meas.cov_start,
                meas.cov, gate_thresholds(dof, options.gate_probability))
     count = kernel.run_forward(imu_in, start_in, model, kind_arrays(), meas_in, (lla, v_n, q_nb), epoch_out,
                                (innovation, nis, status))
@@ -334,7 +336,7 @@ def _vertical_sd(result: ForwardResult, time):
     (the position's and the velocity's down rows)."""
     m = result.measurements
     out = []
-    for kind in (KIND_TABLE[0], KIND_TABLE[1]):  # position, velocity
+    for kind in (KIND["position"], KIND["velocity"]):
         sel = (m.kind == kind.code) & (result.status != NOT_REACHED)
         if not np.any(sel):
             out.append(np.full(len(time), np.nan))

@@ -232,10 +232,9 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
     start = int(np.searchsorted(imu.time, window[0]))
     stop = int(np.searchsorted(imu.time, window[1], side="right"))
     init = initial_conditions(imu, start, stop, primary.gnss, primary.lever_imu_to_antenna_b, heading, sd, noise)
-    gnss_error = filter_options.gnss_error
     meas = Measurements.empty()
     meas.add_gnss(primary.name, primary.gnss, primary.lever_imu_to_antenna_b, velocity=aid.gnss_velocity,
-                  correlated_sd_ned=None if gnss_error is None else gnss_error.sd_ned)
+                  correlated=filter_options.gnss_error)
     meas.add_zero_velocity(imu.time, static_windows, sd_mps=aid.zero_velocity_sd_mps)
     if baseline is not None:
         baseline.add_to(meas, "twin-antenna baseline", window if aid.twin_antenna == "alignment" else None)

@@ -30,6 +30,17 @@ def predict(P, Phi, Qd):
 
 
 @njit(cache=True)
+def times_transpose_into(A, B, out):
+    """``out = A B^T`` for ``A`` (n, k), ``B`` (m, k) into ``out`` (n, m)."""
+    for i in range(A.shape[0]):
+        for a in range(B.shape[0]):
+            total = 0.0
+            for k in range(A.shape[1]):
+                total += A[i, k] * B[a, k]
+            out[i, a] = total
+
+
+@njit(cache=True)
 def _structured_product(A, B, m, out):
     """``out = A B`` for ``A`` and ``B`` whose rows from ``m`` on hold only their diagonal."""
     n = A.shape[0]
@@ -94,12 +105,8 @@ def congruence_into(Phi, P, m, T, out):
         d = Phi[i, i]
         for j in range(n):
             T[i, j] = d * P[i, j]
+    times_transpose_into(T, Phi[:m], out[:, :m])
     for i in range(n):
-        for j in range(m):
-            total = 0.0
-            for k in range(n):
-                total += T[i, k] * Phi[j, k]
-            out[i, j] = total
         for j in range(m, n):
             out[i, j] = T[i, j] * Phi[j, j]
 
@@ -133,9 +140,11 @@ def discrete_noise(Phi, Qc_dt):
 
 @njit(cache=True)
 def innovation_statistics(P, H, R, innovation):
-    """Innovation covariance ``S = H P H^T + R`` and the normalised innovation squared (NIS)."""
-    S = H @ P @ H.T + R
-    nis = innovation @ np.linalg.solve(S, innovation)
+    """Innovation covariance ``S = H P H^T + R`` and the normalised innovation squared (NIS; NaN where
+    ``S`` is not positive definite). Allocating face of :func:`innovation_into`."""
+    n, m = P.shape[0], H.shape[0]
+    S = np.empty((m, m))
+    nis = innovation_into(P, H, R, innovation, np.empty((n, m)), S, np.empty((m, m)), np.empty(m))
     return S, nis
 
 
@@ -144,21 +153,19 @@ def joseph_update(P, H, R, S, innovation):
     """Update ``P`` in place in Joseph form; returns the state correction ``dx = K innovation``.
 
     The filter's innovation is predicted minus measured (:mod:`vanpos.filter.kernel`), and the
-    correction is the estimated error, taken off the state by the closed-loop feedback.
+    correction is the estimated error, taken off the state by the closed-loop feedback. Allocating
+    face of :func:`joseph_update_into` (``R`` is already in ``S``).
     """
-    n = P.shape[0]
-    PHt = P @ H.T
-    K = np.linalg.solve(S, PHt.T).T  # S symmetric: K = P H^T S^-1
-    # (I - K H) P (I - K H)^T + K R K^T expanded: P - K (P H^T)^T - (P H^T) K^T + K S K^T, O(n^2 m).
-    KS = K @ S
-    for i in range(n):
-        for j in range(i, n):
-            value = P[i, j]
-            for a in range(K.shape[1]):
-                value += -K[i, a] * PHt[j, a] - PHt[i, a] * K[j, a] + KS[i, a] * K[j, a]
-            P[i, j] = value
-            P[j, i] = value
-    return K @ innovation
+    n, m = P.shape[0], H.shape[0]
+    PHt = np.empty((n, m))
+    times_transpose_into(P, H, PHt)
+    L = np.empty((m, m))
+    dx = np.empty(n)
+    if not cholesky_into(S, L):
+        dx[:] = np.nan
+        return dx
+    joseph_update_into(P, PHt, S, L, innovation, np.empty((n, m)), np.empty((n, m)), np.empty(m), np.empty(m), dx)
+    return dx
 
 
 @njit(cache=True)
@@ -206,12 +213,7 @@ def innovation_into(P, H, R, innovation, PHt, S, L, y):
     ``y`` (m,) is workspace."""
     n = P.shape[0]
     m = H.shape[0]
-    for i in range(n):
-        for a in range(m):
-            total = 0.0
-            for k in range(n):
-                total += P[i, k] * H[a, k]
-            PHt[i, a] = total
+    times_transpose_into(P, H, PHt)
     for a in range(m):
         for b in range(m):
             total = R[a, b]

@@ -31,7 +31,6 @@ from numba import njit
 from vanpos import earth
 from vanpos.filter.kalman import chi2_gate, innovation_into, joseph_update_into, predict_into, transition_into
 from vanpos.filter.layout import BLOCKS, MISALIGNMENT_PAIRS
-from vanpos.filter.measurements import NOT_REACHED, REJECTED, USED, FORCED
 from vanpos.ins.strapdown import dcm_from_quat, gravity, radii, step
 
 KERNEL_BLOCKS = ("pos", "vel", "att", "bg", "ba", "sg", "sa", "gnss", "mg", "ma", "dt", "odo", "lever", "dtr")
@@ -39,9 +38,11 @@ KERNEL_BLOCKS = ("pos", "vel", "att", "bg", "ba", "sg", "sa", "gnss", "mg", "ma"
 as the argument ``off`` (:func:`block_offsets`)."""
 POS, VEL, ATT, BG, BA, SG, SA, GNSS, MG, MA, DT, ODO, LEVER, DTR = range(len(KERNEL_BLOCKS))
 
-# measurement-kind codes (vanpos.filter.measurements.KIND_TABLE; a test holds the two equal)
+# The measurement-kind codes the dispatcher branches on and the status codes it writes: compile-time
+# constants of this file (a branch needs one), equal to vanpos.filter.measurements' KIND_TABLE codes
+# and statuses, which a test holds.
 _POSITION, _VELOCITY, _ZERO_VELOCITY, _HEADING, _BASELINE, _BODY_VELOCITY, _ODOMETER, _HEIGHT = range(8)
-_USED, _REJECTED, _NOT_REACHED, _FORCED = USED, REJECTED, NOT_REACHED, FORCED
+_USED, _REJECTED, _NOT_REACHED, _FORCED = 1, 0, -1, 2
 MAX_INFLATION = 1e4
 """Largest covariance inflation of one forced measurement."""
 _RATE = earth.RATE
@@ -179,23 +180,16 @@ def error_rate_matrix(lat, h, vn, ve, vd, sum_C, sum_Gdv, sum_Gdth, sum_dvn, sca
 
 
 @njit(cache=True)
-def _h_position(lla, C_nb, lever_b, value, estimates, off, rows, v_n, z, H):
-    """Position of the point at ``lever_b`` (rows 0..2 of n, e, d; ``rows == 1``: the down row alone, in
-    the down sense: a height). The estimated correlated GNSS error is taken off; ``H`` includes the
-    attitude through the lever arm and the IMU time offset (``-v_n``)."""
-    ln0 = C_nb[0, 0] * lever_b[0] + C_nb[0, 1] * lever_b[1] + C_nb[0, 2] * lever_b[2]
-    ln1 = C_nb[1, 0] * lever_b[0] + C_nb[1, 1] * lever_b[1] + C_nb[1, 2] * lever_b[2]
-    ln2 = C_nb[2, 0] * lever_b[0] + C_nb[2, 1] * lever_b[1] + C_nb[2, 2] * lever_b[2]
+def _h_position(lla, C_nb, lever_b, value, estimates, off, v_n, work, z, H):
+    """NED position of the point at ``lever_b`` (the antenna), less the estimated correlated GNSS
+    error; ``H`` includes the attitude through the lever arm, the residual lever arm and the IMU time
+    offset (``-v_n``). ``work`` (6, 3) workspace."""
+    ln = work[0]
+    _rotate(C_nb, lever_b, ln)
+    ln0, ln1, ln2 = ln[0], ln[1], ln[2]
     lat, h = lla[0], lla[2]
     rm, rn = radii(lat, h)
     p, a = off[POS], off[ATT]
-    if rows == 1:  # height: the down row
-        z[0] = -(h - ln2 - value[0])
-        H[0, p + 2] = 1.0
-        H[0, a] = -ln1  # row d of [ln x]
-        H[0, a + 1] = ln0
-        H[0, off[DT]] = -v_n[2]
-        return
     z[0] = (lat + ln0 / rm - value[0]) * rm
     z[1] = (lla[1] + ln1 / (rn * math.cos(lat)) - value[1]) * rn * math.cos(lat)
     z[2] = -(h - ln2 - value[2])
@@ -208,6 +202,20 @@ def _h_position(lla, C_nb, lever_b, value, estimates, off, rows, v_n, z, H):
         for j in range(3):  # the residual lever arm: -C_nb
             H[i, off[LEVER] + j] = -C_nb[i, j]
     _add_skew(H, 0, a, ln0, ln1, ln2, 1.0)
+
+
+@njit(cache=True)
+def _h_height(lla, C_nb, lever_b, value, off, v_n, work, z, H):
+    """Ellipsoidal height of the point at ``lever_b``, as the innovation of a down position (the same sign
+    as a position's down row): ``z = -(h - (C_nb l)_d - value)``."""
+    ln = work[0]
+    _rotate(C_nb, lever_b, ln)
+    p, a = off[POS], off[ATT]
+    z[0] = -(lla[2] - ln[2] - value[0])
+    H[0, p + 2] = 1.0
+    H[0, a] = -ln[1]  # row d of [ln x]
+    H[0, a + 1] = ln[0]
+    H[0, off[DT]] = -v_n[2]
 
 
 @njit(cache=True)
@@ -345,11 +353,11 @@ def measurement_model(kind, lla, v_n, a_n, C_nb, lever_b, omega_ib_b, value, est
         for i in range(3):
             lv[i] = lever_b[i] + estimates[e + i]
         if kind == _POSITION:
-            _h_position(lla, C_nb, lv, value, estimates, off, 3, v_n, z, H)
+            _h_position(lla, C_nb, lv, value, estimates, off, v_n, work, z, H)
         else:
             _h_velocity(lla, v_n, a_n, C_nb, lv, omega_ib_b, value, off, pairs, work, z, H)
     elif kind == _HEIGHT:
-        _h_position(lla, C_nb, lever_b, value, estimates, off, 1, v_n, z, H)
+        _h_height(lla, C_nb, lever_b, value, off, v_n, work, z, H)
     elif kind == _ZERO_VELOCITY:
         _h_zero_velocity(v_n, off, z, H)
     elif kind == _HEADING:

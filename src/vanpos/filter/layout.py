@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vanpos import units
 from vanpos.errors import VanposInputError
 
 _PAIR_AXES = ("xy", "xz", "yx", "yz", "zx", "zy")
@@ -35,7 +36,8 @@ class Block:
     ``axes``: one label per element (``"ned"`` is n, e, d); ``unit``: SI unit of the error;
     ``report_key``: the name of its estimate in results and ``log.json``; ``navigation``: the block is
     a correction to the navigation state (position, velocity, attitude), not an estimate the filter
-    holds.
+    holds; ``datasheet``: (unit name, SI value of one unit) of the sensor blocks, reported in the units
+    of a datasheet (``gyro_bias_deg_per_h``).
     """
 
     name: str
@@ -44,10 +46,20 @@ class Block:
     report_key: str
     meaning: str
     navigation: bool = False
+    datasheet: tuple | None = None
 
     @property
     def size(self):
         return len(self.axes)
+
+    @property
+    def datasheet_key(self):
+        """The report key with the datasheet unit (``gyro_bias_deg_per_h``), or the SI one."""
+        return self.report_key if self.datasheet is None else f"{self.report_key}_{self.datasheet[0]}"
+
+    def to_datasheet(self, value):
+        """``value`` (SI) in the block's datasheet unit (unchanged where it has none)."""
+        return np.asarray(value) if self.datasheet is None else np.asarray(value) / self.datasheet[1]
 
 
 BLOCK_TABLE = (
@@ -55,10 +67,14 @@ BLOCK_TABLE = (
     Block("vel", tuple("ned"), "m/s", "velocity", "velocity error, NED", True),
     Block("att", tuple("ned"), "rad", "attitude",
           "attitude error phi in n: C_nb(filter) = (I - [phi x]) C_nb(true)", True),
-    Block("bg", tuple("xyz"), "rad/s", "gyro_bias", "residual gyro bias of the compensated output, body axes"),
-    Block("ba", tuple("xyz"), "m/s^2", "accel_bias", "residual accelerometer bias, body axes"),
-    Block("sg", tuple("xyz"), "1", "gyro_scale_factor", "residual gyro scale-factor error"),
-    Block("sa", tuple("xyz"), "1", "accel_scale_factor", "residual accelerometer scale-factor error"),
+    Block("bg", tuple("xyz"), "rad/s", "gyro_bias", "residual gyro bias of the compensated output, body axes",
+          datasheet=("deg_per_h", units.DEG_PER_H)),
+    Block("ba", tuple("xyz"), "m/s^2", "accel_bias", "residual accelerometer bias, body axes",
+          datasheet=("mg", units.MG)),
+    Block("sg", tuple("xyz"), "1", "gyro_scale_factor", "residual gyro scale-factor error",
+          datasheet=("ppm", units.PPM)),
+    Block("sa", tuple("xyz"), "1", "accel_scale_factor", "residual accelerometer scale-factor error",
+          datasheet=("ppm", units.PPM)),
     Block("gnss", tuple("ned"), "m", "gnss_error", "residual correlated GNSS position error (Gauss-Markov), NED"),
     Block("mg", _PAIR_AXES, "1", "gyro_misalignment", "residual gyro axis misalignment, off-diagonal m_ij"),
     Block("ma", _PAIR_AXES, "1", "accel_misalignment", "residual accelerometer axis misalignment"),

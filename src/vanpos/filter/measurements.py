@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vanpos.errors import VanposInputError
+from vanpos.timescale import week_tow
 
 USED, REJECTED, NOT_REACHED, FORCED = 1, 0, -1, 2
 """Measurement status. FORCED: used after ``max_rejections`` consecutive rejections of its source, with
@@ -167,7 +168,7 @@ class Measurements:
     chunks: list = field(default_factory=list)
     sources: list = field(default_factory=list)
     parked_windows: list = field(default_factory=list)
-    _packed: PackedMeasurements | None = field(default=None, repr=False)
+    _packed: PackedMeasurements | None = field(default=None, init=False, repr=False)
 
     @classmethod
     def empty(cls):
@@ -176,7 +177,8 @@ class Measurements:
     def add(self, source, kind, time, value, cov, lever_b, use=None):
         """Measurements of one ``source`` and ``kind`` (code or name): ``time`` (M,), ``value`` (M, r),
         ``cov`` (M, r, r), ``lever_b`` (3,) or (M, 3), ``use`` (r,) or (M, r) rows that enter the filter
-        (default all)."""
+        (default all). A used row with a non-finite value or a variance that is not positive is an
+        error naming the source: believed exactly, or never usable, it would mislead the filter."""
         code = KIND[kind].code if isinstance(kind, str) else int(kind)
         if not 0 <= code < len(KIND_TABLE):
             raise VanposInputError(f"unknown measurement kind {kind!r}; expected one of: "
@@ -188,6 +190,17 @@ class Measurements:
         cov = np.asarray(cov, dtype=float).reshape(n, r, r)
         use = np.broadcast_to(np.ones(r, np.int64) if use is None else np.asarray(use, np.int64), (n, r))
         lever = np.broadcast_to(np.asarray(lever_b, dtype=float), (n, 3))
+        used = use.astype(bool)
+        variance = np.diagonal(cov, axis1=1, axis2=2)
+        bad = np.flatnonzero(~np.isfinite(time) | np.any(used & ~np.isfinite(value), axis=1)
+                             | np.any(used & ~(np.isfinite(variance) & (variance > 0)), axis=1))
+        if bad.size:  # a zero variance would be a measurement believed exactly; NaN one never used
+            k = bad[0]
+            week, tow = week_tow(time[k]) if np.isfinite(time[k]) else (None, float(time[k]))
+            when = f"GPS week {int(week)}, {float(tow):.3f} s of week" if week is not None else f"time {tow}"
+            raise VanposInputError(f"{bad.size} measurement(s) with a non-finite value or a variance that is not "
+                                   f"positive, the first at {when}: value {value[k].tolist()}, variance "
+                                   f"{variance[k].tolist()}", field=source)
         if source not in self.sources:  # one source per name: the report counts by source
             self.sources.append(source)
         self.chunks.append(_Chunk(source, code, time, value, cov, lever, use))
@@ -207,45 +220,44 @@ class Measurements:
             return self._packed
         time = np.concatenate([c.time for c in chunks])
         order = np.argsort(time, kind="stable")
-        kind = np.concatenate([np.full(len(c.time), c.kind, np.int64) for c in chunks])[order]
-        source = np.concatenate([np.full(len(c.time), self.sources.index(c.source), np.int64)
-                                 for c in chunks])[order]
-        lever = np.concatenate([c.lever_b for c in chunks])[order]
-        rows = np.concatenate([np.full(len(c.time), c.value.shape[1], np.int64) for c in chunks])[order]
-        # rows of the measurement that ends up at position i: gather each chunk's flat rows in order
-        chunk_of = np.concatenate([np.full(len(c.time), k) for k, c in enumerate(chunks)])[order]
-        local = np.concatenate([np.arange(len(c.time)) for c in chunks])[order]
+        where = np.empty(len(order), np.int64)  # where each measurement, in the order added, ends up
+        where[order] = np.arange(len(order))
+        counts = np.array([len(c.time) for c in chunks])
+        rows = np.repeat([c.value.shape[1] for c in chunks], counts)[order]
         row_start = np.concatenate([[0], np.cumsum(rows)])
         cov_start = np.concatenate([[0], np.cumsum(rows * rows)])
         value = np.empty(row_start[-1])
         use = np.empty(row_start[-1], np.int64)
         cov = np.empty(cov_start[-1])
-        for k, c in enumerate(chunks):
-            at = np.flatnonzero(chunk_of == k)
+        first = 0
+        for c, n in zip(chunks, counts):
+            at = where[first:first + n]
             r = c.value.shape[1]
-            pos = local[at]
-            dest = row_start[at][:, None] + np.arange(r)
-            value[dest] = c.value[pos]
-            use[dest] = c.use[pos]
-            cov[cov_start[at][:, None] + np.arange(r * r)] = c.cov[pos].reshape(len(pos), r * r)
-        self._packed = PackedMeasurements(time[order], kind, source, np.ascontiguousarray(lever), row_start, value,
-                                          use, cov_start, cov, list(self.sources))
+            value[row_start[at][:, None] + np.arange(r)] = c.value
+            use[row_start[at][:, None] + np.arange(r)] = c.use
+            cov[cov_start[at][:, None] + np.arange(r * r)] = c.cov.reshape(n, r * r)
+            first += n
+        self._packed = PackedMeasurements(
+            time[order], np.repeat([c.kind for c in chunks], counts)[order],
+            np.repeat([self.sources.index(c.source) for c in chunks], counts)[order],
+            np.ascontiguousarray(np.concatenate([c.lever_b for c in chunks])[order]), row_start, value, use, cov_start,
+            cov, list(self.sources))
         return self._packed
 
     # --- builders, one per kind -------------------------------------------------------------------
 
-    def add_gnss(self, name, gnss, lever_imu_to_antenna_b, velocity=True, correlated_sd_ned=None):
+    def add_gnss(self, name, gnss, lever_imu_to_antenna_b, velocity=True, correlated=None):
         """GNSS position (and velocity, where the solution has it) of one antenna.
 
-        ``correlated_sd_ned`` (3,) [m]: the sigma of a correlated GNSS position error the filter carries
-        as a state (:class:`vanpos.filter.noise.GnssErrorModel`). The solution's covariance is the total
+        ``correlated``: the correlated GNSS position error the filter carries as a state
+        (:class:`vanpos.filter.noise.GnssErrorModel`), or None. The solution's covariance is the total
         error; the state carries the correlated part, so the position's R is the rest (the total minus
         the correlated variance on the diagonal, at least :data:`WHITE_FLOOR` of the total), counted once.
         """
         lever = np.asarray(lever_imu_to_antenna_b, dtype=float)
         cov = gnss.cov_ned
-        if correlated_sd_ned is not None:
-            cov = white_part(cov, correlated_sd_ned)
+        if correlated is not None:
+            cov = white_part(cov, correlated.sd_ned)
         self.add(f"{name} position", POSITION, gnss.time, gnss.lla, cov, lever)
         if velocity and gnss.v_n is not None:
             self.add(f"{name} velocity", VELOCITY, gnss.time, gnss.v_n, gnss.cov_v_ned, lever)
@@ -280,8 +292,6 @@ class Measurements:
         ((M,) or scalars)."""
         time = np.asarray(time, dtype=float)
         sd = np.broadcast_to(np.asarray(sd_m, dtype=float), time.shape)
-        if not np.all(np.isfinite(sd) & (sd > 0)):
-            raise VanposInputError(f"expected positive height sigmas, got {sd_m}", field="height sd_m")
         return self.add(name, HEIGHT, time, np.broadcast_to(np.asarray(height_m, dtype=float), time.shape), sd ** 2,
                         np.asarray(lever_b, dtype=float))
 

@@ -57,8 +57,9 @@ class FilterOptions:
             raise VanposInputError("a time-offset drift needs the time offset estimated too", field="time_drift_sd")
         for name in ("time_offset_sd_s", "time_drift_sd", "lever_arm_sd_m", "odometer_scale_sd"):
             value = getattr(self, name)
-            if value is not None and not (np.isfinite(value) and value >= 0):
-                raise VanposInputError(f"expected a non-negative sigma, got {value}", field=name)
+            if value is not None and not (np.isfinite(value) and value > 0):
+                # a zero prior makes a state the filter cannot move and P singular for the smoother
+                raise VanposInputError(f"expected a positive sigma (None: not estimated), got {value}", field=name)
 
     def state_layout(self, noise: NoiseModel) -> StateLayout:
         """The base layout with every extension block these options call for."""
