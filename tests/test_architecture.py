@@ -150,3 +150,24 @@ def test_the_numba_cache_folder_changes_with_any_compiled_source(tmp_path):
     for path in SRC.rglob("*.py"):
         if "@njit" in path.read_text():
             assert str(path.relative_to(SRC)) in numba_cache.COMPILED_SOURCES, path
+
+
+def test_the_numba_cache_folder_falls_back_where_home_cannot_be_written(tmp_path, monkeypatch):
+    """A read-only cache folder (as for a user whose home or site-packages is read-only) sends the
+    compiled code to a temporary folder of the same key, not into an error."""
+    from numba.core import config
+
+    from vanpos import numba_cache
+
+    home = tmp_path / "home-cache"
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setattr(config, "CACHE_DIR", config.CACHE_DIR)  # restored afterwards
+    monkeypatch.setenv("XDG_CACHE_HOME", str(home))
+    monkeypatch.setattr(numba_cache.tempfile, "gettempdir", lambda: str(tmp_path / "tmp"))
+    # not writable below home (os.access: root could write anywhere, so the check is what is tested)
+    monkeypatch.setattr(numba_cache.os, "access", lambda path, mode: not str(path).startswith(str(home)))
+    folder = numba_cache.configure()
+    assert folder.startswith(str(tmp_path / "tmp")) and folder.endswith(numba_cache.cache_key())
+    monkeypatch.setattr(numba_cache.os, "access", lambda path, mode: False)
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    assert numba_cache.configure() is None  # nowhere to write: numba is left to find a folder itself

@@ -43,18 +43,20 @@ def _writable(folder: Path):
 
 
 def configure():
-    """Point numba's cache at the keyed folder (once, before any compiled function is defined)."""
+    """Point numba's cache at the keyed folder (once, before any compiled function is defined); returns
+    it, or None where no folder can be written (numba then looks for one itself)."""
     if os.environ.get("NUMBA_CACHE_DIR"):
         return os.environ["NUMBA_CACHE_DIR"]
     name = f"numba-{cache_key()}"
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "vanpos"
-    folder = base / name
-    if not _writable(folder):
-        folder = Path(tempfile.gettempdir()) / f"vanpos-{os.getuid() if hasattr(os, 'getuid') else 'user'}" / name
-        _writable(folder)
-    os.environ["NUMBA_CACHE_DIR"] = str(folder)
+    user = os.getuid() if hasattr(os, "getuid") else "user"
+    candidates = (Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "vanpos" / name,
+                  Path(tempfile.gettempdir()) / f"vanpos-{user}" / name)
+    folder = next((str(c) for c in candidates if _writable(c)), None)
+    if folder is None:
+        return None
+    os.environ["NUMBA_CACHE_DIR"] = folder
     if "numba" in sys.modules:  # imported before us: its configuration is read already
         from numba.core import config
 
-        config.CACHE_DIR = str(folder)
-    return str(folder)
+        config.CACHE_DIR = folder
+    return folder

@@ -83,17 +83,9 @@ def transition_into(A, m, out, A2, A3):
 
 
 @njit(cache=True)
-def congruence_structured(Phi, P, m):
-    """``Phi P Phi^T`` for ``Phi`` whose rows from ``m`` on hold only their diagonal, in O(m n^2)."""
-    n = P.shape[0]
-    out = np.empty((n, n))
-    congruence_into(Phi, P, m, np.empty((n, n)), out)
-    return out
-
-
-@njit(cache=True)
 def congruence_into(Phi, P, m, T, out):
-    """:func:`congruence_structured` into ``out`` with the workspace ``T`` (n, n)."""
+    """``out = Phi P Phi^T`` for ``Phi`` whose rows from ``m`` on hold only their diagonal, in O(m n^2),
+    with the workspace ``T`` (n, n)."""
     n = P.shape[0]
     for i in range(m):
         for j in range(n):
