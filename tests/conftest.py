@@ -31,14 +31,14 @@ sd_velocity_ned_mps = [0.0, 0.0, 0.0]
 sd_baseline_m = 0.0
 [[gnss.antenna]]
 name = "front"
-lever_arm_b_m = [1.0, 0.2, -1.5]
+lever_arm_m = [1.0, 0.2, -1.5]
 [[gnss.antenna]]
 name = "rear"
-lever_arm_b_m = [-1.0, 0.2, -1.5]
+lever_arm_m = [-1.0, 0.2, -1.5]
 [odometer]
 rate_hz = 10.0
 scale_factor_error_ppm = 1000.0
-lever_arm_b_m = [-1.2, -0.8, 0.8]
+lever_arm_m = [-1.2, -0.8, 0.8]
 [[segment]]
 type = "static"
 duration_s = 10.0
@@ -92,10 +92,10 @@ sd_velocity_ned_mps = [0.03, 0.03, 0.05]
 sd_baseline_m = 0.01
 [[gnss.antenna]]
 name = "primary"
-lever_arm_b_m = [0.0, 0.0, -1.6]
+lever_arm_m = [0.0, 0.0, -1.6]
 [[gnss.antenna]]
 name = "secondary"
-lever_arm_b_m = [-2.0, 0.0, -1.6]
+lever_arm_m = [-2.0, 0.0, -1.6]
 [[segment]]
 type = "static"
 duration_s = 60.0

@@ -22,7 +22,7 @@ LEVELS = [
                 "vanpos.georef.exterior"]),
     ("algorithms", ["vanpos.filter", "vanpos.sim", "vanpos.georef.calibrate", "vanpos.georef.intersect",
                     "vanpos.georef.products", "vanpos.georef.export", "vanpos.evaluation"]),
-    ("pipelines", ["vanpos.project", "vanpos.process", "vanpos.simulated", "vanpos.georef.project",
+    ("pipelines", ["vanpos.project", "vanpos.runlog", "vanpos.process", "vanpos.simulated", "vanpos.georef.project",
                    "vanpos.georef.run", "vanpos.georef", "vanpos.report"]),
     ("front", ["vanpos.cli", "vanpos.demo", "vanpos.georef.demo"]),
 ]
@@ -171,3 +171,18 @@ def test_the_numba_cache_folder_falls_back_where_home_cannot_be_written(tmp_path
     monkeypatch.setattr(numba_cache.os, "access", lambda path, mode: False)
     monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
     assert numba_cache.configure() is None  # nowhere to write: numba is left to find a folder itself
+
+
+def test_every_public_function_and_class_has_a_docstring():
+    missing = []
+    for name, path in _modules().items():
+        def visit(body, prefix):
+            for node in body:
+                if isinstance(node, (ast.FunctionDef, ast.ClassDef)) and not node.name.startswith("_"):
+                    if ast.get_docstring(node) is None:
+                        missing.append(f"{name}.{prefix}{node.name}")
+                    if isinstance(node, ast.ClassDef):
+                        visit(node.body, f"{prefix}{node.name}.")
+
+        visit(ast.parse(path.read_text()).body, "")
+    assert not missing, f"public without a docstring: {missing}"

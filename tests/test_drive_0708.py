@@ -88,21 +88,21 @@ def test_example_project_scores_on_the_outage_windows(drive_0708, tmp_path):
     project = load_project(EXAMPLE)
     project.output.report = False
     log = run_project(project, tmp_path / "outages", OUTAGES, progress=lambda m: None)
-    fwd, smo = log["evaluation"]["forward"], log["evaluation"]["smoothed"]
-    print(f"forward mean of max {fwd['mean_of_max_m']:.3f} m (worst {fwd['worst']['max_m']:.3f} m), smoothed "
-          f"{smo['mean_of_max_m']:.3f} m (worst {smo['worst']['max_m']:.3f} m)")
-    assert fwd["mean_of_max_m"] <= 4.5 and smo["mean_of_max_m"] <= 0.40
-    assert all(w["epochs"] >= 50 for w in fwd["windows"])  # 15 s at 4 Hz: 59 fixes (51 in the first: floats)
+    fwd, smo = log.evaluation.forward, log.evaluation.smoothed
+    print(f"forward mean of max {fwd.mean_of_max_m:.3f} m (worst {fwd.worst['max_m']:.3f} m), smoothed "
+          f"{smo.mean_of_max_m:.3f} m (worst {smo.worst['max_m']:.3f} m)")
+    assert fwd.mean_of_max_m <= 4.5 and smo.mean_of_max_m <= 0.40
+    assert all(w["epochs"] >= 50 for w in fwd.windows)  # 15 s at 4 Hz: 59 fixes (51 in the first: floats)
     log = run_project(project, tmp_path / "all", [], progress=lambda m: None)
-    rms = log["evaluation"]["smoothed"]["rms_not_withheld_m"]
-    to = log["time_offset"]
-    print(f"no outage: smoothed RMS {rms * 100:.2f} cm; IMU delay {to['smoothed_s'] * 1e3:.1f} ms "
-          f"(sigma {to['smoothed_sd_s'] * 1e3:.1f} ms) at the start, drift {to['smoothed_drift_ppm']:.0f} ppm "
-          f"(sigma {to['smoothed_drift_sd_ppm']:.0f})")
+    rms = log.evaluation.smoothed.rms_not_withheld_m
+    to = log.time_offset.smoothed
+    print(f"no outage: smoothed RMS {rms * 100:.2f} cm; IMU delay {to.offset_s * 1e3:.1f} ms "
+          f"(sigma {to.sd_s * 1e3:.1f} ms) at the start, drift {to.drift_ppm:.0f} ppm "
+          f"(sigma {to.drift_sd_ppm:.0f})")
     assert rms <= 0.020
     # README: 0.07-0.125 s late; its time column is scaled by 1.00029 (see the example's comment)
-    assert 0.07 < to["smoothed_s"] < 0.125 and to["smoothed_sd_s"] < 0.005
-    assert abs(to["smoothed_drift_ppm"] - 290) < 5 * to["smoothed_drift_sd_ppm"]
+    assert 0.07 < to.offset_s < 0.125 and to.sd_s < 0.005
+    assert abs(to.drift_ppm - 290) < 5 * to.drift_sd_ppm
 
 
 def test_unscaled_imu_clock_has_no_drift(drive_0708, tmp_path):
@@ -114,10 +114,10 @@ def test_unscaled_imu_clock_has_no_drift(drive_0708, tmp_path):
     project.output.report = False
     table = project.imu.table
     table.columns["time"], table.time_unit, table.time_origin = "imu_ms", "ms", 243261.854 - 261.916
-    to = run_project(project, tmp_path, [], progress=lambda m: None)["time_offset"]
-    print(f"IMU delay {to['smoothed_s'] * 1e3:.1f} ms, drift {to['smoothed_drift_ppm']:.1f} ppm "
-          f"(sigma {to['smoothed_drift_sd_ppm']:.1f})")
-    assert abs(to["smoothed_drift_ppm"]) < 3 * to["smoothed_drift_sd_ppm"]
+    to = run_project(project, tmp_path, [], progress=lambda m: None).time_offset.smoothed
+    print(f"IMU delay {to.offset_s * 1e3:.1f} ms, drift {to.drift_ppm:.1f} ppm "
+          f"(sigma {to.drift_sd_ppm:.1f})")
+    assert abs(to.drift_ppm) < 3 * to.drift_sd_ppm
 
 
 def test_original_files_with_the_time_tag(drive_0708, tmp_path):
@@ -145,12 +145,12 @@ def test_original_files_with_the_time_tag(drive_0708, tmp_path):
         project.imu.table.time_tag_scale = stretch
         log = run_project(project, tmp_path / str(stretch), [], progress=lambda m: None)
         results[stretch] = log
-        to = log["time_offset"]
-        print(f"stretched to the tag: {stretch}: offset {to['smoothed_s'] * 1e3:.1f} ms, drift "
-              f"{to['smoothed_drift_ppm']:.1f} ppm (sigma {to['smoothed_drift_sd_ppm']:.1f}); smoothed "
-              f"{log['evaluation']['smoothed']['rms_not_withheld_m'] * 100:.2f} cm from the fixes")
-        assert log["evaluation"]["smoothed"]["rms_not_withheld_m"] < 0.02
-    raw, stretched = results[False]["time_offset"], results[True]["time_offset"]
-    assert abs(raw["smoothed_drift_ppm"]) < 3 * raw["smoothed_drift_sd_ppm"]
-    assert abs(stretched["smoothed_drift_ppm"] - 1e6 * (tag.span_s / 548.590 - 1)) < 3 * stretched["smoothed_drift_sd_ppm"]
-    assert 0.07 < raw["smoothed_s"] < 0.125
+        to = log.time_offset.smoothed
+        print(f"stretched to the tag: {stretch}: offset {to.offset_s * 1e3:.1f} ms, drift "
+              f"{to.drift_ppm:.1f} ppm (sigma {to.drift_sd_ppm:.1f}); smoothed "
+              f"{log.evaluation.smoothed.rms_not_withheld_m * 100:.2f} cm from the fixes")
+        assert log.evaluation.smoothed.rms_not_withheld_m < 0.02
+    raw, stretched = results[False].time_offset.smoothed, results[True].time_offset.smoothed
+    assert abs(raw.drift_ppm) < 3 * raw.drift_sd_ppm
+    assert abs(stretched.drift_ppm - 1e6 * (tag.span_s / 548.590 - 1)) < 3 * stretched.drift_sd_ppm
+    assert 0.07 < raw.offset_s < 0.125

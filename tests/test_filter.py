@@ -112,7 +112,7 @@ def test_outliers_are_rejected_and_reported(short_van_scenario):
     bad = np.array([100, 150, 200])
     lla[bad, 0] += 30.0 / 6.37e6  # 30 m north
     antennas[0] = Antenna(antennas[0].name, GnssSolution(g.time, lla, g.cov_ned, g.v_n, g.cov_v_ned),
-                          antennas[0].lever_imu_to_antenna_b)
+                          antennas[0].lever_arm_m)
     result = integrate(ds.imu, antennas, windows, noise, _options(gnss_error, smoother=False))
     rejected = [r for r in result.forward.rejected() if r["source"] == "primary position"]
     assert sorted(r["time"] for r in rejected) == pytest.approx(sorted(g.time[bad]))
@@ -155,7 +155,7 @@ def _rotated(ds, scenario, C_bs):
     """The data set as seen by an IMU mounted with rotation C_bs (old body -> new axes C_bs^T)."""
     R = C_bs.T
     imu = ImuData(ds.imu.time, ds.imu.dtheta_b @ R.T, ds.imu.dv_b @ R.T)
-    antennas = [Antenna(a.name, ds.gnss[a.name], R @ a.lever_imu_to_antenna_b) for a in scenario.gnss.antennas]
+    antennas = [Antenna(a.name, ds.gnss[a.name], R @ a.lever_arm_m) for a in scenario.gnss.antennas]
     rph_true = rph_from_mat(mat_from_rph(ds.truth.rph) @ C_bs)
     return imu, antennas, rph_true
 
@@ -179,7 +179,7 @@ def test_fine_alignment_of_a_tilted_imu(van_scenario, accel_errors):
     imu, antennas, rph_true = _rotated(ds, van_scenario, C_bs)
     window = static_windows(van_scenario, ds.truth.time[0])[0]
     heading, sd_heading, baseline, source = alignment_heading(imu, antennas, window)
-    al = fine_align(imu, antennas[0].gnss, antennas[0].lever_imu_to_antenna_b, window, noise, heading,
+    al = fine_align(imu, antennas[0].gnss, antennas[0].lever_arm_m, window, noise, heading,
                     sd_heading, baseline, source, FilterOptions("full21", GnssErrorModel((0.1, 0.1, 0.2), 60.0)))
     k = int(np.searchsorted(ds.truth.time, al.time))
     err = np.degrees(attitude_error(al.rph, rph_true[k]))
@@ -212,7 +212,7 @@ def test_gnss_is_used_at_its_own_time_stamps(short_van_scenario):
         for a in antennas:
             g = a.gnss
             moved.append(Antenna(a.name, GnssSolution(g.time + shift, g.lla, g.cov_ned, g.v_n, g.cov_v_ned),
-                                 a.lever_imu_to_antenna_b))
+                                 a.lever_arm_m))
         result = integrate(ds.imu, moved, windows, noise, _options(gnss_error, smoother=False))
         traj = result.forward.trajectory
         err = lla_difference_ned(traj.lla, ds.truth.lla)
@@ -346,7 +346,7 @@ def test_a_known_height_pins_the_vertical_channel(short_van_scenario):
     cov[:, 2, :] = cov[:, :, 2] = 0.0
     cov[:, 2, 2] = 1e4  # 100 m: no height from the GNSS
     loose = [Antenna(antennas[0].name, GnssSolution(g.time, g.lla, cov, g.v_n, g.cov_v_ned * 1e4, g.quality,
-                                                     g.n_sat), antennas[0].lever_imu_to_antenna_b)]
+                                                     g.n_sat), antennas[0].lever_arm_m)]
     rng = np.random.default_rng(0)
     t = ds.truth.time[::int(ds.imu.rate_hz)]
     h = ds.truth.lla[::int(ds.imu.rate_hz), 2] + rng.normal(0.0, 0.03, len(t))

@@ -117,7 +117,7 @@ def test_exterior_orientation_between_samples():
     eo = exterior_orientation(traj, t, mount)
     lla, _, rph = state(t)
     C_nb = mat_from_rph(rph)
-    expected = lla_offset(lla, C_nb @ np.asarray(mount.lever_b))
+    expected = lla_offset(lla, C_nb @ np.asarray(mount.lever_arm_m))
     d = eo.grid.to_grid(expected) - eo.xyz
     assert np.abs(d).max() < 2e-4  # Hermite on a 10 m/s circle sampled at 100 Hz
     C_expected = eo.grid.rotation(expected) @ C_ENU_NED @ C_nb @ mount.C_bc
@@ -269,7 +269,7 @@ def test_mount_calibration_recovers_boresight_and_lever():
                      traj.rph + np.radians(0.01) * wave[:, 3:], traj.sd_ned, traj.sd_v_n, traj.sd_rph)
     cal = calibrate_mount(CAMERA, est, grid, observations, targets, sd_px=0.5)
     angle = np.degrees(boresight_error(cal.mount.C_bc, true_mount.C_bc))
-    d_lever = np.asarray(cal.mount.lever_b) - np.asarray(true_mount.lever_b)
+    d_lever = np.asarray(cal.mount.lever_arm_m) - np.asarray(true_mount.lever_arm_m)
     sd = np.sqrt(np.diag(cal.cov))
     print(f"{len(observations)} images; boresight error {angle:.4f} deg (sigma {np.degrees(sd[:3]).round(4)}), "
           f"lever error {np.round(d_lever * 100, 2)} cm (sigma {np.round(sd[3:] * 100, 2)}), sigma0 {cal.sigma0:.2f}, "
@@ -308,7 +308,7 @@ def test_laser_points_and_las_read_back(tmp_path):
                                                  rng.uniform(-1, 3, len(t))]))
     # the scanner-frame coordinates of those points: p_s = C_bs^T (C_nb^T d_n - r_b)
     d_n = lla_difference_ned(world, lla_imu)
-    p_s = np.einsum("ij,nj->ni", scanner.C_bc.T, np.einsum("nji,nj->ni", C_nb, d_n) - np.asarray(scanner.lever_b))
+    p_s = np.einsum("ij,nj->ni", scanner.C_bc.T, np.einsum("nji,nj->ni", C_nb, d_n) - np.asarray(scanner.lever_arm_m))
     xyz, grid = laser_points(traj, t, p_s, scanner)
     np.testing.assert_allclose(xyz, grid.to_grid(world), atol=1e-6)
     intensity = rng.integers(0, 4000, len(t))

@@ -177,7 +177,7 @@ def test_simulated_camera_files(tmp_path):
     from vanpos.georef.camera import CameraModel
 
     model = CameraModel.from_intrinsics(i)
-    mount = Mount.from_angles(cam["true_lever_arm_b_m"], cam["true_boresight_rph_deg"], np.array(AXES["right"], float))
+    mount = Mount.from_angles(cam["true_lever_arm_m"], cam["true_boresight_rph_deg"], np.array(AXES["right"], float))
     eo = exterior_orientation(truth, times, mount, names=names)
     targets = read_points_lla(tmp_path / "targets.csv")
     index = {n: k for k, n in enumerate(names)}

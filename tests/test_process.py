@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from vanpos.errors import VanposInputError
+from vanpos.runlog import RunLog
 from vanpos.geodesy import lla_difference_ned
 from vanpos.io.sbet import read_sbet, read_smrmsg
 from vanpos.io.trajectory_csv import read_trajectory_csv
@@ -25,7 +26,7 @@ ODOMETER = """
 rate_hz = 10.0
 scale_factor_error_ppm = 20000.0
 resolution_m = 0.01
-lever_arm_b_m = [-1.5, -0.8, 0.9]
+lever_arm_m = [-1.5, -0.8, 0.9]
 """
 OUTAGE = (259200.0 + 205.0, 259200.0 + 235.0)
 """30 s without GNSS in the last straight (the van cruises 200..260 s after the start)."""
@@ -117,10 +118,10 @@ def test_every_product_is_written_and_reads_back(sim_drive, tmp_path):
     kml = ET.parse(out / "track.kml").getroot()
     text = kml.find(".//{http://www.opengis.net/kml/2.2}coordinates").text.split()
     assert len(text) == len(coords)
-    written = json.loads((out / "log.json").read_text())
-    assert written["measurements"]["odometer"]["used"] > 1000
-    assert "twin antennas" in written["alignment"]["heading_source"]
-    assert log["outputs"][-1] == "log.json"
+    written = RunLog.read(out / "log.json")
+    assert written.measurements["odometer"]["used"] > 1000
+    assert "twin antennas" in written.alignment["heading_source"]
+    assert log.outputs[-1] == "log.json" and written == RunLog.from_dict(log.as_dict())
 
 
 def _coast(folder, ds, tmp_path, aids, odometer):
@@ -145,8 +146,8 @@ def test_vehicle_aids_shorten_the_coast(sim_drive, tmp_path):
     print(f"largest horizontal error in a 30 s outage: INS alone {bare:.2f} m, + NHC {nhc:.2f} m, "
           f"+ NHC and odometer {both:.2f} m")
     assert nhc < 0.7 * bare and both < 0.5 * nhc
-    scale = log["sensor_errors_forward_end"]["odometer_scale"][0]
-    sd = log["sensor_errors_forward_end"]["sd_odometer_scale"][0]
+    scale = log.sensor_errors_forward_end["odometer_scale"][0]
+    sd = log.sensor_errors_forward_end["sd_odometer_scale"][0]
     print(f"odometer scale factor {scale * 1e6:.0f} ppm (sigma {sd * 1e6:.0f}), true 20000 ppm")
     assert abs(scale - 0.02) < 3 * sd and sd < 0.005
 
@@ -170,6 +171,9 @@ def test_project_file_errors_name_the_key(sim_drive, tmp_path, edit, field, mess
     with pytest.raises(VanposInputError, match=message) as info:
         load_project(config)
     assert info.value.field == field and str(config) in str(info.value)
+    # the line is the key's own (or its table's header, for a table-wide check such as 'must differ')
+    line = config.read_text().splitlines()[info.value.line - 1]
+    assert field.split(".")[-1] in line or line.lstrip().startswith("["), (line, str(info.value))
 
 
 def test_relative_paths_and_toml_syntax(sim_drive, tmp_path):
@@ -257,7 +261,7 @@ def test_heading_aids_twin_antennas_throughout_and_hdt(sim_drive, tmp_path):
         config.write_text(project_text(folder, aids, odometer=False, out=label))
         log = process_file(config, progress=lambda m: None)
         rms[label] = _heading_rms(tmp_path / label, ds)
-        used = log["measurements"]["twin-antenna baseline"]["used"]
+        used = log.measurements["twin-antenna baseline"]["used"]
         print(f"twin antennas in the {label}: {used} baselines used, forward heading RMS {rms[label][0]:.3f} deg, "
               f"mean sigma {rms[label][1]:.3f} deg")
         assert used > (250 if label == "always" else 40)
@@ -277,6 +281,6 @@ def test_heading_aids_twin_antennas_throughout_and_hdt(sim_drive, tmp_path):
                           .replace('dir = "out"', f'dir = "{label}"'))
         log = process_file(config, progress=lambda m: None)
         rms[label] = _heading_rms(tmp_path / label, ds)[0]
-        print(f"NMEA, {label}: forward heading RMS {rms[label]:.3f} deg ({log['alignment']['heading_source']})")
-    assert log["measurements"]["primary heading"]["used"] > 200
+        print(f"NMEA, {label}: forward heading RMS {rms[label]:.3f} deg ({log.alignment['heading_source']})")
+    assert log.measurements["primary heading"]["used"] > 200
     assert rms["HDT"] < 0.5 * rms["no HDT"] and rms["HDT"] < 0.1

@@ -54,12 +54,12 @@ def test_good_file_parses(tmp_path):
 @pytest.mark.parametrize(
     "change, key, expected",
     [
-        (("duration_s = 4.0", "duration_s = 4.0\nspeed_limit = 3"), "segment.speed_limit", "unknown key"),
-        (("duration_s = 5.0", "duration_s = -5.0"), "segment.duration_s", "positive"),
+        (("duration_s = 4.0", "duration_s = 4.0\nspeed_limit = 3"), "segment[1].speed_limit", "unknown key"),
+        (("duration_s = 5.0", "duration_s = -5.0"), "segment[0].duration_s", "expected a value > 0"),
         (("lat_deg = 10.0\n", ""), "start.lat_deg", "missing required key"),
-        (('type = "static"', 'type = "hover"'), "segment.type", "unknown segment type"),
-        (("duration_s = 5.0", 'duration_s = "5"'), "segment.duration_s", "a number"),
-        (("speed_mps = 5.0\n", ""), "segment.speed_mps", "missing required key"),
+        (('type = "static"', 'type = "hover"'), "segment[0].type", "unknown segment type"),
+        (("duration_s = 5.0", 'duration_s = "5"'), "segment[0].duration_s", "a number"),
+        (("speed_mps = 5.0\n", ""), "segment[1].speed_mps", "missing required key"),
         (("lat_deg = 10.0", "lat_deg = 95.0"), "start.lat_deg", "latitude"),
         (("[start]", "[imu]\ngrade = \"toy\"\n[start]"), "imu.grade", "unknown IMU grade"),
     ],

@@ -81,18 +81,18 @@ def test_drive_as_kfgins_and_nmea_files(drive_0708, tmp_path):
                         f'file = "gnss.txt"\nformat = "kfgins"\ngps_week = {week}')
     text = text.replace("velocity = false", "velocity = true")  # KF-GINS files have none: ignored
     # no GNSS velocity: the stops come from the windows the example found
-    stops = ", ".join(f"[{w['start_tow_s']:.3f}, {w['end_tow_s']:.3f}]" for w in reference["stops"])
+    stops = ", ".join(f"[{w['start_tow_s']:.3f}, {w['end_tow_s']:.3f}]" for w in reference.stops)
     text = text.replace('zero_velocity = "auto"', f'zero_velocity = "windows"\nzero_velocity_windows = [{stops}]')
     config = tmp_path / "kfgins.toml"
     config.write_text(text)
     kf = load_project(config)
     with pytest.raises(Exception, match="GNSS solution has no velocity"):
         _run(kf, tmp_path / "kf")  # a single antenna without velocity has no course heading...
-    kf.aiding.heading_deg = reference["alignment"]["fine_deg"]["heading"]  # ...so the user gives one
+    kf.aiding.heading_deg = reference.alignment["fine_deg"]["heading"]  # ...so the user gives one
     kf.aiding.heading_sd_deg = 5.0
     log = _run(kf, tmp_path / "kf")
-    rms_ref = reference["evaluation"]["smoothed"]["rms_not_withheld_m"]
-    rms_kf = log["evaluation"]["smoothed"]["rms_not_withheld_m"]
+    rms_ref = reference.evaluation.smoothed.rms_not_withheld_m
+    rms_kf = log.evaluation.smoothed.rms_not_withheld_m
     print(f"smoothed RMS from the fixes: original files {rms_ref * 100:.2f} cm, KF-GINS files {rms_kf * 100:.2f} cm")
     assert rms_kf < rms_ref + 0.005
     # NMEA: GGA + RMC from the RTK solution (no covariance: HDOP 1 x 2 cm for a fix)
@@ -103,6 +103,6 @@ def test_drive_as_kfgins_and_nmea_files(drive_0708, tmp_path):
     config = tmp_path / "nmea.toml"
     config.write_text(text)
     log = _run(load_project(config), tmp_path / "nmea")
-    rms_nmea = log["evaluation"]["smoothed"]["rms_not_withheld_m"]
-    print(f"NMEA: {rms_nmea * 100:.2f} cm; stops {len(log['stops'])} (original {len(reference['stops'])})")
-    assert rms_nmea < 0.03 and len(log["stops"]) == len(reference["stops"])
+    rms_nmea = log.evaluation.smoothed.rms_not_withheld_m
+    print(f"NMEA: {rms_nmea * 100:.2f} cm; stops {len(log.stops)} (original {len(reference.stops)})")
+    assert rms_nmea < 0.03 and len(log.stops) == len(reference.stops)

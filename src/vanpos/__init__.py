@@ -17,8 +17,8 @@ Frames
 Names
     A vector in frame *a* is ``x_a`` (``v_n``, ``f_b``, ``omega_ib_b``: rate of b relative to i,
     resolved in b). A rotation matrix ``C_ab`` maps b-vectors into a: ``v_a = C_ab @ v_b``, so inner
-    indices cancel (``C_en @ C_nb == C_eb``). Lever arms name both ends and the frame
-    (``lever_imu_to_antenna_b``).
+    indices cancel (``C_en @ C_nb == C_eb``). A lever arm is always ``lever_arm_m``: IMU centre to
+    the sensor's reference point, resolved in the body frame b, in metres (files, code and log.json).
 
 Rotations
     Quaternions are Hamilton, scalar first ``(w, x, y, z)``; ``q_nb`` rotates b-vectors into n like

@@ -15,6 +15,7 @@ def _progress(message):
 
 
 def cmd_simulate(args):
+    """``vanpos simulate SCENARIO``: simulate a scenario and write its data set (IMU, GNSS, odometer, truth)."""
     from vanpos.sim import load_scenario, simulate, write_dataset
 
     scenario = load_scenario(args.scenario)
@@ -47,6 +48,7 @@ def _parse_init(text):
 
 
 def cmd_ins(args):
+    """``vanpos ins IMU``: free-inertial mechanisation of an IMU file from a given start (a check of the strapdown)."""
     from vanpos.geodesy import lla_difference_ned
     from vanpos.ins import mechanize
     from vanpos.io.imu_csv import read_imu_csv
@@ -97,6 +99,7 @@ def cmd_ins(args):
 
 
 def cmd_demo(args):
+    """``vanpos demo``: the paper's simulation end to end (:func:`vanpos.demo.run_demo`), its table printed."""
     from vanpos.demo import format_table, run_demo
 
     summary = run_demo(args.out, args.seed, progress=_progress, twin_antenna=args.twin_antenna)
@@ -107,38 +110,34 @@ def cmd_demo(args):
 
 
 def cmd_process(args):
+    """``vanpos process CONFIG``: a drive's project file to trajectories, log and report; prints the scores."""
     from vanpos.process import process_file
 
     log = process_file(args.config, args.out, args.outages, args.outage_file, progress=_progress)
-    ev = log.get("evaluation", {})
-    for label in ("forward", "smoothed"):
-        e = ev.get(label)
-        if not e:
-            continue
-        line = f"{label}: RMS {e['rms_not_withheld_m']:.3f} m from the GNSS fixes not withheld" \
-            if "rms_not_withheld_m" in e else f"{label}:"
-        if e.get("mean_of_max_m") is not None:
-            line += (f"; outages: mean of max {e['mean_of_max_m']:.3f} m, worst {e['worst']['max_m']:.3f} m "
-                     f"({e['worst']['start']:.3f}:{e['worst']['end']:.3f})")
+    for label, e in log.evaluation.scores():
+        line = f"{label}: RMS {e.rms_not_withheld_m:.3f} m from the GNSS fixes not withheld" \
+            if e.rms_not_withheld_m is not None else f"{label}:"
+        if e.mean_of_max_m is not None:
+            line += (f"; outages: mean of max {e.mean_of_max_m:.3f} m, worst {e.worst['max_m']:.3f} m "
+                     f"({e.worst['start']:.3f}:{e.worst['end']:.3f})")
         print(line)
-    if "time_offset" in log:
-        to = log["time_offset"]
-        key = "smoothed_s" if "smoothed_s" in to else "forward_final_s"
-        sd = to.get("smoothed_sd_s", to["forward_final_sd_s"])
-        line = f"IMU time offset: {to[key] * 1e3:.1f} ms (sigma {sd * 1e3:.1f} ms)"
-        label = key[:-2]
-        if f"{label}_drift_ppm" in to:
-            line += (f" at the start, drifting {to[f'{label}_drift_ppm']:.0f} ppm (sigma "
-                     f"{to[f'{label}_drift_sd_ppm']:.0f}): {to[f'{label}_at_end_s'] * 1e3:.1f} ms at the end")
+    if log.time_offset is not None:
+        _, est = log.time_offset.best
+        line = f"IMU time offset: {est.offset_s * 1e3:.1f} ms (sigma {est.sd_s * 1e3:.1f} ms)"
+        if est.drift_ppm is not None:
+            line += (f" at the start, drifting {est.drift_ppm:.0f} ppm (sigma {est.drift_sd_ppm:.0f}): "
+                     f"{est.at_end_s * 1e3:.1f} ms at the end")
         print(line)
-    for name, m in log["measurements"].items():
+    for name, m in log.measurements.items():
         print(f"  {name}: {m['used']} used, {m['rejected']} rejected, {m['forced']} forced")
-    out = Path(log["outputs_dir"])
-    print(f"wrote {out}/: {', '.join(log['outputs'])} in {log['wall_time_s']['total']:.1f} s")
+    for period in log.doubtful:
+        print(f"  doubtful {period.start_tow_s:.1f}-{period.end_tow_s:.1f} s of week ({period.kind}): {period.message}")
+    print(f"wrote {log.outputs_dir}/: {', '.join(log.outputs)} in {log.wall_time_s['total']:.1f} s")
     return 0
 
 
 def cmd_georef(args):
+    """``vanpos georef CONFIG`` (and ``intersect``): exterior orientations, point clouds and exports."""
     from vanpos.georef.run import run_georef
 
     summary = run_georef(args.config, args.out, progress=_progress, only_points=args.command == "intersect")
@@ -147,6 +146,7 @@ def cmd_georef(args):
 
 
 def cmd_calibrate(args):
+    """``vanpos calibrate CONFIG``: a camera's boresight and lever arm from surveyed targets."""
     from vanpos.georef.run import run_calibrate
 
     r = run_calibrate(args.config, args.out, progress=_progress)
@@ -171,6 +171,7 @@ def _positive_float(text):
 
 
 def build_parser():
+    """The ``vanpos`` argument parser with every subcommand."""
     from vanpos.grades import PRESETS
 
     parser = argparse.ArgumentParser(prog="vanpos", description=__doc__.split(":")[0])
@@ -222,6 +223,7 @@ def build_parser():
 
 
 def main(argv=None):
+    """Run the command line; a user's mistake (:class:`VanposInputError`) is one line on stderr and exit 2."""
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

@@ -91,6 +91,7 @@ def in_windows(tow, windows):
 
 
 def seconds_of_week(time):
+    """GPS seconds since the GPS epoch -> seconds of the GPS week."""
     return np.mod(np.asarray(time, dtype=float), SECONDS_PER_WEEK)
 
 
@@ -103,13 +104,13 @@ def withhold(gnss: GnssSolution, windows) -> GnssSolution:
                         gnss.quality[keep], gnss.n_sat[keep])
 
 
-def antenna_at(traj: Trajectory, time, lever_b):
-    """(M, 3) lla of the antenna at ``lever_b`` (IMU to antenna, b [m]) at GPS ``time`` (M,), the
+def antenna_at(traj: Trajectory, time, lever_arm_m):
+    """(M, 3) lla of the antenna at ``lever_arm_m`` (IMU to antenna, b [m]) at GPS ``time`` (M,), the
     trajectory interpolated linearly (position) and at the nearest earlier sample (attitude)."""
     i0 = np.clip(np.searchsorted(traj.time, time, side="right") - 1, 0, len(traj) - 2)
     w = ((time - traj.time[i0]) / (traj.time[i0 + 1] - traj.time[i0]))[:, None]
     lla = traj.lla[i0] * (1 - w) + traj.lla[i0 + 1] * w
-    return lla_offset(lla, mat_from_rph(traj.rph[i0]) @ np.asarray(lever_b, dtype=float))
+    return lla_offset(lla, mat_from_rph(traj.rph[i0]) @ np.asarray(lever_arm_m, dtype=float))
 
 
 def reference_qualities(reference: GnssSolution):
@@ -117,7 +118,7 @@ def reference_qualities(reference: GnssSolution):
     return (FIXED,) if np.any(reference.quality == FIXED) else tuple(np.unique(reference.quality).tolist())
 
 
-def horizontal_errors(traj: Trajectory, reference: GnssSolution, lever_b, windows=None, qualities=None):
+def horizontal_errors(traj: Trajectory, reference: GnssSolution, lever_arm_m, windows=None, qualities=None):
     """Time (M,) and horizontal distance [m] (M,) of the antenna from the reference's epochs of
     ``qualities`` (default :func:`reference_qualities`; inside ``windows`` only, when given) that the
     trajectory spans."""
@@ -126,15 +127,15 @@ def horizontal_errors(traj: Trajectory, reference: GnssSolution, lever_b, window
     if windows is not None:
         sel &= in_windows(seconds_of_week(reference.time), windows)
     t = reference.time[sel]
-    d = lla_difference_ned(antenna_at(traj, t, lever_b), reference.lla[sel])
+    d = lla_difference_ned(antenna_at(traj, t, lever_arm_m), reference.lla[sel])
     return t, np.hypot(d[:, 0], d[:, 1])
 
 
-def outage_score(traj: Trajectory, reference: GnssSolution, lever_b, windows, qualities=None):
+def outage_score(traj: Trajectory, reference: GnssSolution, lever_arm_m, windows, qualities=None):
     """Per window: the largest and RMS horizontal error at the withheld reference epochs (fixed, see
     :func:`reference_qualities`); and over all windows the mean of the maxima, the worst window and
     the overall RMS."""
-    t, err = horizontal_errors(traj, reference, lever_b, windows, qualities)
+    t, err = horizontal_errors(traj, reference, lever_arm_m, windows, qualities)
     tow = seconds_of_week(t)
     per = []
     for start, end in windows:

@@ -7,7 +7,6 @@ the stops -> align, filter forward, smooth (:func:`vanpos.filter.integration.int
 withheld fixes.
 """
 
-import json
 import time as _time
 from pathlib import Path
 
@@ -24,13 +23,14 @@ from vanpos.filter.measurements import FORCED
 from vanpos.filter.noise import GnssErrorModel
 from vanpos.filter.options import FilterOptions
 from vanpos.filter.stops import detect_stops
-from vanpos.io.atomic import atomic_open
 from vanpos.io.table import Repairs
 from vanpos.project import Project, load_project
+from vanpos.runlog import OffsetEstimate, RunLog, Score, TimeOffset
 from vanpos.timescale import week_tow
 
 
 def read_imu(project: Project, repairs: Repairs) -> ImuData:
+    """The project's IMU file in whichever format it declares, its given time offset applied."""
     imu_in = project.imu
     if imu_in.format == "table":
         from vanpos.io.imu_csv import read_imu_table
@@ -128,24 +128,21 @@ def body_motion(traj, imu: ImuData, start):
     return accel, rate
 
 
-def _time_offset_log(project, forward, fwd_traj, smoothed, imu):
+def _time_offset_log(project, forward, fwd_traj, smoothed, imu) -> TimeOffset:
     """The IMU time offset (given + estimated) at the start of the run, its drift, with sigmas."""
     given = project.imu.time_offset_s
-    out = {"given_s": given}
+    out = TimeOffset(given, float(seconds_of_week(imu.time[forward.start:forward.start + 1])[0]))
     for label, traj in (("forward_final", fwd_traj), ("smoothed", smoothed)):
         if traj is None:
             continue
         row = -1 if label == "forward_final" else 0  # smoothed: constants, the same at every epoch
         offset = traj.estimates["dt"]
-        out[f"{label}_s"] = given + float(offset.value[row, 0])
-        out[f"{label}_sd_s"] = float(offset.sd[row, 0])
+        est = OffsetEstimate(given + float(offset.value[row, 0]), float(offset.sd[row, 0]))
         if "dtr" in traj.estimates:
             drift = float(traj.estimates["dtr"].value[row, 0])
-            out[f"{label}_drift_ppm"] = drift * 1e6
-            out[f"{label}_drift_sd_ppm"] = float(traj.estimates["dtr"].sd[row, 0]) * 1e6
-            span = float(imu.time[-1] - imu.time[forward.start])
-            out[f"{label}_at_end_s"] = out[f"{label}_s"] + drift * span
-    out["reference_time_tow_s"] = float(seconds_of_week(imu.time[forward.start:forward.start + 1])[0])
+            est.drift_ppm, est.drift_sd_ppm = drift * 1e6, float(traj.estimates["dtr"].sd[row, 0]) * 1e6
+            est.at_end_s = est.offset_s + drift * float(imu.time[-1] - imu.time[forward.start])
+        setattr(out, label, est)
     return out
 
 
@@ -180,7 +177,7 @@ def integration_options(project: Project, headings=(), odometer=None) -> Integra
 def run_project(project: Project, out_dir=None, outages=None, progress=print):
     """Process ``project`` (a :class:`vanpos.project.Project`) into ``out_dir`` (default: the project's
     output folder), withholding GNSS in the ``outages`` (start, end) windows [GPS s of week] besides
-    the project's own; returns the log (also written as ``log.json``)."""
+    the project's own; returns the :class:`~vanpos.runlog.RunLog` (also written as ``log.json``)."""
     wall = _time.perf_counter()
     out = Path(out_dir) if out_dir is not None else project.output.dir
     repairs = Repairs()
@@ -235,43 +232,40 @@ def run_project(project: Project, out_dir=None, outages=None, progress=print):
     fwd_traj, smoothed = forward.trajectory, result.smoothed
     final = smoothed if smoothed is not None else fwd_traj
 
-    log = {"project": project.name, "config": str(project.path), "vanpos_version": __import__("vanpos").__version__,
-           "inputs": {"imu": {"file": str(project.imu.file), "samples": len(imu), "rate_hz": imu.rate_hz,
-                              **_span(imu.time)},
-                      "gnss": [{"name": g.name, "file": str(g.file), "epochs": len(s), "withheld": len(s) - len(u),
-                                **_span(s.time)} for g, s, u in zip(project.gnss, gnss_all, gnss_used)],
-                      "odometer": None if odometer is None else {"file": str(project.odometer.file),
-                                                                  "samples": len(odometer)},
-                      "repairs": repairs.items},
-           "outages": [{"start_tow_s": a, "end_tow_s": b} for a, b in windows],
-           "stops": [dict(zip(("start_tow_s", "end_tow_s"), seconds_of_week(np.array(w)).tolist())) for w in stops],
-           "state": forward.layout.description, "alignment": result.alignment.as_dict(),
-           "measurements": forward.measurement_summary(), "innovations": _innovation_statistics(forward),
-           "rejected": forward.rejected()[:500], "forced": forward.rejected(FORCED)[:500],
-           "sensor_errors_forward_end": _sensor_summary(fwd_traj)}
-    if smoothed is not None:
-        log["sensor_errors_smoothed_end"] = _sensor_summary(smoothed)
+    log = RunLog(
+        project.name, str(project.path), __import__("vanpos").__version__,
+        inputs={"imu": {"file": str(project.imu.file), "samples": len(imu), "rate_hz": imu.rate_hz, **_span(imu.time)},
+                "gnss": [{"name": g.name, "file": str(g.file), "epochs": len(s), "withheld": len(s) - len(u),
+                          **_span(s.time)} for g, s, u in zip(project.gnss, gnss_all, gnss_used)],
+                "odometer": None if odometer is None else {"file": str(project.odometer.file),
+                                                            "samples": len(odometer)},
+                "repairs": repairs.items},
+        outages=[{"start_tow_s": a, "end_tow_s": b} for a, b in windows],
+        stops=[dict(zip(("start_tow_s", "end_tow_s"), seconds_of_week(np.array(w)).tolist())) for w in stops],
+        state=forward.layout.description, alignment=result.alignment.as_dict(),
+        measurements=forward.measurement_summary(), innovations=_innovation_statistics(forward),
+        rejected=forward.rejected()[:500], forced=forward.rejected(FORCED)[:500],
+        sensor_errors_forward_end=_sensor_summary(fwd_traj),
+        sensor_errors_smoothed_end=None if smoothed is None else _sensor_summary(smoothed))
     if forward.layout.has("dt"):
-        log["time_offset"] = _time_offset_log(project, forward, fwd_traj, smoothed, imu)
+        log.time_offset = _time_offset_log(project, forward, fwd_traj, smoothed, imu)
     lever = np.asarray(project.gnss[0].lever_arm_m, dtype=float)
     if forward.layout.has("lever"):
         lever = lever + final.estimates["lever"].last[0]
     ref = gnss_all[0]
-    evaluation = {}
+    from vanpos.evaluation import reference_qualities
+
+    log.evaluation.reference = {"antenna": project.gnss[0].name, "quality_flags": list(reference_qualities(ref)),
+                                "lever_arm_m": lever.tolist()}
     for label, traj in (("forward", fwd_traj), ("smoothed", smoothed)):
         if traj is None:
             continue
-        if windows:
-            evaluation[label] = outage_score(traj, ref, lever, windows)
+        score = Score(**outage_score(traj, ref, lever, windows)) if windows else Score()
         t_e, err = horizontal_errors(traj, ref, lever)
         kept = ~in_windows(seconds_of_week(t_e), windows)
         if np.any(kept):
-            evaluation.setdefault(label, {})["rms_not_withheld_m"] = float(np.sqrt(np.mean(err[kept] ** 2)))
-    from vanpos.evaluation import reference_qualities
-
-    evaluation["reference"] = {"antenna": project.gnss[0].name, "quality_flags": list(reference_qualities(ref)),
-                               "lever_arm_m": lever.tolist()}
-    log["evaluation"] = evaluation
+            score.rms_not_withheld_m = float(np.sqrt(np.mean(err[kept] ** 2)))
+        setattr(log.evaluation, label, score)
 
     progress(f"4/6 writing trajectories{' and the report' if project.output.report else ''} into {out}/")
     t0 = _time.perf_counter()
@@ -282,7 +276,7 @@ def run_project(project: Project, out_dir=None, outages=None, progress=print):
     if project.output.report:
         from vanpos.report.process_report import write_report
 
-        waits.append(_in_background(write_report, out, _jsonable(log), ref, gnss_used[0], fwd_traj, smoothed,
+        waits.append(_in_background(write_report, out, log, ref, gnss_used[0], fwd_traj, smoothed,
                                     forward, windows))
     if project.output.forward_csv:
         waits.append(_in_background(write_forward_csv, out, fwd_traj))
@@ -292,13 +286,11 @@ def run_project(project: Project, out_dir=None, outages=None, progress=print):
     for wait in waits[::-1]:
         written = wait() + written
     t_write = _time.perf_counter() - t0
-    log["outputs"] = written + ["log.json"]
-    log["outputs_dir"] = str(out)
-    log["wall_time_s"] = {"read": t_read, "filter_and_smoother": t_filter, "write": t_write,
-                          "total": _time.perf_counter() - wall}
-    with atomic_open(out / "log.json") as handle:
-        json.dump(_jsonable(log), handle, indent=1)
-    progress(f"6/6 done in {log['wall_time_s']['total']:.1f} s")
+    log.outputs, log.outputs_dir = written + ["log.json"], str(out)
+    log.wall_time_s = {"read": t_read, "filter_and_smoother": t_filter, "write": t_write,
+                       "total": _time.perf_counter() - wall}
+    log.write(out / "log.json")
+    progress(f"6/6 done in {log.wall_time_s['total']:.1f} s")
     return log
 
 
@@ -338,6 +330,7 @@ def _in_background(job, *args):
 
 
 def write_forward_csv(out: Path, fwd_traj):
+    """``forward.csv`` in ``out``; returns the file names written."""
     from vanpos.io.trajectory_csv import write_trajectory_csv
 
     write_trajectory_csv(out / "forward.csv", fwd_traj)
@@ -374,22 +367,6 @@ def write_products(project: Project, out: Path, imu, forward, final, is_smoothed
         write_kfgins_nav(out / f"{stem}.nav", final)
         written.append(f"{stem}.nav")
     return written
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        return None if not np.isfinite(x) else float(x)
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, Path):
-        return str(x)
-    return x
 
 
 def process_file(config, out_dir=None, outages_text=None, outage_file=None, progress=print):

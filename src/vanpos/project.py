@@ -1,105 +1,22 @@
 """The project file: one TOML file says what to read, how the van is built and what to do.
 
 ``load_project(path)`` reads and checks it into a :class:`Project`; every mistake is a
-:class:`~vanpos.errors.VanposInputError` naming the file and the key (``imu.gyro_unit``): unknown
+:class:`~vanpos.errors.VanposInputError` naming the file, the line and the key (``imu.gyro_unit``): unknown
 keys, wrong types and impossible values alike. Relative paths resolve against the file's folder.
 The keys, their units and defaults are in ``docs/project-file.md`` and the commented
 ``examples/drive_0708.toml``.
 """
 
-import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from vanpos.errors import VanposInputError
-
-_TYPE_NAMES = {float: "a number", int: "an integer", str: "a string", bool: "true or false", list: "a list",
-               dict: "a table"}
-
-
-class _Section:
-    """A table being read: typed getters, and :meth:`done` raising on keys nobody asked for."""
-
-    def __init__(self, data, prefix, path):
-        if not isinstance(data, dict):
-            raise VanposInputError(f"expected a table, got {data!r}", path, field=prefix)
-        self.data, self.prefix, self.path, self.used = data, prefix, path, set()
-
-    def key(self, name):
-        return f"{self.prefix}.{name}" if self.prefix else name
-
-    def error(self, name, message):
-        return VanposInputError(message, self.path, field=self.key(name))
-
-    def has(self, name):
-        return name in self.data
-
-    def get(self, name, kind, default=None, required=False, choices=None, minimum=None, exclusive=False):
-        self.used.add(name)
-        if name not in self.data:
-            if required:
-                raise self.error(name, "missing required key")
-            return default
-        value = self.data[name]
-        if kind is float and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        if not isinstance(value, kind) or (kind in (int, float) and isinstance(value, bool)):
-            raise self.error(name, f"expected {_TYPE_NAMES[kind]}, got {value!r}")
-        if kind is float and not math.isfinite(value):
-            raise self.error(name, f"expected a finite number, got {value!r}")
-        if choices is not None and value not in choices:
-            raise self.error(name, f"expected one of {', '.join(repr(c) for c in choices)}, got {value!r}")
-        if minimum is not None and (value < minimum or (exclusive and value == minimum)):
-            raise self.error(name, f"expected a value {'>' if exclusive else '>='} {minimum}, got {value!r}")
-        return value
-
-    def vector(self, name, length, default=None, required=False, nonnegative=False):
-        value = self.get(name, list, default, required)
-        if value is None:
-            return None
-        if len(value) != length or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                                           and math.isfinite(x) for x in value):
-            raise self.error(name, f"expected {length} numbers, got {value!r}")
-        if nonnegative and any(x < 0 for x in value):
-            raise self.error(name, f"expected non-negative numbers, got {value!r}")
-        return tuple(float(x) for x in value)
-
-    def windows(self, name):
-        value = self.get(name, list, [])
-        out = []
-        for item in value:
-            if (not isinstance(item, list) or len(item) != 2
-                    or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in item)):
-                raise self.error(name, f"expected [start, end] pairs of GPS seconds of week, got {item!r}")
-            if not item[1] > item[0]:
-                raise self.error(name, f"a window must end after it starts, got {item!r}")
-            out.append((float(item[0]), float(item[1])))
-        return out
-
-    def file(self, name, required=True):
-        value = self.get(name, str, None, required)
-        if value is None:
-            return None
-        p = Path(value)
-        return p if p.is_absolute() else (self.path.parent / p)
-
-    def section(self, name, required=False):
-        self.used.add(name)
-        if name not in self.data:
-            if required:
-                raise self.error(name, "missing required table")
-            return _Section({}, self.key(name), self.path)
-        return _Section(self.data[name], self.key(name), self.path)
-
-    def done(self):
-        unknown = [k for k in self.data if k not in self.used]
-        if unknown:
-            raise self.error(unknown[0], "unknown key (misspelt, or in the wrong table?)")
-
+from vanpos.io.toml_table import TomlTable, read_toml
 
 @dataclass
 class ImuInput:
+    """The project file's ``[imu]``: file, format (and its column map), time offset and noise."""
+
     file: Path
     format: str
     table: object | None  # ImuTableFormat for format = "table"
@@ -121,6 +38,8 @@ class ImuInput:
 
 @dataclass
 class GnssInput:
+    """One ``[[gnss]]`` antenna: its file, format, lever arm and what to use of it."""
+
     name: str
     file: Path
     format: str
@@ -137,6 +56,8 @@ class GnssInput:
 
 @dataclass
 class OdometerInput:
+    """The project file's ``[odometer]``: file, wheel-point lever arm and sigmas."""
+
     file: Path
     lever_arm_m: tuple
     sd_mps: float
@@ -146,6 +67,8 @@ class OdometerInput:
 
 @dataclass
 class Aiding:
+    """The project file's ``[aiding]``: zero velocity, non-holonomic constraint, twin antenna, heading."""
+
     zero_velocity: str
     zero_velocity_windows: list
     zero_velocity_sd_mps: float
@@ -159,6 +82,8 @@ class Aiding:
 
 @dataclass
 class FilterSettings:
+    """The project file's ``[filter]``: state layout, extra states, gate and smoother."""
+
     layout: str
     misalignment: bool
     gnss_error_sd_m: tuple | None
@@ -172,6 +97,8 @@ class FilterSettings:
 
 @dataclass
 class Outputs:
+    """The project file's ``[output]``: the folder and which files to write."""
+
     dir: Path
     forward_csv: bool = True
     smoothed_csv: bool = True
@@ -185,6 +112,8 @@ class Outputs:
 
 @dataclass
 class Project:
+    """A checked project file: every input, setting and output, in SI units with absolute paths."""
+
     path: Path
     name: str
     imu: ImuInput
@@ -204,7 +133,7 @@ NOISE_KEYS = ("arw_deg_per_sqrt_h", "vrw_mps_per_sqrt_h", "gyro_bias_deg_per_h",
 NOISE_REQUIRED = NOISE_KEYS[:4]
 
 
-def _noise(sec: _Section):
+def _noise(sec: TomlTable):
     """A NoiseModel, or the name of a preset grade (its rounding noise depends on the IMU rate, known
     once the IMU is read: :func:`noise_model`)."""
     from vanpos.filter.noise import NoiseModel
@@ -227,7 +156,7 @@ def _noise(sec: _Section):
     return NoiseModel.from_datasheet(**values)
 
 
-def _imu(sec: _Section):
+def _imu(sec: TomlTable):
     from vanpos.io.imu_csv import ACCEL_UNITS, GYRO_UNITS, TIME_REFERENCES, TIME_UNITS, ImuTableFormat
 
     fmt = sec.get("format", str, "table", choices=("table", "vanpos", "kfgins"))
@@ -235,7 +164,7 @@ def _imu(sec: _Section):
     gps_week = sec.get("gps_week", int, None, minimum=0)
     table = None
     if fmt == "table":
-        cols = sec.section("columns", required=True)
+        cols = sec.table("columns", required=True)
         columns = {}
         for key in ("time", "week", "gx", "gy", "gz", "ax", "ay", "az"):
             if cols.has(key):
@@ -282,12 +211,12 @@ def _imu(sec: _Section):
     drift_sd = sec.get("time_drift_sd_ppm", float, 1000.0, minimum=0.0, exclusive=True)
     if drift and not estimate:
         raise sec.error("estimate_time_drift", "a drift of the time offset needs estimate_time_offset = true")
-    noise = _noise(sec.section("noise", required=True))
+    noise = _noise(sec.table("noise", required=True))
     sec.done()
     return ImuInput(file, fmt, table, gps_week, offset, estimate, offset_sd, drift, drift_sd, noise)
 
 
-def _gnss(sec: _Section, index):
+def _gnss(sec: TomlTable, index):
     fmt = sec.get("format", str, "rtklib", choices=("rtklib", "nmea", "kfgins"))
     gnss = GnssInput(
         name=sec.get("name", str, f"gnss{index + 1}"),
@@ -310,49 +239,28 @@ def _gnss(sec: _Section, index):
     return gnss
 
 
-def read_toml(path):
-    """The project file's tables; a missing file, bad TOML or a binary file is an error naming it."""
-    path = Path(path)
-    if not path.is_file():
-        raise VanposInputError("no such project file", path)
-    try:
-        with path.open("rb") as handle:
-            return tomllib.load(handle)
-    except tomllib.TOMLDecodeError as exc:
-        raise VanposInputError(f"not valid TOML: {exc}", path) from None
-    except UnicodeDecodeError:
-        raise VanposInputError("not a text (UTF-8) file", path) from None
-
-
 def load_project(path) -> Project:
     """Read and check the project file at ``path`` into a :class:`Project` (SI units, absolute paths);
-    every mistake is a :class:`~vanpos.errors.VanposInputError` naming the file and the key."""
+    every mistake is a :class:`~vanpos.errors.VanposInputError` naming the file, the line and the key."""
     path = Path(path)
-    data = read_toml(path)
-    root = _Section(data, "", path)
-    project = root.section("project")
+    root = read_toml(path, "project file")
+    project = root.table("project")
     name = project.get("name", str, path.stem)
     project.done()
-    imu = _imu(root.section("imu", required=True))
-    root.used.add("gnss")
-    raw_gnss = data.get("gnss")
-    if raw_gnss is None:
-        raise VanposInputError("missing required table: at least one [[gnss]] antenna", path, field="gnss")
-    if isinstance(raw_gnss, dict):
-        raw_gnss = [raw_gnss]
-    gnss = [_gnss(_Section(g, f"gnss[{i}]", path), i) for i, g in enumerate(raw_gnss)]
+    imu = _imu(root.table("imu", required=True))
+    gnss = [_gnss(table, i) for i, table in enumerate(root.tables("gnss", required=True))]
     names = [g.name for g in gnss]
     if len(set(names)) != len(names):
-        raise VanposInputError(f"antenna names must differ, got {names}", path, field="gnss.name")
+        raise VanposInputError(f"antenna names must differ, got {names}", path, root.line("gnss"), "gnss.name")
     odometer = None
     if root.has("odometer"):
-        s = root.section("odometer")
+        s = root.table("odometer")
         odometer = OdometerInput(s.file("file"), s.vector("lever_arm_m", 3, (0.0, 0.0, 0.0)),
                                  s.get("sd_mps", float, 0.05, minimum=0.0, exclusive=True),
                                  s.get("scale_sd", float, 0.01, minimum=0.0, exclusive=True),
                                  s.get("min_interval_s", float, 0.1, minimum=0.0))
         s.done()
-    s = root.section("aiding")
+    s = root.table("aiding")
     heading_deg = s.get("heading_deg", float, None)
     aiding = Aiding(
         zero_velocity=s.get("zero_velocity", str, "auto", choices=("auto", "windows", "off")),
@@ -369,7 +277,7 @@ def load_project(path) -> Project:
     if aiding.nonholonomic and min(aiding.nonholonomic_sd_mps) <= 0:
         raise s.error("nonholonomic_sd_mps", "expected positive sigmas")
     s.done()
-    s = root.section("filter")
+    s = root.table("filter")
     gnss_error = s.vector("gnss_error_sd_m", 3, None, nonnegative=True)
     filt = FilterSettings(
         layout=s.get("layout", str, "full21", choices=("full21", "paper19")),
@@ -384,7 +292,7 @@ def load_project(path) -> Project:
     if not filt.gate_probability < 1.0:
         raise s.error("gate_probability", f"expected a probability below 1, got {filt.gate_probability}")
     s.done()
-    s = root.section("output")
+    s = root.table("output")
     out_dir = s.get("dir", str, f"{path.stem}-out")
     output = Outputs(
         dir=Path(out_dir) if Path(out_dir).is_absolute() else path.parent / out_dir,
@@ -393,10 +301,10 @@ def load_project(path) -> Project:
         kfgins_nav=s.get("kfgins_nav", bool, False), report=s.get("report", bool, True),
         track_interval_s=s.get("track_interval_s", float, 1.0, minimum=0.0))
     s.done()
-    s = root.section("evaluation")
+    s = root.table("evaluation")
     outages = s.windows("outages")
     outage_file = s.file("outage_file", required=False)
     s.done()
-    root.used.update(("georef", "camera", "scanner", "calibration"))  # vanpos.georef.project reads these
+    root.mark_used("georef", "camera", "scanner", "calibration")  # vanpos.georef.project reads these
     root.done()
     return Project(path, name, imu, gnss, odometer, aiding, filt, output, outages, outage_file)

@@ -37,7 +37,7 @@ def filter_inputs(scenario, gnss, time0, imu_rate_hz, imu_grade=None) -> FilterI
     """The filter's inputs for ``scenario``: ``gnss`` maps antenna names to their solutions, ``time0`` is
     the GPS time of the scenario's start [s]; ``imu_grade``: the grade the filter assumes (default the
     scenario's own)."""
-    antennas = [Antenna(a.name, gnss[a.name], a.lever_imu_to_antenna_b) for a in scenario.gnss.antennas]
+    antennas = [Antenna(a.name, gnss[a.name], a.lever_arm_m) for a in scenario.gnss.antennas]
     noise = NoiseModel.from_grade(grade(imu_grade or scenario.imu.grade), imu_rate_hz)
     gnss_error = GnssErrorModel(tuple(scenario.gnss.sd_correlated_ned_m), scenario.gnss.correlation_time_s)
     return FilterInputs(antennas, static_windows(scenario, time0), noise, gnss_error)

@@ -58,7 +58,7 @@ class AlignmentResult:
         return out
 
 
-def initial_conditions(imu: ImuData, start, stop, gnss: GnssSolution, lever_imu_to_antenna_b, heading,
+def initial_conditions(imu: ImuData, start, stop, gnss: GnssSolution, lever_arm_m, heading,
                        sd_heading, noise: NoiseModel) -> InitialConditions:
     """Coarse initial state at ``imu.time[start]`` for a vehicle parked over rows ``start:stop``.
 
@@ -74,7 +74,7 @@ def initial_conditions(imu: ImuData, start, stop, gnss: GnssSolution, lever_imu_
         raise VanposInputError(f"no GNSS epoch within 5 s of the alignment start (GPS {imu.time[start]:.1f} s)",
                                field="gnss")
     C_nb = rotation.mat_from_rph(rph)
-    lla = lla_offset(gnss.lla[i], -(C_nb @ np.asarray(lever_imu_to_antenna_b, dtype=float)))
+    lla = lla_offset(gnss.lla[i], -(C_nb @ np.asarray(lever_arm_m, dtype=float)))
     sd_pos = np.sqrt(np.diag(gnss.cov_ned[i])) + 0.05
     # Levelling nulls the sensed horizontal specific force, f_n x phi + C_nb b_a = 0 with
     # f_n = (0, 0, -g): phi_n = (C_nb b_a)_e / g, phi_e = -(C_nb b_a)_n / g.
@@ -84,7 +84,7 @@ def initial_conditions(imu: ImuData, start, stop, gnss: GnssSolution, lever_imu_
                              np.array([sd_noise, sd_noise, sd_heading]), level_from_accel=T, parked_f_b=f_b)
 
 
-def fine_align(imu: ImuData, gnss: GnssSolution, lever_imu_to_antenna_b, window, noise: NoiseModel, heading,
+def fine_align(imu: ImuData, gnss: GnssSolution, lever_arm_m, window, noise: NoiseModel, heading,
                sd_heading, baseline=None, heading_source="given", options: FilterOptions = FilterOptions(),
                zero_velocity_sd_mps=0.01) -> AlignmentResult:
     """Fine alignment over the static ``window`` (start, end) [GPS s].
@@ -99,9 +99,9 @@ def fine_align(imu: ImuData, gnss: GnssSolution, lever_imu_to_antenna_b, window,
     if stop - start < 2:
         raise VanposInputError(f"the static window {window[0]:.1f}..{window[1]:.1f} holds no IMU data",
                                field="static window")
-    init = initial_conditions(imu, start, stop, gnss, lever_imu_to_antenna_b, heading, sd_heading, noise)
+    init = initial_conditions(imu, start, stop, gnss, lever_arm_m, heading, sd_heading, noise)
     meas = Measurements.empty()
-    meas.add_gnss("alignment", gnss, lever_imu_to_antenna_b, velocity=False,
+    meas.add_gnss("alignment", gnss, lever_arm_m, velocity=False,
                   correlated=options.gnss_error)
     meas.add_zero_velocity(imu.time[start:stop], [window], sd_mps=zero_velocity_sd_mps)
     if baseline is not None:

@@ -241,7 +241,7 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
     model = (np.asarray(state_layout.active, np.int64), q_psd, tau, kernel.block_offsets(),
              kernel.misalignment_pairs(), bool(state_layout.vertical_reset), float(options.max_interval_s),
              int(options.max_rejections))
-    meas_in = (meas.time, meas.kind, meas.source, meas.lever_b, meas.row_start, meas.value, meas.use, meas.cov_start,
+    meas_in = (meas.time, meas.kind, meas.source, meas.lever_arm_m, meas.row_start, meas.value, meas.use, meas.cov_start,
                meas.cov, gate_thresholds(dof, options.gate_probability))
     count = kernel.run_forward(imu_in, start_in, model, kind_arrays(), meas_in, (lla, v_n, q_nb), epoch_out,
                                (innovation, nis, status))

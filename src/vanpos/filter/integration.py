@@ -36,28 +36,28 @@ class Antenna:
 
     name: str
     gnss: GnssSolution
-    lever_imu_to_antenna_b: np.ndarray
+    lever_arm_m: np.ndarray
 
 
 @dataclass
 class NonholonomicAid:
     """The non-holonomic constraint: the van's wheels do not slide sideways or leave the road.
 
-    ``lever_b``: IMU to the point it holds at (the middle of the rear axle on the road, b [m]): a
+    ``lever_arm_m``: IMU to the point it holds at (the middle of the rear axle on the road, b [m]): a
     point ahead of or behind it slides sideways in turns; ``sd_mps``: lateral and vertical sigmas."""
 
-    lever_b: tuple = (0.0, 0.0, 0.0)
+    lever_arm_m: tuple = (0.0, 0.0, 0.0)
     sd_mps: tuple = (0.1, 0.1)
     rate_hz: float = 10.0
 
 
 @dataclass
 class OdometerAid:
-    """Odometer speed at the wheel point ``lever_b`` (IMU to it, b [m]) with sigma ``sd_mps``, and
+    """Odometer speed at the wheel point ``lever_arm_m`` (IMU to it, b [m]) with sigma ``sd_mps``, and
     its scale factor estimated from ``scale_sd`` [-] (the state ``odo``)."""
 
     data: object
-    lever_b: tuple = (0.0, 0.0, 0.0)
+    lever_arm_m: tuple = (0.0, 0.0, 0.0)
     sd_mps: float = 0.05
     scale_sd: float = 0.01
     min_interval_s: float = 0.1
@@ -77,13 +77,13 @@ class HeadingSeries:
 @dataclass(frozen=True)
 class HeightSeries:
     """Height measurements of one source: ``time`` (M,) GPS s, ``height_m`` (M,) ellipsoidal height of
-    the point at ``lever_b`` (IMU to it, b [m]), ``sd_m`` [m] (scalar or (M,))."""
+    the point at ``lever_arm_m`` (IMU to it, b [m]), ``sd_m`` [m] (scalar or (M,))."""
 
     name: str
     time: np.ndarray
     height_m: np.ndarray
     sd_m: object
-    lever_b: tuple = (0.0, 0.0, 0.0)
+    lever_arm_m: tuple = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -173,8 +173,8 @@ def alignment_heading(imu: ImuData, antennas, window, heading=None, sd_heading=N
         stop = int(np.searchsorted(imu.time, window[1], side="right"))
         roll, pitch, _ = coarse_level(imu, start, stop)
         primary, secondary = antennas[0], antennas[1]
-        t, h = baseline_headings(primary.gnss, secondary.gnss, primary.lever_imu_to_antenna_b,
-                                 secondary.lever_imu_to_antenna_b, roll, pitch)
+        t, h = baseline_headings(primary.gnss, secondary.gnss, primary.lever_arm_m,
+                                 secondary.lever_arm_m, roll, pitch)
         sel = (t >= window[0]) & (t <= window[1])
         if np.count_nonzero(sel) < 3:
             raise VanposInputError("fewer than three twin-antenna epochs in the static window", field="gnss")
@@ -183,7 +183,7 @@ def alignment_heading(imu: ImuData, antennas, window, heading=None, sd_heading=N
         parked = (t_b >= window[0]) & (t_b <= window[1])
         sd_az = max(float(np.std(wrap_pi(azimuth[parked] - mean_heading(azimuth[parked])[0]), ddof=1)), 1e-4)
         sd_el = max(float(np.std(elevation[parked], ddof=1)), 1e-4)
-        baseline_b = np.asarray(primary.lever_imu_to_antenna_b) - np.asarray(secondary.lever_imu_to_antenna_b)
+        baseline_b = np.asarray(primary.lever_arm_m) - np.asarray(secondary.lever_arm_m)
         return mean, sd_mean, TwinAntennaBaseline(t_b, azimuth, elevation, sd_az, sd_el, baseline_b), \
             f"twin antennas {primary.name}-{secondary.name} (eq. 1)"
     _, course, _ = course_heading(antennas[0].gnss)
@@ -227,13 +227,13 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
     heading, sd, baseline, source = alignment_heading(imu, antennas, window, heading, sd_heading)
     if compass is not None:
         source = compass[2]
-    alignment = fine_align(imu, primary.gnss, primary.lever_imu_to_antenna_b, window, noise, heading, sd,
+    alignment = fine_align(imu, primary.gnss, primary.lever_arm_m, window, noise, heading, sd,
                            baseline, source, filter_options, aid.zero_velocity_sd_mps)
     start = int(np.searchsorted(imu.time, window[0]))
     stop = int(np.searchsorted(imu.time, window[1], side="right"))
-    init = initial_conditions(imu, start, stop, primary.gnss, primary.lever_imu_to_antenna_b, heading, sd, noise)
+    init = initial_conditions(imu, start, stop, primary.gnss, primary.lever_arm_m, heading, sd, noise)
     meas = Measurements.empty()
-    meas.add_gnss(primary.name, primary.gnss, primary.lever_imu_to_antenna_b, velocity=aid.gnss_velocity,
+    meas.add_gnss(primary.name, primary.gnss, primary.lever_arm_m, velocity=aid.gnss_velocity,
                   correlated=filter_options.gnss_error)
     meas.add_zero_velocity(imu.time, static_windows, sd_mps=aid.zero_velocity_sd_mps)
     if baseline is not None:
@@ -241,19 +241,19 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
     nonholonomic, odometer = aid.nonholonomic, aid.odometer
     if odometer is not None:
         nhc_sd = None if nonholonomic is None else nonholonomic.sd_mps
-        if nonholonomic is not None and not np.allclose(nonholonomic.lever_b, odometer.lever_b):
+        if nonholonomic is not None and not np.allclose(nonholonomic.lever_arm_m, odometer.lever_arm_m):
             nhc_sd = None
-            meas.add_nonholonomic(imu.time, nonholonomic.lever_b, nonholonomic.sd_mps, nonholonomic.rate_hz,
+            meas.add_nonholonomic(imu.time, nonholonomic.lever_arm_m, nonholonomic.sd_mps, nonholonomic.rate_hz,
                                   static_windows)
-        meas.add_odometer(odometer.data, odometer.lever_b, odometer.sd_mps, nhc_sd, odometer.min_interval_s)
+        meas.add_odometer(odometer.data, odometer.lever_arm_m, odometer.sd_mps, nhc_sd, odometer.min_interval_s)
         filter_options = replace(filter_options, odometer_scale_sd=odometer.scale_sd)
     elif nonholonomic is not None:
-        meas.add_nonholonomic(imu.time, nonholonomic.lever_b, nonholonomic.sd_mps, nonholonomic.rate_hz,
+        meas.add_nonholonomic(imu.time, nonholonomic.lever_arm_m, nonholonomic.sd_mps, nonholonomic.rate_hz,
                               static_windows)
     for series in aid.headings:
         meas.add_heading(series.name, series.time, series.heading, series.sd)
     for series in aid.heights:
-        meas.add_height(series.name, series.time, series.height_m, series.sd_m, series.lever_b)
+        meas.add_height(series.name, series.time, series.height_m, series.sd_m, series.lever_arm_m)
     if source == "GNSS course":  # the heading itself, measured when the van first moves
         t_course, course, sd_course = course_heading(primary.gnss)
         meas.add_heading("GNSS course heading", [t_course], [course], np.hypot(sd_course, COURSE_SLIP_SD))

@@ -180,12 +180,12 @@ def error_rate_matrix(lat, h, vn, ve, vd, sum_C, sum_Gdv, sum_Gdth, sum_dvn, sca
 
 
 @njit(cache=True)
-def _h_position(lla, C_nb, lever_b, value, estimates, off, v_n, work, z, H):
-    """NED position of the point at ``lever_b`` (the antenna), less the estimated correlated GNSS
+def _h_position(lla, C_nb, lever_arm_m, value, estimates, off, v_n, work, z, H):
+    """NED position of the point at ``lever_arm_m`` (the antenna), less the estimated correlated GNSS
     error; ``H`` includes the attitude through the lever arm, the residual lever arm and the IMU time
     offset (``-v_n``). ``work`` (6, 3) workspace."""
     ln = work[0]
-    _rotate(C_nb, lever_b, ln)
+    _rotate(C_nb, lever_arm_m, ln)
     ln0, ln1, ln2 = ln[0], ln[1], ln[2]
     lat, h = lla[0], lla[2]
     rm, rn = radii(lat, h)
@@ -205,11 +205,11 @@ def _h_position(lla, C_nb, lever_b, value, estimates, off, v_n, work, z, H):
 
 
 @njit(cache=True)
-def _h_height(lla, C_nb, lever_b, value, off, v_n, work, z, H):
-    """Ellipsoidal height of the point at ``lever_b``, as the innovation of a down position (the same sign
+def _h_height(lla, C_nb, lever_arm_m, value, off, v_n, work, z, H):
+    """Ellipsoidal height of the point at ``lever_arm_m``, as the innovation of a down position (the same sign
     as a position's down row): ``z = -(h - (C_nb l)_d - value)``."""
     ln = work[0]
-    _rotate(C_nb, lever_b, ln)
+    _rotate(C_nb, lever_arm_m, ln)
     p, a = off[POS], off[ATT]
     z[0] = -(lla[2] - ln[2] - value[0])
     H[0, p + 2] = 1.0
@@ -219,13 +219,13 @@ def _h_height(lla, C_nb, lever_b, value, off, v_n, work, z, H):
 
 
 @njit(cache=True)
-def _h_velocity(lla, v_n, a_n, C_nb, lever_b, omega_ib_b, value, off, pairs, work, z, H):
-    """NED velocity of the point at ``lever_b``: ``v_n + C_nb (omega_ib_b x l) - omega_in_n x (C_nb l)``;
+def _h_velocity(lla, v_n, a_n, C_nb, lever_arm_m, omega_ib_b, value, off, pairs, work, z, H):
+    """NED velocity of the point at ``lever_arm_m``: ``v_n + C_nb (omega_ib_b x l) - omega_in_n x (C_nb l)``;
     ``a_n`` (3,) the acceleration, for the time-offset column. ``work`` (6, 3) workspace."""
     wl, wl_n, ln, win, cross = work[0], work[1], work[2], work[3], work[4]
-    _cross(omega_ib_b, lever_b, wl)
+    _cross(omega_ib_b, lever_arm_m, wl)
     _rotate(C_nb, wl, wl_n)
-    _rotate(C_nb, lever_b, ln)
+    _rotate(C_nb, lever_arm_m, ln)
     _omega_in_n(lla[0], lla[2], v_n, win)
     _cross(win, ln, cross)
     v, a, bg, sg, mg, lv = off[VEL], off[ATT], off[BG], off[SG], off[MG], off[LEVER]
@@ -244,7 +244,7 @@ def _h_velocity(lla, v_n, a_n, C_nb, lever_b, omega_ib_b, value, off, pairs, wor
             # d(C (omega x l)) / d(delta omega) = -C [l x]
             cl = 0.0
             for k in range(3):
-                cl += C_nb[i, k] * _skew(lever_b, k, j)
+                cl += C_nb[i, k] * _skew(lever_arm_m, k, j)
             H[i, bg + j] = -cl
             H[i, sg + j] = -cl * omega_ib_b[j]
             # the residual lever arm: -(C_nb [omega x] - [win x] C_nb)
@@ -255,7 +255,7 @@ def _h_velocity(lla, v_n, a_n, C_nb, lever_b, omega_ib_b, value, off, pairs, wor
         for q in range(pairs.shape[0]):
             cl = 0.0
             for k in range(3):
-                cl += C_nb[i, k] * _skew(lever_b, k, pairs[q, 0])
+                cl += C_nb[i, k] * _skew(lever_arm_m, k, pairs[q, 0])
             H[i, mg + q] = -cl * omega_ib_b[pairs[q, 1]]
 
 
@@ -307,12 +307,12 @@ def _h_baseline(C_nb, baseline_b, value, off, z, H):
 
 
 @njit(cache=True)
-def _h_body_velocity(v_n, C_nb, lever_b, omega_ib_b, value, off, pairs, work, z, H):
-    """``v_b = C_bn v_n + omega x l`` of the point at ``lever_b``. Filter: ``C_bn (I + [phi x]) (v_n + dv)``
+def _h_body_velocity(v_n, C_nb, lever_arm_m, omega_ib_b, value, off, pairs, work, z, H):
+    """``v_b = C_bn v_n + omega x l`` of the point at ``lever_arm_m``. Filter: ``C_bn (I + [phi x]) (v_n + dv)``
     gives ``H_att = -C_bn [v_n x]``; the filter's rate is omega + bg (+ scale, misalignment):
     ``d(omega x l) = -[l x] d(omega)``."""
     wl, vb = work[0], work[1]
-    _cross(omega_ib_b, lever_b, wl)
+    _cross(omega_ib_b, lever_arm_m, wl)
     _rotate_t(C_nb, v_n, vb)
     v, a, bg, sg, mg = off[VEL], off[ATT], off[BG], off[SG], off[MG]
     for i in range(3):
@@ -323,21 +323,21 @@ def _h_body_velocity(v_n, C_nb, lever_b, omega_ib_b, value, off, pairs, work, z,
             for k in range(3):
                 cv += C_nb[k, i] * _skew(v_n, k, j)
             H[i, a + j] = -cv
-            lb = _skew(lever_b, i, j)
+            lb = _skew(lever_arm_m, i, j)
             H[i, bg + j] = -lb
             H[i, sg + j] = -lb * omega_ib_b[j]
         for q in range(pairs.shape[0]):
-            H[i, mg + q] = -_skew(lever_b, i, pairs[q, 0]) * omega_ib_b[pairs[q, 1]]
+            H[i, mg + q] = -_skew(lever_arm_m, i, pairs[q, 0]) * omega_ib_b[pairs[q, 1]]
 
 
 @njit(cache=True)
-def measurement_model(kind, lla, v_n, a_n, C_nb, lever_b, omega_ib_b, value, estimates, t_rel, off, pairs,
+def measurement_model(kind, lla, v_n, a_n, C_nb, lever_arm_m, omega_ib_b, value, estimates, t_rel, off, pairs,
                       work, z, H):
     """Predicted-minus-measured ``z`` (r,) and its Jacobian ``H`` (r, N_PHYSICAL) w.r.t. the physical error.
 
     ``kind``: a code of :data:`vanpos.filter.measurements.KIND_TABLE` (r its rows); ``lla``, ``v_n``,
     ``C_nb``: the filter's navigation state at the measurement time, ``a_n`` its acceleration;
-    ``lever_b``: IMU to the measured point in b [m] (the baseline for a baseline); ``omega_ib_b``: body
+    ``lever_arm_m``: IMU to the measured point in b [m] (the baseline for a baseline); ``omega_ib_b``: body
     rate [rad/s]; ``value`` (r,): the measurement; ``estimates`` (N_ESTIMATES,): the filter's estimates
     (GNSS error, odometer scale, lever-arm residual); ``t_rel``: the measurement's time since the run's
     start [s] (for the time-offset drift column); ``work`` (6, 3) workspace. Raises on an unknown kind.
@@ -351,21 +351,21 @@ def measurement_model(kind, lla, v_n, a_n, C_nb, lever_b, omega_ib_b, value, est
         lv = work[5]
         e = off[LEVER] - off[BG]
         for i in range(3):
-            lv[i] = lever_b[i] + estimates[e + i]
+            lv[i] = lever_arm_m[i] + estimates[e + i]
         if kind == _POSITION:
             _h_position(lla, C_nb, lv, value, estimates, off, v_n, work, z, H)
         else:
             _h_velocity(lla, v_n, a_n, C_nb, lv, omega_ib_b, value, off, pairs, work, z, H)
     elif kind == _HEIGHT:
-        _h_height(lla, C_nb, lever_b, value, off, v_n, work, z, H)
+        _h_height(lla, C_nb, lever_arm_m, value, off, v_n, work, z, H)
     elif kind == _ZERO_VELOCITY:
         _h_zero_velocity(v_n, off, z, H)
     elif kind == _HEADING:
         _h_heading(C_nb, value, off, z, H)
     elif kind == _BASELINE:
-        _h_baseline(C_nb, lever_b, value, off, z, H)
+        _h_baseline(C_nb, lever_arm_m, value, off, z, H)
     elif kind == _BODY_VELOCITY or kind == _ODOMETER:
-        _h_body_velocity(v_n, C_nb, lever_b, omega_ib_b, value, off, pairs, work, z, H)
+        _h_body_velocity(v_n, C_nb, lever_arm_m, omega_ib_b, value, off, pairs, work, z, H)
         if kind == _ODOMETER:
             # measured (1 + k) v, corrected by the estimate: v (1 + k) / (1 + k_hat) = v (1 + dk)
             corrected = value[0] / (1.0 + estimates[off[ODO] - off[BG]])
@@ -458,7 +458,7 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
     (:func:`block_offsets`), pairs (:func:`misalignment_pairs`), vertical_reset, max_interval [s],
     max_rejections); ``kinds`` = (reset_state, reset_row, reset_sign) per kind code
     (:func:`vanpos.filter.measurements.kind_arrays`); ``meas`` = (time (M,) sorted, kind (M,), source (M,),
-    lever_b (M, 3), row_start (M + 1,), value (R,), use (R,), cov_start (M + 1,), cov (flattened
+    lever_arm_m (M, 3), row_start (M + 1,), value (R,), use (R,), cov_start (M + 1,), cov (flattened
     blocks), gate (M,) chi-square thresholds); after ``max_rejections`` consecutive rejections of one
     source the next is FORCED.
 

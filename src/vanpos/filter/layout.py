@@ -50,6 +50,7 @@ class Block:
 
     @property
     def size(self):
+        """Number of state components of the block."""
         return len(self.axes)
 
     @property
@@ -149,6 +150,7 @@ class StateLayout:
 
     @property
     def n(self):
+        """Number of error states of the layout."""
         return len(self.active)
 
     @property
@@ -158,6 +160,7 @@ class StateLayout:
 
     @property
     def index(self):
+        """Slice of block ``name`` in this layout's error-state vector."""
         index = np.full(N_PHYSICAL, -1, dtype=np.int64)
         index[list(self.active)] = np.arange(self.n)
         return index
@@ -192,6 +195,7 @@ class StateLayout:
 
     @property
     def names(self):
+        """One name per error state (``bg_x``, ``ba_z``, ...), in state order."""
         every = physical_names()
         return [every[i] for i in self.active]
 

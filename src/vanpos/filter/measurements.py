@@ -101,7 +101,7 @@ class _Chunk:
     time: np.ndarray       # (M,)
     value: np.ndarray      # (M, r)
     cov: np.ndarray        # (M, r, r)
-    lever_b: np.ndarray    # (M, 3)
+    lever_arm_m: np.ndarray    # (M, 3)
     use: np.ndarray        # (M, r) rows that enter the filter
 
 
@@ -109,7 +109,7 @@ class _Chunk:
 class PackedMeasurements:
     """Measurements in ragged columns sorted by time (stable: equal times keep the order they were added).
 
-    Per measurement (M,): ``time`` GPS s, ``kind``, ``source`` (index into ``sources``), ``lever_b``
+    Per measurement (M,): ``time`` GPS s, ``kind``, ``source`` (index into ``sources``), ``lever_arm_m``
     (M, 3); ``row_start`` (M + 1,) into the per-row ``value``, ``use`` (R,); ``cov_start`` (M + 1,) into
     ``cov`` (row-major blocks).
     """
@@ -117,7 +117,7 @@ class PackedMeasurements:
     time: np.ndarray
     kind: np.ndarray
     source: np.ndarray
-    lever_b: np.ndarray
+    lever_arm_m: np.ndarray
     row_start: np.ndarray
     value: np.ndarray
     use: np.ndarray
@@ -160,7 +160,7 @@ class PackedMeasurements:
 class Measurements:
     """The measurements of one run, added by source; see :data:`KIND_TABLE` for the kinds.
 
-    Builders take SI units, GPS seconds and body-frame lever arms ``lever_b`` (IMU to the measured
+    Builders take SI units, GPS seconds and body-frame lever arms ``lever_arm_m`` (IMU to the measured
     point, b [m]); ``parked_windows`` are the (start, end) GPS-second windows given to
     :meth:`add_zero_velocity` (the vehicle stands still there).
     """
@@ -172,11 +172,12 @@ class Measurements:
 
     @classmethod
     def empty(cls):
+        """True when no measurement has been added."""
         return cls()
 
-    def add(self, source, kind, time, value, cov, lever_b, use=None):
+    def add(self, source, kind, time, value, cov, lever_arm_m, use=None):
         """Measurements of one ``source`` and ``kind`` (code or name): ``time`` (M,), ``value`` (M, r),
-        ``cov`` (M, r, r), ``lever_b`` (3,) or (M, 3), ``use`` (r,) or (M, r) rows that enter the filter
+        ``cov`` (M, r, r), ``lever_arm_m`` (3,) or (M, 3), ``use`` (r,) or (M, r) rows that enter the filter
         (default all). A used row with a non-finite value or a variance that is not positive is an
         error naming the source: believed exactly, or never usable, it would mislead the filter."""
         code = KIND[kind].code if isinstance(kind, str) else int(kind)
@@ -189,7 +190,7 @@ class Measurements:
         value = np.asarray(value, dtype=float).reshape(n, r)
         cov = np.asarray(cov, dtype=float).reshape(n, r, r)
         use = np.broadcast_to(np.ones(r, np.int64) if use is None else np.asarray(use, np.int64), (n, r))
-        lever = np.broadcast_to(np.asarray(lever_b, dtype=float), (n, 3))
+        lever = np.broadcast_to(np.asarray(lever_arm_m, dtype=float), (n, 3))
         used = use.astype(bool)
         variance = np.diagonal(cov, axis1=1, axis2=2)
         bad = np.flatnonzero(~np.isfinite(time) | np.any(used & ~np.isfinite(value), axis=1)
@@ -240,13 +241,13 @@ class Measurements:
         self._packed = PackedMeasurements(
             time[order], np.repeat([c.kind for c in chunks], counts)[order],
             np.repeat([self.sources.index(c.source) for c in chunks], counts)[order],
-            np.ascontiguousarray(np.concatenate([c.lever_b for c in chunks])[order]), row_start, value, use, cov_start,
+            np.ascontiguousarray(np.concatenate([c.lever_arm_m for c in chunks])[order]), row_start, value, use, cov_start,
             cov, list(self.sources))
         return self._packed
 
     # --- builders, one per kind -------------------------------------------------------------------
 
-    def add_gnss(self, name, gnss, lever_imu_to_antenna_b, velocity=True, correlated=None):
+    def add_gnss(self, name, gnss, lever_arm_m, velocity=True, correlated=None):
         """GNSS position (and velocity, where the solution has it) of one antenna.
 
         ``correlated``: the correlated GNSS position error the filter carries as a state
@@ -254,7 +255,7 @@ class Measurements:
         error; the state carries the correlated part, so the position's R is the rest (the total minus
         the correlated variance on the diagonal, at least :data:`WHITE_FLOOR` of the total), counted once.
         """
-        lever = np.asarray(lever_imu_to_antenna_b, dtype=float)
+        lever = np.asarray(lever_arm_m, dtype=float)
         cov = gnss.cov_ned
         if correlated is not None:
             cov = white_part(cov, correlated.sd_ned)
@@ -287,17 +288,17 @@ class Measurements:
             use = (1, 1)
         return self.add(name, BASELINE, time, value, cov, np.asarray(baseline_b, dtype=float), use)
 
-    def add_height(self, name, time, height_m, sd_m, lever_b=(0.0, 0.0, 0.0)):
-        """Ellipsoidal height [m] of the point at ``lever_b`` (IMU to it, b [m]) with sigma ``sd_m`` [m]
+    def add_height(self, name, time, height_m, sd_m, lever_arm_m=(0.0, 0.0, 0.0)):
+        """Ellipsoidal height [m] of the point at ``lever_arm_m`` (IMU to it, b [m]) with sigma ``sd_m`` [m]
         ((M,) or scalars)."""
         time = np.asarray(time, dtype=float)
         sd = np.broadcast_to(np.asarray(sd_m, dtype=float), time.shape)
         return self.add(name, HEIGHT, time, np.broadcast_to(np.asarray(height_m, dtype=float), time.shape), sd ** 2,
-                        np.asarray(lever_b, dtype=float))
+                        np.asarray(lever_arm_m, dtype=float))
 
-    def add_nonholonomic(self, imu_time, lever_b, sd_mps=(0.1, 0.1), rate_hz=10.0, skip_windows=()):
+    def add_nonholonomic(self, imu_time, lever_arm_m, sd_mps=(0.1, 0.1), rate_hz=10.0, skip_windows=()):
         """The non-holonomic constraint: zero lateral and vertical velocity in b of the point at
-        ``lever_b`` (IMU to where the rear wheels touch the road, b [m]), every ``1 / rate_hz`` s over
+        ``lever_arm_m`` (IMU to where the rear wheels touch the road, b [m]), every ``1 / rate_hz`` s over
         the IMU span outside ``skip_windows`` (parked: zero velocity covers it). ``sd_mps``: sigmas of
         the lateral and vertical rows, allowing for side slip, bumps and a residual mounting angle."""
         sd_y, sd_z = np.broadcast_to(np.asarray(sd_mps, dtype=float), (2,))
@@ -312,11 +313,11 @@ class Measurements:
         cov = np.zeros((len(t), 3, 3))
         cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2] = 1.0, sd_y ** 2, sd_z ** 2
         return self.add("non-holonomic constraint", BODY_VELOCITY, t, np.zeros((len(t), 3)), cov,
-                        np.asarray(lever_b, dtype=float), (0, 1, 1))
+                        np.asarray(lever_arm_m, dtype=float), (0, 1, 1))
 
-    def add_odometer(self, odometer, lever_b, sd_mps=0.05, nonholonomic_sd_mps=None, min_interval_s=0.0):
+    def add_odometer(self, odometer, lever_arm_m, sd_mps=0.05, nonholonomic_sd_mps=None, min_interval_s=0.0):
         """Odometer speed (distance increment over its interval, at the interval's middle) of the
-        wheel point at ``lever_b`` (IMU to it, b [m]), sigma ``sd_mps``; with ``nonholonomic_sd_mps``
+        wheel point at ``lever_arm_m`` (IMU to it, b [m]), sigma ``sd_mps``; with ``nonholonomic_sd_mps``
         (lateral, vertical) the same rows carry the non-holonomic constraint. Increments are summed
         over at least ``min_interval_s`` (a fine-grained odometer counts few ticks per sample)."""
         time = np.asarray(odometer.time, dtype=float)
@@ -343,7 +344,7 @@ class Measurements:
             use = (1, 1, 1)
         else:
             cov[:, 1, 1] = cov[:, 2, 2] = 1.0
-        return self.add("odometer", ODOMETER, t, value, cov, np.asarray(lever_b, dtype=float), use)
+        return self.add("odometer", ODOMETER, t, value, cov, np.asarray(lever_arm_m, dtype=float), use)
 
     def add_zero_velocity(self, imu_time, windows, sd_mps=0.01, rate_hz=10.0):
         """Zero-velocity updates every ``1 / rate_hz`` s inside each (start, end) window [GPS s]."""

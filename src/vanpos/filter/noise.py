@@ -115,6 +115,7 @@ class NoiseModel:
 
     @property
     def has_misalignment(self):
+        """True when the model gives a non-zero axis misalignment (gyro or accelerometer)."""
         return self.gyro.misalignment_sd > 0 or self.accel.misalignment_sd > 0
 
 

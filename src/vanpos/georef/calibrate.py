@@ -28,6 +28,9 @@ from vanpos.rotation import mat_from_rotvec, rotvec_from_mat
 
 @dataclass
 class Resection:
+    """One image's exterior orientation from its targets: camera axes in the grid ``C_mc``, centre,
+    their covariance, the image residuals and which targets were kept."""
+
     name: str
     C_mc: np.ndarray
     centre: np.ndarray
@@ -113,6 +116,8 @@ def resect(camera: CameraModel, X, uv, name="image", sd_px=0.5, iterations=15):
 
 @dataclass
 class MountCalibration:
+    """A camera's mount (boresight and lever arm) estimated from resections, with its covariance."""
+
     mount: Mount
     cov: np.ndarray
     """(6, 6) of (boresight rotation vector in b [rad], lever arm [m])."""

@@ -51,6 +51,7 @@ class MappingGrid:
         return np.column_stack([x, y, lla[:, 2]])
 
     def to_lla(self, xyz):
+        """Grid coordinates (M, 3) [m] -> lla (M, 3) [rad, rad, m]."""
         xyz = np.atleast_2d(np.asarray(xyz, dtype=float))
         lon, lat = self._inverse.transform(xyz[:, 0], xyz[:, 1])
         return np.column_stack([np.radians(lat), np.radians(lon), xyz[:, 2]])

@@ -43,7 +43,7 @@ def run_georef_demo(out, seed=1, progress=print):
     antennas = inputs.antennas
     stops = detect_stops(ds.gnss[antennas[0].name], ds.imu)
     aiding = AidingOptions(nonholonomic=NonholonomicAid(),
-                           odometer=OdometerAid(ds.odometer, tuple(scenario.odometer.lever_imu_to_odometer_b)))
+                           odometer=OdometerAid(ds.odometer, tuple(scenario.odometer.lever_arm_m)))
     result = integrate(ds.imu, antennas, stops, inputs.noise,
                        IntegrationOptions(FilterOptions("full21", inputs.gnss_error), aiding))
     smoothed = result.smoothed
@@ -59,12 +59,12 @@ def run_georef_demo(out, seed=1, progress=print):
     targets = dict(zip(ring, grid.to_grid(np.array(list(ring.values())))))
     cal = calibrate_mount(camera, smoothed, grid, [o for o in obs_targets if len(o[2]) >= 6], targets, PIXEL_SD)
     sd = np.sqrt(np.diag(cal.cov))
-    mount = Mount(cal.mount.lever_b, cal.mount.C_bc, tuple(sd[3:]), float(np.max(sd[:3])))
+    mount = Mount(cal.mount.lever_arm_m, cal.mount.C_bc, tuple(sd[3:]), float(np.max(sd[:3])))
     calibration = {
         "images": len(cal.rms_px_per_image), "sigma0": cal.sigma0,
         "boresight_error_deg": float(np.degrees(boresight_error(mount.C_bc, true_mount.C_bc))),
         "boresight_sd_deg": np.degrees(sd[:3]).tolist(),
-        "lever_error_m": (np.asarray(mount.lever_b) - true_mount.lever_b).tolist(),
+        "lever_error_m": (np.asarray(mount.lever_arm_m) - true_mount.lever_arm_m).tolist(),
         "lever_sd_m": sd[3:].tolist(),
         "nominal_boresight_error_deg": float(np.degrees(boresight_error(NOMINAL_CAMERA_MOUNT.C_bc,
                                                                        true_mount.C_bc)))}
@@ -127,6 +127,7 @@ def run_georef_demo(out, seed=1, progress=print):
 
 
 def format_georef(summary):
+    """The georeferencing demo's summary as printable lines."""
     c, e, p, la = (summary[k] for k in ("calibration", "exterior", "roadside_points", "laser"))
     return "\n".join([
         f"georeferencing ({summary['scenario']}, EPSG:{summary['grid_epsg']}): a right camera and a scanner",

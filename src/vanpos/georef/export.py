@@ -31,6 +31,7 @@ def _horizontal(sd):
 
 
 def write_metashape(path, eo: ExteriorOrientation):
+    """Agisoft Metashape reference CSV (label, x, y, z, yaw, pitch, roll and their accuracies)."""
     ypr = np.degrees(eo.ypr)
     sd_att = np.degrees(eo.sd_att)
     with atomic_open(path) as handle:
@@ -46,6 +47,7 @@ def write_metashape(path, eo: ExteriorOrientation):
 
 
 def write_pix4d(path, eo: ExteriorOrientation):
+    """Pix4D image-position file with omega, phi, kappa and horizontal / vertical accuracies."""
     opk = np.degrees(eo.opk)
     horz = _horizontal(eo.sd_xyz)
     with atomic_open(path) as handle:
@@ -56,6 +58,7 @@ def write_pix4d(path, eo: ExteriorOrientation):
 
 
 def write_odm_geo(path, eo: ExteriorOrientation):
+    """OpenDroneMap ``geo.txt``: EPSG code, then name x y z yaw pitch roll and accuracies per image."""
     ypr = np.degrees(eo.ypr)
     horz = _horizontal(eo.sd_xyz)
     with atomic_open(path) as handle:
@@ -94,6 +97,7 @@ def write_colmap(folder, eo: ExteriorOrientation, camera):
 
 
 def write_exterior_csv(path, eo: ExteriorOrientation):
+    """vanpos's own exterior-orientation CSV: time, lla, grid xyz, omega-phi-kappa, yaw-pitch-roll, sigmas."""
     _, tow = week_tow(eo.time)
     opk, ypr = np.degrees(eo.opk), np.degrees(eo.ypr)
     sd_att = np.degrees(eo.sd_att)

@@ -37,24 +37,24 @@ forward / backward / right / left (image upright) or down (image top forward).""
 
 @dataclass(frozen=True)
 class Mount:
-    """Where a sensor sits on the body: ``lever_b`` IMU to its origin [m], ``C_bc`` its axes to body
-    axes; with the sigmas of a calibration, ``sd_lever_b`` (3,) [m] and ``sd_boresight`` [rad]."""
+    """Where a sensor sits on the body: ``lever_arm_m`` IMU to its origin [m], ``C_bc`` its axes to body
+    axes; with the sigmas of a calibration, ``sd_lever_arm_m`` (3,) [m] and ``sd_boresight`` [rad]."""
 
-    lever_b: tuple
+    lever_arm_m: tuple
     C_bc: np.ndarray
-    sd_lever_b: tuple = (0.0, 0.0, 0.0)
+    sd_lever_arm_m: tuple = (0.0, 0.0, 0.0)
     sd_boresight: float = 0.0
 
     @classmethod
-    def from_angles(cls, lever_b, boresight_rph_deg=(0.0, 0.0, 0.0), base=None, sd_lever_b=(0.0, 0.0, 0.0),
+    def from_angles(cls, lever_arm_m, boresight_rph_deg=(0.0, 0.0, 0.0), base=None, sd_lever_arm_m=(0.0, 0.0, 0.0),
                     sd_boresight_deg=0.0):
         """``C_bc = R(boresight) base``: ``base`` the nominal camera-to-body axes (default: a camera
         looking forward, x right, y down -> body y, z), ``R`` = Rz(yaw) Ry(pitch) Rx(roll) in b."""
         from vanpos.rotation import mat_from_rph
 
         base = FORWARD_CAMERA if base is None else np.asarray(base, dtype=float)
-        return cls(tuple(float(x) for x in lever_b), mat_from_rph(np.radians(boresight_rph_deg)) @ base,
-                   tuple(float(x) for x in sd_lever_b), float(np.radians(sd_boresight_deg)))
+        return cls(tuple(float(x) for x in lever_arm_m), mat_from_rph(np.radians(boresight_rph_deg)) @ base,
+                   tuple(float(x) for x in sd_lever_arm_m), float(np.radians(sd_boresight_deg)))
 
 
 FORWARD_CAMERA = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -129,7 +129,7 @@ def exterior_orientation(traj: Trajectory, time, mount: Mount, grid: MappingGrid
     time = np.atleast_1d(np.asarray(time, dtype=float))
     names = [f"image_{k + 1:05d}" for k in range(len(time))] if names is None else list(names)
     lla_imu, C_nb, sd_ned, sd_rph = pose_at(traj, time, names)
-    lever_n = C_nb @ np.asarray(mount.lever_b, dtype=float)
+    lever_n = C_nb @ np.asarray(mount.lever_arm_m, dtype=float)
     lla = lla_offset(lla_imu, lever_n)
     grid = MappingGrid.for_positions(lla) if grid is None else grid
     C_mn = grid.rotation(lla) @ C_ENU_NED
@@ -139,11 +139,11 @@ def exterior_orientation(traj: Trajectory, time, mount: Mount, grid: MappingGrid
     sd_att = np.zeros((n, 3))
     if sd_ned is not None and sd_rph is not None:
         # phi in n ~ (roll, pitch, heading) errors for small tilts; dr = dr_imu - [C l x] phi... first order
-        P_lever_b = np.diag(np.asarray(mount.sd_lever_b, dtype=float) ** 2)
+        P_lever = np.diag(np.asarray(mount.sd_lever_arm_m, dtype=float) ** 2)
         for k in range(n):
             P_phi = np.diag(sd_rph[k] ** 2)
             L = skew(lever_n[k])
-            P_n = np.diag(sd_ned[k] ** 2) + L @ P_phi @ L.T + C_nb[k] @ P_lever_b @ C_nb[k].T
+            P_n = np.diag(sd_ned[k] ** 2) + L @ P_phi @ L.T + C_nb[k] @ P_lever @ C_nb[k].T
             P_m = C_mn[k] @ P_n @ C_mn[k].T
             sd_xyz[k] = np.sqrt(np.diag(P_m))
             sd_att[k] = np.sqrt(np.diag(C_mn[k] @ P_phi @ C_mn[k].T) + mount.sd_boresight ** 2)

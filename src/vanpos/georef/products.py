@@ -34,7 +34,7 @@ def laser_points(traj, time, points_s, mount: Mount, grid: MappingGrid | None = 
 
     points_s = np.atleast_2d(np.asarray(points_s, dtype=float))
     lla, C_nb, _, _ = pose_at(traj, time)
-    offset_b = np.asarray(mount.lever_b, dtype=float) + points_s @ np.asarray(mount.C_bc).T
+    offset_b = np.asarray(mount.lever_arm_m, dtype=float) + points_s @ np.asarray(mount.C_bc).T
     lla_p = lla_offset(lla, np.einsum("nij,nj->ni", C_nb, offset_b))
     grid = MappingGrid.for_positions(lla_p) if grid is None else grid
     return grid.to_grid(lla_p), grid

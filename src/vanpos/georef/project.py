@@ -12,7 +12,7 @@ import numpy as np
 from vanpos.errors import VanposInputError
 from vanpos.georef.camera import CameraModel
 from vanpos.georef.exterior import AXES, Mount
-from vanpos.project import _Section
+from vanpos.io.toml_table import TomlTable, read_toml
 from vanpos.timescale import gps_seconds
 
 EXPORTS = ("metashape", "pix4d", "odm", "colmap", "csv", "gpkg")
@@ -20,6 +20,8 @@ EXPORTS = ("metashape", "pix4d", "odm", "colmap", "csv", "gpkg")
 
 @dataclass
 class CameraInput:
+    """A camera of the project file: its model, mount and exposure-time file."""
+
     name: str
     model: CameraModel
     mount: Mount
@@ -30,6 +32,8 @@ class CameraInput:
 
 @dataclass
 class ScannerInput:
+    """A laser scanner of the project file: its mount and points file."""
+
     name: str
     mount: Mount
     points: Path
@@ -37,6 +41,8 @@ class ScannerInput:
 
 @dataclass
 class GeorefProject:
+    """The georeferencing part of a project file, checked, with absolute paths."""
+
     path: Path
     trajectory: Path
     crs_epsg: int | None
@@ -51,7 +57,7 @@ class GeorefProject:
     """An SBET's smrmsg file (default: ``<stem>_smrmsg.out`` or ``smrmsg_<stem>.out`` beside it)."""
 
 
-def _mount(sec: _Section, axes_default="forward", base_choices=AXES):
+def _mount(sec: TomlTable, axes_default="forward", base_choices=AXES):
     """(Mount, nominal axes) from lever_arm_m, axes and boresight_rph_deg."""
     axes = sec.get("axes", str, axes_default, choices=tuple(base_choices))
     lever = sec.vector("lever_arm_m", 3, required=True)
@@ -63,15 +69,16 @@ def _mount(sec: _Section, axes_default="forward", base_choices=AXES):
 
 
 def load_georef(path) -> GeorefProject:
-    from vanpos.project import load_project, read_toml
+    """Read and check the georeferencing tables of the project file at ``path``; every mistake is a
+    :class:`~vanpos.errors.VanposInputError` naming the file, the line and the key."""
+    from vanpos.project import load_project
 
     path = Path(path)
-    data = read_toml(path)
+    root = read_toml(path, "project file")
     # a file that also describes the drive is checked whole (its [output] gives the default trajectory);
     # one for georeferencing only (a trajectory from elsewhere, e.g. an SBET) needs no [imu]
-    project = load_project(path) if "imu" in data else None
-    root = _Section(data, "", path)
-    g = root.section("georef", required=True)
+    project = load_project(path) if root.has("imu") else None
+    g = root.table("georef", required=True)
     trajectory = g.file("trajectory", required=project is None)
     if trajectory is None:
         trajectory = project.output.dir / "smoothed.csv"
@@ -87,8 +94,7 @@ def load_georef(path) -> GeorefProject:
                         g.file("points", required=False), [], [])
     geo.trajectory_sigmas = smrmsg
     g.done()
-    for i, c in enumerate(data.get("camera", [])):
-        sec = _Section(c, f"camera[{i}]", path)
+    for i, sec in enumerate(root.tables("camera")):
         name = sec.get("name", str, f"camera{i + 1}")
         values = {k: sec.get(k, float, required=True, minimum=0.0, exclusive=True)
                   for k in ("fx_px", "fy_px", "cx_px", "cy_px")}
@@ -98,20 +104,19 @@ def load_georef(path) -> GeorefProject:
         mount, base = _mount(sec)
         geo.cameras.append(CameraInput(name, model, mount, sec.file("exposures"), base))
         sec.done()
-    for i, s in enumerate(data.get("scanner", [])):
-        sec = _Section(s, f"scanner[{i}]", path)
+    for i, sec in enumerate(root.tables("scanner")):
         identity = {"body": np.eye(3).tolist()}
         geo.scanners.append(ScannerInput(sec.get("name", str, f"scanner{i + 1}"), _mount(sec, "body", identity)[0],
                                          sec.file("points")))
         sec.done()
-    if "calibration" in data:
-        sec = _Section(data["calibration"], "calibration", path)
+    if root.has("calibration"):
+        sec = root.table("calibration")
         names = [c.name for c in geo.cameras]
         geo.calibration = {"camera": sec.get("camera", str, names[0] if names else None, choices=tuple(names)),
                            "targets": sec.file("targets"), "measurements": sec.file("measurements")}
         sec.done()
     if project is None:  # a georef-only file: nothing else may be in it (load_project checked the rest)
-        root.used.update(("georef", "camera", "scanner", "calibration", "project"))
+        root.mark_used("project")
         root.done()
     if not geo.cameras and not geo.scanners:
         raise VanposInputError("no [[camera]] or [[scanner]] to georeference", path, field="camera")

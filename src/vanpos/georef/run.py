@@ -111,6 +111,8 @@ def run_georef(config, out=None, progress=print, only_points=False):
 
 
 def run_calibrate(config, out=None, progress=print):
+    """``vanpos calibrate``: estimate the mount of the project's calibration camera from its targets and
+    image measurements; writes and returns the result (boresight, lever arm, sigmas, residuals)."""
     from vanpos.georef.calibrate import calibrate_mount
 
     geo = load_georef(config)
@@ -139,7 +141,7 @@ def run_calibrate(config, out=None, progress=print):
     boresight = np.degrees(rph_from_mat(cal.mount.C_bc @ cam.axes.T))  # C_bc = R(boresight) axes
     boresight[2] = (boresight[2] + 180) % 360 - 180
     sd = np.sqrt(np.diag(cal.cov))
-    result = {"camera": cam.name, "lever_arm_m": list(cal.mount.lever_b), "sd_lever_arm_m": sd[3:].tolist(),
+    result = {"camera": cam.name, "lever_arm_m": list(cal.mount.lever_arm_m), "sd_lever_arm_m": sd[3:].tolist(),
               "boresight_rph_deg": boresight.tolist(), "sd_boresight_deg": np.degrees(sd[:3]).tolist(),
               "sigma0": cal.sigma0, "rms_px_per_image": cal.rms_px_per_image, "images": len(observations)}
     out = Path(out) if out is not None else geo.out

@@ -29,12 +29,14 @@ COLUMNS = ("gps_week", "gps_tow_s", "dtheta_x_rad", "dtheta_y_rad", "dtheta_z_ra
 
 
 def write_imu_csv(path, imu: ImuData):
+    """The project's IMU CSV (:data:`COLUMNS`: GPS week, seconds of week, angle and velocity increments)."""
     week, tow = week_tow(imu.time)
     columns = dict(zip(COLUMNS, [week, tow, *imu.dtheta_b.T, *imu.dv_b.T]))
     write_numeric_csv(path, columns, ["%d", "%.6f"] + ["%.12e"] * 6)
 
 
 def read_imu_csv(path) -> ImuData:
+    """Read the project's IMU CSV (:data:`COLUMNS`); times must increase."""
     table = read_numeric_csv(path, COLUMNS)
     time = gps_seconds(table["gps_week"], table["gps_tow_s"])
     check_increasing(path, time, field="gps_tow_s")

@@ -27,6 +27,7 @@ def _table(path, names, repairs):
 
 
 def read_kfgins_imu(path, gps_week, repairs=None) -> ImuData:
+    """A KF-GINS IMU text file (seconds of week ``gps_week``, angle [rad] and velocity [m/s] increments)."""
     data, lines = _table(path, IMU_NAMES, repairs)
     t = gps_seconds(gps_week, data[:, 0])
     keep = order_in_time(path, t, lines, repairs)
@@ -34,6 +35,7 @@ def read_kfgins_imu(path, gps_week, repairs=None) -> ImuData:
 
 
 def read_kfgins_gnss(path, gps_week, repairs=None) -> GnssSolution:
+    """A KF-GINS GNSS file (seconds of week, lat/lon [deg], height [m], N/E/D sigmas [m])."""
     data, lines = _table(path, GNSS_NAMES, repairs)
     t = gps_seconds(gps_week, data[:, 0])
     keep = order_in_time(path, t, lines, repairs)
@@ -46,6 +48,7 @@ def read_kfgins_gnss(path, gps_week, repairs=None) -> GnssSolution:
 
 
 def read_kfgins_nav(path, repairs=None) -> Trajectory:
+    """A KF-GINS navigation result (week, seconds, lat/lon/h, NED velocity, roll/pitch/yaw [deg])."""
     data, lines = _table(path, NAV_NAMES, repairs)
     t = gps_seconds(data[:, 0], data[:, 1])
     keep = order_in_time(path, t, lines, repairs)

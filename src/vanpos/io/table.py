@@ -26,9 +26,11 @@ class Repairs:
     items: list = field(default_factory=list)
 
     def add(self, path, line, count, what):
+        """Record one repair made while reading ``path``."""
         self.items.append({"file": str(path), "line": int(line), "count": int(count), "repair": what})
 
     def messages(self):
+        """One line per repair, for the progress output."""
         return [f"{r['file']}:{r['line']}: {r['repair']}" + (f" ({r['count']} rows)" if r["count"] > 1 else "")
                 for r in self.items]
 

@@ -28,10 +28,12 @@ class TimeTag:
 
     @property
     def span_s(self):
+        """Seconds between the first and the last tick."""
         return float(self.ticks_s[-1] - self.ticks_s[0]) if len(self.ticks_s) > 1 else 0.0
 
 
 def read_time_tag(path) -> TimeTag:
+    """Read an RTKLIB demo5 time-tag file (``.tag``): the log's start in GPS time and its ticks."""
     path = Path(path)
     if not path.is_file():
         raise VanposInputError("no such file", path)

@@ -25,6 +25,7 @@ def _thin(traj: Trajectory, every_s):
 
 
 def write_kml(path, traj: Trajectory, name="vanpos trajectory", every_s=1.0):
+    """The trajectory as a KML line string, one vertex every ``every_s`` seconds."""
     idx = _thin(traj, every_s)
     lat, lon = np.degrees(traj.lla[idx, 0]), np.degrees(traj.lla[idx, 1])
     coords = "\n".join(f"{x:.9f},{y:.9f},{h:.3f}" for x, y, h in zip(lon, lat, traj.lla[idx, 2]))
@@ -52,6 +53,8 @@ def write_kml(path, traj: Trajectory, name="vanpos trajectory", every_s=1.0):
 
 
 def write_geojson(path, traj: Trajectory, name="vanpos trajectory", every_s=1.0, week_seconds=None):
+    """The trajectory as a GeoJSON LineString feature, one vertex every ``every_s`` seconds, with its
+    time span (GPS s; and seconds of week when ``week_seconds`` is given)."""
     idx = _thin(traj, every_s)
     coords = [[round(float(np.degrees(traj.lla[k, 1])), 9), round(float(np.degrees(traj.lla[k, 0])), 9),
                round(float(traj.lla[k, 2]), 3)] for k in idx]

@@ -140,31 +140,36 @@ def write_report(out, log, ref, used, fwd, smo, forward, windows):
     except (ImportError, VanposInputError) as exc:  # no matplotlib: the tables alone
         names, plot_error = [], str(exc)
     parts = ["<!doctype html><html><head><meta charset='utf-8'>",
-             f"<title>vanpos: {html.escape(log['project'])}</title>",
+             f"<title>vanpos: {html.escape(log.project)}</title>",
              "<style>body{font-family:sans-serif;max-width:1300px;margin:auto}pre{background:#f4f4f4;"
              "padding:8px}img{max-width:100%}td,th{padding:2px 8px;text-align:right}</style></head><body>",
-             f"<h1>vanpos process: {html.escape(log['project'])}</h1>",
-             f"<p>{html.escape(log['state'])}. Every figure is in <code>log.json</code>.</p>"]
-    ev = log.get("evaluation", {})
-    if ev:
+             f"<h1>vanpos process: {html.escape(log.project)}</h1>",
+             f"<p>{html.escape(log.state)}. Every figure is in <code>log.json</code>.</p>"]
+    if log.doubtful:
+        parts.append("<h2>Doubtful periods</h2><table><tr><th>kind</th><th>from [s of week]</th><th>to</th>"
+                     "<th></th></tr>")
+        for d in log.doubtful:
+            parts.append(f"<tr><td>{html.escape(d.kind)}</td><td>{d.start_tow_s:.1f}</td><td>{d.end_tow_s:.1f}</td>"
+                         f"<td style='text-align:left'>{html.escape(d.message)}</td></tr>")
+        parts.append("</table>")
+    if log.evaluation.scores():
         parts.append("<h2>Against the GNSS fixes</h2><table><tr><th></th><th>RMS at the fixes not withheld [m]</th>"
                      "<th>outages: mean of max [m]</th><th>worst window [m]</th></tr>")
-        for label, e in ev.items():
-            if label == "reference":
-                continue
-            mom = e.get("mean_of_max_m")
-            worst = (e.get("worst") or {}).get("max_m")
-            parts.append(f"<tr><td>{label}</td><td>{e.get('rms_not_withheld_m', float('nan')):.4f}</td>"
+        for label, e in log.evaluation.scores():
+            mom, worst = e.mean_of_max_m, (e.worst or {}).get("max_m")
+            rms = float("nan") if e.rms_not_withheld_m is None else e.rms_not_withheld_m
+            parts.append(f"<tr><td>{label}</td><td>{rms:.4f}</td>"
                          f"<td>{'' if mom is None else f'{mom:.3f}'}</td><td>{'' if worst is None else f'{worst:.3f}'}"
                          "</td></tr>")
         parts.append("</table>")
-    if "time_offset" in log:
-        parts.append(f"<h2>IMU time offset</h2><pre>{html.escape(json.dumps(log['time_offset'], indent=1))}</pre>")
-    parts.append("<h2>Measurements</h2>" + measurement_table(log["measurements"]))
+    data = log.as_dict()
+    if log.time_offset is not None:
+        parts.append(f"<h2>IMU time offset</h2><pre>{html.escape(json.dumps(data['time_offset'], indent=1))}</pre>")
+    parts.append("<h2>Measurements</h2>" + measurement_table(log.measurements))
     for key, title in (("alignment", "Alignment"), ("sensor_errors_smoothed_end", "Sensor errors (smoothed)"),
                        ("inputs", "Inputs and repairs"), ("stops", "Stops (zero-velocity windows)")):
-        if key in log:
-            parts.append(f"<h2>{title}</h2><pre>{html.escape(json.dumps(log[key], indent=1, default=str))}</pre>")
+        if data.get(key) is not None:
+            parts.append(f"<h2>{title}</h2><pre>{html.escape(json.dumps(data[key], indent=1, default=str))}</pre>")
     if plot_error:
         parts.append(f"<p>No plots: {html.escape(plot_error)}</p>")
     for name in names:

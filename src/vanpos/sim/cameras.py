@@ -48,7 +48,7 @@ def ground_returns(truth, mount: Mount, times, rng, along_m=(-5.0, 5.0), across_
     offset_b = np.column_stack([rng.uniform(*along_m, n), rng.uniform(*across_m, n), np.full(n, ground_below_imu_m)])
     ground = lla_offset(lla_imu, np.einsum("nij,nj->ni", C_nb, offset_b))
     d_b = np.einsum("nji,nj->ni", C_nb, lla_difference_ned(ground, lla_imu))
-    p_s = (d_b - np.asarray(mount.lever_b)) @ np.asarray(mount.C_bc)  # C_bs^T (d_b - r_b)
+    p_s = (d_b - np.asarray(mount.lever_arm_m)) @ np.asarray(mount.C_bc)  # C_bs^T (d_b - r_b)
     return ground, p_s + rng.normal(0.0, noise_m, p_s.shape)
 
 

@@ -32,6 +32,9 @@ from vanpos.timescale import week_tow
 
 @dataclass
 class SimulatedDataset:
+    """A simulated drive: the scenario, its truth, the IMU (ideal and with its errors), GNSS per
+    antenna, odometer and cameras."""
+
     scenario: Scenario
     truth: Trajectory
     imu_ideal: ImuData
@@ -74,7 +77,7 @@ def simulate_cameras(scenario, truth, rng):
     cameras, targets, roadside = {}, {}, {}
     for spec in scenario.cameras:
         model = CameraModel.from_intrinsics(spec.intrinsics, spec.name)
-        mount = Mount.from_angles(spec.lever_arm_b_m, spec.boresight_rph_deg, np.array(AXES[spec.axes], float))
+        mount = Mount.from_angles(spec.lever_arm_m, spec.boresight_rph_deg, np.array(AXES[spec.axes], float))
         parked = np.zeros(0)
         if first_static is not None and spec.targets:
             a = segments.start[first_static]
@@ -147,9 +150,9 @@ def write_dataset(ds: SimulatedDataset, out_dir):
         "imu": {"file": "imu.csv", "rate_hz": float(ds.imu.rate_hz), "grade": e.grade.name,
                 "grade_source": e.grade.source},
         "gnss": [{"file": f"gnss_{a.name}.pos", "antenna": a.name,
-                  "lever_imu_to_antenna_b_m": a.lever_imu_to_antenna_b.tolist()} for a in sc.gnss.antennas],
+                  "lever_arm_m": a.lever_arm_m.tolist()} for a in sc.gnss.antennas],
         "odometer": None if ds.odometer is None else {
-            "file": "odometer.csv", "lever_imu_to_odometer_b_m": sc.odometer.lever_imu_to_odometer_b.tolist(),
+            "file": "odometer.csv", "lever_arm_m": sc.odometer.lever_arm_m.tolist(),
             "true_scale_factor_error_ppm": sc.odometer.scale_factor_error_ppm},
         "truth": {"file": "truth.csv"},
         "cameras": camera_files,
@@ -207,7 +210,7 @@ def write_camera_files(ds: SimulatedDataset, out):
         _write_rows(out / f"camera_{spec.name}_targets_uv.csv", header, uv_rows(cam.target_observations))
         _write_rows(out / f"camera_{spec.name}_points_uv.csv", header, uv_rows(cam.point_observations, 2))
         entries.append({"name": spec.name, "intrinsics": spec.intrinsics, "axes": spec.axes,
-                        "true_lever_arm_b_m": np.asarray(spec.lever_arm_b_m).tolist(),
+                        "true_lever_arm_m": np.asarray(spec.lever_arm_m).tolist(),
                         "true_boresight_rph_deg": np.asarray(spec.boresight_rph_deg).tolist(),
                         "exposures": f"camera_{spec.name}_times.csv",
                         "target_measurements": f"camera_{spec.name}_targets_uv.csv",

@@ -53,7 +53,7 @@ def simulate_gnss(motion, spec, outages, rng, gps_time0=0.0):
     cov_v = np.broadcast_to(np.diag(sd_v**2), (n, 3, 3)).copy()
     out = {}
     for i, antenna in enumerate(spec.antennas):
-        lla, v_n, _ = motion.point(t, antenna.lever_imu_to_antenna_b)
+        lla, v_n, _ = motion.point(t, antenna.lever_arm_m)
         error = common if i == 0 else common + rng.normal(0.0, spec.sd_baseline_m, (n, 3))
         out[antenna.name] = GnssSolution(
             gps_time0 + t, geodesy.lla_offset(lla, error), cov,

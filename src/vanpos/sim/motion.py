@@ -51,6 +51,7 @@ class MotionSegments:
 
     @property
     def end(self):
+        """Time of the end of the last segment [s from the start]."""
         return float(self.start[-1] + self.duration[-1])
 
     def channels(self, t):
@@ -127,6 +128,7 @@ class Motion:
 
     @property
     def duration(self):
+        """Length of the motion [s]."""
         return self.segments.end
 
     def position(self, t):
@@ -161,13 +163,13 @@ class Motion:
             omega_eb_b=omega_eb_b,
         )
 
-    def point(self, t, lever_b):
-        """lla (M, 3), v_n (M, 3) and C_nb (M, 3, 3) of a point fixed to the body at ``lever_b`` (3,) [m]
-        from the IMU: position through the lever arm, velocity with ``C_nb (omega_eb_b x lever_b)``."""
+    def point(self, t, lever_arm_m):
+        """lla (M, 3), v_n (M, 3) and C_nb (M, 3, 3) of a point fixed to the body at ``lever_arm_m`` (3,) [m]
+        from the IMU: position through the lever arm, velocity with ``C_nb (omega_eb_b x lever_arm_m)``."""
         st = self.state(t)
-        lever_b = np.asarray(lever_b, dtype=float)
-        offset_n = np.einsum("nij,j->ni", st.C_nb, lever_b)
-        v_n = st.v_n + np.einsum("nij,nj->ni", st.C_nb, np.cross(st.omega_eb_b, lever_b))
+        lever_arm_m = np.asarray(lever_arm_m, dtype=float)
+        offset_n = np.einsum("nij,j->ni", st.C_nb, lever_arm_m)
+        v_n = st.v_n + np.einsum("nij,nj->ni", st.C_nb, np.cross(st.omega_eb_b, lever_arm_m))
         return geodesy.lla_offset(st.lla, offset_n), v_n, st.C_nb
 
     def trajectory(self, t, gps_time0=0.0):

@@ -10,7 +10,7 @@ def simulate_odometer(motion, spec, gps_time0=0.0, substeps_per_second=20):
     """Distance increments at ``spec.rate_hz`` over the whole scenario.
 
     The wheel's forward speed is the body-x component of the velocity of the point
-    ``spec.lever_imu_to_odometer_b``; it is integrated over each interval by composite
+    ``spec.lever_arm_m``; it is integrated over each interval by composite
     Gauss-Legendre quadrature, scaled by ``1 + scale_factor_error``, and counted in whole ticks of
     ``resolution_m`` with the remainder carried (an encoder's count).
     """
@@ -21,7 +21,7 @@ def simulate_odometer(motion, spec, gps_time0=0.0, substeps_per_second=20):
     fine = np.linspace(0.0, t[-1], (n - 1) * sub + 1)
 
     def forward_speed(times):
-        _, v_n, C_nb = motion.point(times, spec.lever_imu_to_odometer_b)
+        _, v_n, C_nb = motion.point(times, spec.lever_arm_m)
         return np.einsum("ni,ni->n", C_nb[:, :, 0], v_n)  # body-x component of the wheel's velocity
 
     pieces = integrate_intervals(fine[:-1], fine[1:], forward_speed)

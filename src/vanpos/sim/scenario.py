@@ -21,7 +21,6 @@ climb          ``height_m`` (signed) and ``duration_s`` at the current speed: th
 Rates inside a segment follow a smooth window whose peak is twice the mean (see :mod:`.motion`).
 """
 
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -31,6 +30,7 @@ from scipy.optimize import brentq
 
 from vanpos.errors import VanposInputError
 from vanpos.grades import PRESETS
+from vanpos.io.toml_table import parse_toml, read_toml
 from vanpos.sim.motion import HEADING, PITCH, SPEED, Motion, MotionSegments
 from vanpos.timescale import gps_seconds
 
@@ -51,6 +51,8 @@ _SIGNED_KEYS = {"angle_deg", "height_m"}
 
 @dataclass
 class Segment:
+    """One ``[[segment]]`` of a scenario: its type, parameters and line in the file."""
+
     kind: str
     params: dict
     line: int | None = None
@@ -58,13 +60,18 @@ class Segment:
 
 @dataclass
 class AntennaSpec:
+    """A simulated GNSS antenna: its name and lever arm."""
+
     name: str
-    lever_imu_to_antenna_b: np.ndarray
+    lever_arm_m: np.ndarray
     """(3,) [m] in body axes (x forward, y right, z down)."""
 
 
 @dataclass
 class GnssSpec:
+    """The scenario's ``[gnss]``: rate, white and correlated position error, velocity and baseline
+    sigmas, the quality flag and satellite count written, the antennas."""
+
     rate_hz: float = 1.0
     time_offset_s: float = 0.0
     sd_white_ned_m: tuple = (0.3, 0.3, 0.5)
@@ -79,16 +86,20 @@ class GnssSpec:
 
 @dataclass
 class ImuSpec:
+    """The scenario's ``[imu]``: rate and error grade (:mod:`vanpos.grades`)."""
+
     rate_hz: float = 50.0
     grade: str = "vg600ca"
 
 
 @dataclass
 class OdometerSpec:
+    """The scenario's ``[odometer]``: rate, scale-factor error, resolution and wheel-point lever arm."""
+
     rate_hz: float = 10.0
     scale_factor_error_ppm: float = 0.0
     resolution_m: float = 0.0
-    lever_imu_to_odometer_b: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    lever_arm_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
 @dataclass
@@ -101,7 +112,7 @@ class CameraSpec:
     name: str
     intrinsics: dict
     axes: str
-    lever_arm_b_m: np.ndarray
+    lever_arm_m: np.ndarray
     boresight_rph_deg: np.ndarray
     exposure_interval_s: float = 0.5
     pixel_sd_px: float = 0.5
@@ -137,141 +148,58 @@ class Scenario:
         return Motion(build_segments(self), self.lla0)
 
 
-class _Table:
-    """One TOML table under validation; remembers which keys were read."""
-
-    def __init__(self, path, text, data, label, occurrence=0):
-        self.path, self.text, self.data, self.label, self.occurrence = path, text, data, label, occurrence
-        self.seen = set()
-        if not isinstance(data, dict):
-            raise VanposInputError(f"expected a table [{label}]", path, _find_line(text, label, occurrence), label)
-
-    def line(self, key=None):
-        return _find_line(self.text, self.label, self.occurrence, key)
-
-    def error(self, key, message):
-        name = key if self.label is None else f"{self.label}.{key}"
-        return VanposInputError(message, self.path, self.line(key), name)
-
-    def get(self, key, kind, default=None, required=False, positive=False, nonnegative=False, length=None):
-        self.seen.add(key)
-        if key not in self.data:
-            if required:
-                name = key if self.label is None else f"{self.label}.{key}"
-                raise VanposInputError(f"missing required key '{key}' ({_KIND_NAMES[kind]})", self.path,
-                                       self.line(), name)
-            return default
-        value = self.data[key]
-        if kind is float and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        if kind == "vector":
-            ok = isinstance(value, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                                 for v in value) and (length is None or len(value) == length)
-            if not ok:
-                raise self.error(key, f"expected a list of {length} numbers, got {value!r}")
-            return np.asarray(value, dtype=float)
-        if not isinstance(value, kind) or (isinstance(value, bool) and kind is not bool):
-            raise self.error(key, f"expected {_KIND_NAMES[kind]}, got {value!r}")
-        if kind is float and not np.isfinite(value):
-            raise self.error(key, f"expected a finite number, got {value!r}")
-        if positive and not value > 0:
-            raise self.error(key, f"expected a positive number, got {value!r}")
-        if nonnegative and not value >= 0:
-            raise self.error(key, f"expected a number >= 0, got {value!r}")
-        return value
-
-    def finish(self):
-        unknown = sorted(set(self.data) - self.seen)
-        if unknown:
-            raise self.error(unknown[0], f"unknown key '{unknown[0]}'; expected one of: "
-                             + ", ".join(sorted(self.seen)))
-
-
-_KIND_NAMES = {float: "a number", int: "an integer", str: "a string", bool: "true or false",
-               "vector": "a list of numbers", list: "a list", dict: "a table"}
-
-
-def _find_line(text, label, occurrence=0, key=None):
-    """1-based line of ``key`` inside the ``occurrence``-th table ``label`` (None: top level)."""
-    lines = text.splitlines()
-    count, inside = -1, label is None
-    for number, raw in enumerate(lines, start=1):
-        stripped = raw.strip()
-        if stripped.startswith("["):
-            name = stripped.strip("[]").strip()
-            if name == label:
-                count += 1
-                inside = count == occurrence
-                if inside and key is None:
-                    return number
-            else:
-                inside = False
-            continue
-        if inside and key is not None and stripped.split("=")[0].strip() == key:
-            return number
-    return None
-
-
 def load_scenario(source) -> Scenario:
     """Read a scenario: a built-in name (``"4s-van"``) or the path of a TOML file."""
     if str(source) in BUILTIN:
         text = resources.files("vanpos.sim").joinpath(f"scenarios/{source}.toml").read_text()
         return parse_scenario(text, path=f"<built-in {source}>")
     path = Path(source)
-    if not path.is_file():
+    if not path.exists():
         raise VanposInputError(f"no such scenario file (built-in scenarios: {', '.join(BUILTIN)})", path)
-    return parse_scenario(path.read_text(), path=str(path))
+    return _scenario(read_toml(path, "scenario file"))
 
 
 def parse_scenario(text, path="<string>") -> Scenario:
     """Parse and check scenario TOML ``text``; ``path`` names it in errors."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise VanposInputError(f"not valid TOML: {exc}", path) from None
-    top = _Table(path, text, data, None)
+    return _scenario(parse_toml(text, path))
+
+
+def _scenario(top) -> Scenario:
+    path = top.path
     name = top.get("name", str, default="scenario")
-    start = _Table(path, text, top.get("start", dict, required=True), "start")
-    gps_week = start.get("gps_week", int, required=True, nonnegative=True)
-    gps_tow_s = start.get("gps_tow_s", float, required=True, nonnegative=True)
+    start = top.table("start", required=True)
+    gps_week = start.get("gps_week", int, required=True, minimum=0)
+    gps_tow_s = start.get("gps_tow_s", float, required=True, minimum=0.0)
     lat = start.get("lat_deg", float, required=True)
     lon = start.get("lon_deg", float, required=True)
     h = start.get("h_m", float, default=0.0)
     heading = start.get("heading_deg", float, default=0.0)
     if not -90.0 < lat < 90.0:
         raise start.error("lat_deg", f"expected a latitude strictly between -90 and 90, got {lat}")
-    start.finish()
+    start.done()
 
-    imu_table = _Table(path, text, top.get("imu", dict, default={}), "imu")
-    imu = ImuSpec(imu_table.get("rate_hz", float, default=50.0, positive=True),
+    imu_table = top.table("imu")
+    imu = ImuSpec(imu_table.get("rate_hz", float, default=50.0, minimum=0.0, exclusive=True),
                   imu_table.get("grade", str, default="vg600ca"))
     if imu.grade not in PRESETS:
         raise imu_table.error("grade", f"unknown IMU grade '{imu.grade}'; expected one of: {', '.join(PRESETS)}")
-    imu_table.finish()
+    imu_table.done()
 
-    gnss = _parse_gnss(path, text, top.get("gnss", dict, default={}))
-    odo_data = top.get("odometer", dict, default=None)
-    odometer = None if odo_data is None else _parse_odometer(path, text, odo_data)
-
-    segment_list = top.get("segment", list, required=True)
-    segments = []
-    for i, seg_data in enumerate(segment_list):
-        segments.append(_parse_segment(_Table(path, text, seg_data, "segment", i)))
+    gnss = _parse_gnss(top.table("gnss"))
+    odometer = _parse_odometer(top.table("odometer")) if top.has("odometer") else None
+    segments = [_parse_segment(table) for table in top.tables("segment", required=True)]
     if not segments:
-        raise VanposInputError("expected at least one [[segment]]", path, None, "segment")
-
-    cameras = [_parse_camera(_Table(path, text, c, "camera", i)) for i, c in enumerate(top.get("camera", list,
-                                                                                                  default=[]))]
+        raise top.error("segment", "expected at least one [[segment]]")
+    cameras = [_parse_camera(table) for table in top.tables("camera")]
     outages = []
-    for i, out_data in enumerate(top.get("outage", list, default=[])):
-        table = _Table(path, text, out_data, "outage", i)
-        s = table.get("start_s", float, required=True, nonnegative=True)
-        e = table.get("end_s", float, required=True, positive=True)
+    for table in top.tables("outage"):
+        s = table.get("start_s", float, required=True, minimum=0.0)
+        e = table.get("end_s", float, required=True, minimum=0.0, exclusive=True)
         if e <= s:
             raise table.error("end_s", f"expected end_s > start_s ({s}), got {e}")
-        table.finish()
+        table.done()
         outages.append((s, e))
-    top.finish()
+    top.done()
 
     scenario = Scenario(name, gps_week, gps_tow_s, np.array([np.radians(lat), np.radians(lon), h]),
                         np.radians(heading), segments, imu, gnss, odometer, outages, source=path, cameras=cameras)
@@ -279,68 +207,62 @@ def parse_scenario(text, path="<string>") -> Scenario:
     return scenario
 
 
-def _parse_gnss(path, text, data):
-    table = _Table(path, text, data, "gnss")
+def _parse_gnss(table):
     spec = GnssSpec(
-        rate_hz=table.get("rate_hz", float, default=1.0, positive=True),
-        time_offset_s=table.get("time_offset_s", float, default=0.0, nonnegative=True),
-        sd_white_ned_m=tuple(table.get("sd_white_ned_m", "vector", default=np.array([0.3, 0.3, 0.5]), length=3)),
-        sd_correlated_ned_m=tuple(table.get("sd_correlated_ned_m", "vector", default=np.zeros(3), length=3)),
-        correlation_time_s=table.get("correlation_time_s", float, default=60.0, positive=True),
-        sd_velocity_ned_mps=tuple(table.get("sd_velocity_ned_mps", "vector",
-                                            default=np.array([0.05, 0.05, 0.08]), length=3)),
-        sd_baseline_m=table.get("sd_baseline_m", float, default=0.01, nonnegative=True),
-        quality=table.get("quality", int, default=4, positive=True),
-        n_sat=table.get("n_sat", int, default=8, nonnegative=True),
+        rate_hz=table.get("rate_hz", float, default=1.0, minimum=0.0, exclusive=True),
+        time_offset_s=table.get("time_offset_s", float, default=0.0, minimum=0.0),
+        sd_white_ned_m=table.vector("sd_white_ned_m", 3, [0.3, 0.3, 0.5], nonnegative=True),
+        sd_correlated_ned_m=table.vector("sd_correlated_ned_m", 3, [0.0, 0.0, 0.0], nonnegative=True),
+        correlation_time_s=table.get("correlation_time_s", float, default=60.0, minimum=0.0, exclusive=True),
+        sd_velocity_ned_mps=table.vector("sd_velocity_ned_mps", 3, [0.05, 0.05, 0.08], nonnegative=True),
+        sd_baseline_m=table.get("sd_baseline_m", float, default=0.01, minimum=0.0),
+        quality=table.get("quality", int, default=4, minimum=1),
+        n_sat=table.get("n_sat", int, default=8, minimum=0),
     )
-    for key in ("sd_white_ned_m", "sd_correlated_ned_m", "sd_velocity_ned_mps"):
-        if min(getattr(spec, key)) < 0:
-            raise table.error(key, "expected standard deviations >= 0")
-    antennas = table.get("antenna", list, default=[{"name": "primary", "lever_arm_b_m": [0.0, 0.0, 0.0]}])
-    for i, ant in enumerate(antennas):
-        ant_table = _Table(path, text, ant, "gnss.antenna", i)
+    for ant_table in table.tables("antenna"):
         spec.antennas.append(AntennaSpec(ant_table.get("name", str, required=True),
-                                         ant_table.get("lever_arm_b_m", "vector", required=True, length=3)))
-        ant_table.finish()
+                                         _array(ant_table.vector("lever_arm_m", 3, required=True))))
+        ant_table.done()
+    if not spec.antennas:
+        spec.antennas.append(AntennaSpec("primary", np.zeros(3)))
     if len({a.name for a in spec.antennas}) != len(spec.antennas):
         raise table.error("antenna", "antenna names must differ")
-    table.finish()
+    table.done()
     return spec
 
 
 def _parse_camera(table):
     from vanpos.georef.exterior import AXES
 
-    intrinsics = {key: table.get(key, float, required=True, positive=True) for key in ("fx_px", "fy_px", "cx_px",
-                                                                                      "cy_px")}
-    intrinsics["width_px"] = table.get("width_px", int, required=True, positive=True)
-    intrinsics["height_px"] = table.get("height_px", int, required=True, positive=True)
+    intrinsics = {key: table.get(key, float, required=True, minimum=0.0, exclusive=True)
+                  for key in ("fx_px", "fy_px", "cx_px", "cy_px")}
+    intrinsics["width_px"] = table.get("width_px", int, required=True, minimum=1)
+    intrinsics["height_px"] = table.get("height_px", int, required=True, minimum=1)
     for key in ("k1", "k2", "p1", "p2", "k3"):
         intrinsics[key] = table.get(key, float, default=0.0)
     axes = table.get("axes", str, default="forward")
     if axes not in AXES:
         raise table.error("axes", f"expected one of {', '.join(AXES)}, got {axes!r}")
     spec = CameraSpec(table.get("name", str, required=True), intrinsics, axes,
-                      table.get("lever_arm_b_m", "vector", required=True, length=3),
-                      table.get("boresight_rph_deg", "vector", default=np.zeros(3), length=3),
-                      table.get("exposure_interval_s", float, default=0.5, positive=True),
-                      table.get("pixel_sd_px", float, default=0.5, nonnegative=True),
-                      table.get("targets", int, default=40, nonnegative=True),
-                      table.get("roadside", int, default=300, nonnegative=True),
-                      table.get("max_range_m", float, default=30.0, positive=True))
-    table.finish()
+                      _array(table.vector("lever_arm_m", 3, required=True)),
+                      _array(table.vector("boresight_rph_deg", 3, [0.0, 0.0, 0.0])),
+                      table.get("exposure_interval_s", float, default=0.5, minimum=0.0, exclusive=True),
+                      table.get("pixel_sd_px", float, default=0.5, minimum=0.0),
+                      table.get("targets", int, default=40, minimum=0),
+                      table.get("roadside", int, default=300, minimum=0),
+                      table.get("max_range_m", float, default=30.0, minimum=0.0, exclusive=True))
+    table.done()
     return spec
 
 
-def _parse_odometer(path, text, data):
-    table = _Table(path, text, data, "odometer")
+def _parse_odometer(table):
     spec = OdometerSpec(
-        rate_hz=table.get("rate_hz", float, default=10.0, positive=True),
+        rate_hz=table.get("rate_hz", float, default=10.0, minimum=0.0, exclusive=True),
         scale_factor_error_ppm=table.get("scale_factor_error_ppm", float, default=0.0),
-        resolution_m=table.get("resolution_m", float, default=0.0, nonnegative=True),
-        lever_imu_to_odometer_b=table.get("lever_arm_b_m", "vector", default=np.zeros(3), length=3),
+        resolution_m=table.get("resolution_m", float, default=0.0, minimum=0.0),
+        lever_arm_m=_array(table.vector("lever_arm_m", 3, [0.0, 0.0, 0.0])),
     )
-    table.finish()
+    table.done()
     return spec
 
 
@@ -353,15 +275,19 @@ def _parse_segment(table):
     for key in sorted(required | one_of):
         # angles and heights are signed, a target speed may be zero, durations and rates are positive
         value = table.get(key, float, required=key in required,
-                          positive=key not in _SIGNED_KEYS | {"speed_mps"}, nonnegative=key == "speed_mps")
+                          minimum=None if key in _SIGNED_KEYS else 0.0, exclusive=key != "speed_mps")
         if value is not None:
             params[key] = value
     given = [k for k in one_of if k in params]
     if one_of and len(given) != 1:
         raise table.error(sorted(one_of)[0] if not given else given[1],
                           f"a '{kind}' segment needs exactly one of: {', '.join(sorted(one_of))}")
-    table.finish()
+    table.done()
     return Segment(kind, params, table.line())
+
+
+def _array(values):
+    return np.asarray(values, dtype=float)
 
 
 def build_segments(scenario) -> MotionSegments:
