@@ -284,3 +284,38 @@ def test_heading_aids_twin_antennas_throughout_and_hdt(sim_drive, tmp_path):
         print(f"NMEA, {label}: forward heading RMS {rms[label]:.3f} deg ({log.alignment['heading_source']})")
     assert log.measurements["primary heading"]["used"] > 200
     assert rms["HDT"] < 0.5 * rms["no HDT"] and rms["HDT"] < 0.1
+
+
+def test_gyro_in_rad_per_s_declared_deg_per_s_is_an_error_naming_the_unit(sim_drive, tmp_path):
+    from vanpos.io.imu_csv import read_imu_csv
+    from vanpos.io.rtklib_pos import read_pos
+    from vanpos.process import check_gyro_unit, read_imu
+    from vanpos.io.table import Repairs
+
+    folder, _ = sim_drive
+    imu = read_imu_csv(folder / "imu.csv")
+    table = tmp_path / "imu_table.csv"
+    rows = np.column_stack([imu.time, imu.omega_ib_b, imu.f_b])
+    np.savetxt(table, rows, delimiter=",", header="t,gx,gy,gz,ax,ay,az", comments="", fmt="%.9f")
+    text = project_text(folder).replace(f'file = "{folder / "imu.csv"}"\nformat = "vanpos"',
+                                        f'file = "{table}"\nformat = "table"\ntime_reference = "gps_seconds"\n'
+                                        'gyro_unit = "UNIT"\naccel_unit = "m/s^2"\n'
+                                        'columns = { time = "t", gx = "gx", gy = "gy", gz = "gz", ax = "ax", '
+                                        'ay = "ay", az = "az" }')
+    gnss = read_pos(folder / "gnss_primary.pos")
+    for unit, wrong in (("rad/s", False), ("deg/s", True)):
+        config = tmp_path / f"{unit.replace('/', '_')}.toml"
+        config.write_text(text.replace("UNIT", unit))
+        project = load_project(config)
+        imu_read = read_imu(project, Repairs())
+        if not wrong:
+            check_gyro_unit(project, imu_read, gnss)  # the right unit passes
+            continue
+        with pytest.raises(VanposInputError, match="rad/s declared as deg/s") as info:
+            check_gyro_unit(project, imu_read, gnss)
+        assert info.value.field == "imu.gyro_unit"
+        print(info.value)
+        done = subprocess.run([sys.executable, "-m", "vanpos.cli", "process", str(config), "--out",
+                               str(tmp_path / "out")], capture_output=True, text=True)
+        assert done.returncode == 2 and "imu.gyro_unit" in done.stderr and "Traceback" not in done.stderr
+        assert not (tmp_path / "out").exists()

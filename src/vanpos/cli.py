@@ -131,7 +131,12 @@ def cmd_process(args):
     for name, m in log.measurements.items():
         print(f"  {name}: {m['used']} used, {m['rejected']} rejected, {m['forced']} forced")
     for period in log.doubtful:
-        print(f"  doubtful {period.start_tow_s:.1f}-{period.end_tow_s:.1f} s of week ({period.kind}): {period.message}")
+        where = f", {period.source}" if period.source else ""
+        print(f"  {'SEVERE ' if period.severe else ''}doubtful {period.start_tow_s:.1f}-{period.end_tow_s:.1f} s of week "
+              f"({period.kind}{where}): {period.message}")
+    if log.trustworthy is not None:
+        print("verdict: trustworthy (no severe doubt, innovations consistent with the sigmas)" if log.trustworthy
+              else "verdict: NOT TRUSTWORTHY until checked: " + "; ".join(log.reasons))
     print(f"wrote {log.outputs_dir}/: {', '.join(log.outputs)} in {log.wall_time_s['total']:.1f} s")
     return 0
 

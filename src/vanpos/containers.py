@@ -36,17 +36,23 @@ class ImuData:
     time : (N,) GPS seconds since the epoch, strictly increasing.
     dtheta_b : (N, 3) angle increments [rad] over ``(time[k-1], time[k]]``.
     dv_b : (N, 3) velocity increments (integrated specific force) [m/s] over the same interval.
+    bridge_psd : (N, 2) or None: on samples that bridge a gap in the recorded data
+        (:func:`vanpos.ins.gaps.bridge_gaps`), the noise density of the unknown motion there — velocity
+        [m^2/s^3] and attitude [rad^2/s] — which the filter adds to its process noise; zero elsewhere.
     """
 
     time: np.ndarray
     dtheta_b: np.ndarray
     dv_b: np.ndarray
+    bridge_psd: np.ndarray | None = None
 
     def __post_init__(self):
         self.time = _as_column("time", self.time)
         n = self.time.shape[0]
         self.dtheta_b = _as_column("dtheta_b", self.dtheta_b, n, 3)
         self.dv_b = _as_column("dv_b", self.dv_b, n, 3)
+        if self.bridge_psd is not None:
+            self.bridge_psd = _as_column("bridge_psd", self.bridge_psd, n, 2)
         if n > 1 and not np.all(np.diff(self.time) > 0):
             raise ValueError("IMU time stamps must be strictly increasing")
 

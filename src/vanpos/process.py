@@ -19,13 +19,14 @@ from vanpos.evaluation import horizontal_errors, in_windows, outage_score, parse
 from vanpos.filter.integration import AidingOptions, Antenna, HeadingSeries, IntegrationOptions, NonholonomicAid, \
     OdometerAid, integrate
 from vanpos.filter.layout import BLOCK, estimate_slice
+from vanpos.filter.integrity import doubtful_periods, gyro_scale_against_course, verdict
 from vanpos.filter.measurements import FORCED
 from vanpos.filter.noise import GnssErrorModel
 from vanpos.filter.options import FilterOptions
 from vanpos.filter.stops import detect_stops
 from vanpos.io.table import Repairs
 from vanpos.project import Project, load_project
-from vanpos.runlog import OffsetEstimate, RunLog, Score, TimeOffset
+from vanpos.runlog import DoubtfulPeriod, OffsetEstimate, RunLog, Score, TimeOffset
 from vanpos.timescale import week_tow
 
 
@@ -146,6 +147,30 @@ def _time_offset_log(project, forward, fwd_traj, smoothed, imu) -> TimeOffset:
     return out
 
 
+def check_gyro_unit(project: Project, imu: ImuData, gnss: GnssSolution):
+    """A gyro whose turns disagree with the GNSS course by a factor (a unit mistake: 57.3 for rad/s read
+    as deg/s) or in sign (a mirrored axis) is an error naming the key to fix."""
+    found = gyro_scale_against_course(imu, gnss)
+    if found is None:
+        return
+    scale, corr, total = found
+    key = "imu.gyro_unit" if project.imu.format == "table" else "imu.file"
+    if corr > 0.7 and not 0.5 < scale < 2.0:
+        hint = ""
+        if abs(scale / np.degrees(1.0) - 1.0) < 0.3:
+            hint = " (rad/s declared as deg/s?)"
+        elif abs(scale * np.degrees(1.0) - 1.0) < 0.3:
+            hint = " (deg/s declared as rad/s?)"
+        raise VanposInputError(f"the GNSS course turns {scale:.3g} times as far as the gyro integrates over "
+                               f"{np.degrees(total):.0f} deg of turns while driving{hint}", project.imu.file,
+                               field=key)
+    if corr < -0.7:
+        raise VanposInputError(f"the gyro turns the opposite way to the GNSS course (scale {scale:.2f} over "
+                               f"{np.degrees(total):.0f} deg of turns): a mirrored axis? check the columns and "
+                               "sensor_to_body_rph_deg", project.imu.file,
+                               field="imu.sensor_to_body_rph_deg" if project.imu.format == "table" else key)
+
+
 def integration_options(project: Project, headings=(), odometer=None) -> IntegrationOptions:
     """The run's :class:`IntegrationOptions` from the project file, in SI: built once, here.
 
@@ -223,14 +248,20 @@ def run_project(project: Project, out_dir=None, outages=None, progress=print):
             headings.append(HeadingSeries(f"{g.name} heading", hdt[0][keep],
                                           hdt[1][keep] - np.radians(g.heading_offset_deg), np.radians(g.heading_sd_deg)))
     options = integration_options(project, headings, odometer)
+    check_gyro_unit(project, imu, primary)
     progress(f"3/6 aligning in {stops[0][1] - stops[0][0]:.0f} s parked, filtering {len(imu)} IMU samples "
              f"({imu.time[-1] - imu.time[0]:.0f} s) and smoothing")
     t0 = _time.perf_counter()
     result = integrate(imu, antennas, stops, project.imu.noise_model(imu.rate_hz), options)
     t_filter = _time.perf_counter() - t0
     forward = result.forward
+    imu = forward.imu  # with any gap bridged
     fwd_traj, smoothed = forward.trajectory, result.smoothed
     final = smoothed if smoothed is not None else fwd_traj
+    doubts = doubtful_periods(result, options.filter, project.imu.noise_model(imu.rate_hz))
+    if doubts:
+        progress(f"    {len(doubts)} doubtful period(s), {sum(d.severe for d in doubts)} severe (listed at the end "
+                 "and in log.json)")
 
     log = RunLog(
         project.name, str(project.path), __import__("vanpos").__version__,
@@ -246,7 +277,10 @@ def run_project(project: Project, out_dir=None, outages=None, progress=print):
         measurements=forward.measurement_summary(), innovations=_innovation_statistics(forward),
         rejected=forward.rejected()[:500], forced=forward.rejected(FORCED)[:500],
         sensor_errors_forward_end=_sensor_summary(fwd_traj),
-        sensor_errors_smoothed_end=None if smoothed is None else _sensor_summary(smoothed))
+        sensor_errors_smoothed_end=None if smoothed is None else _sensor_summary(smoothed),
+        doubtful=[DoubtfulPeriod(d.kind, float(seconds_of_week(d.start)), float(seconds_of_week(d.end)), d.message,
+                                 d.source, d.severe) for d in doubts])
+    log.trustworthy, log.reasons = verdict(doubts, log.measurements)
     if forward.layout.has("dt"):
         log.time_offset = _time_offset_log(project, forward, fwd_traj, smoothed, imu)
     lever = np.asarray(project.gnss[0].lever_arm_m, dtype=float)

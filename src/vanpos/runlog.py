@@ -81,6 +81,8 @@ class DoubtfulPeriod:
     end_tow_s: float
     message: str
     source: str | None = None
+    severe: bool = False
+    """True when it makes the run untrustworthy until checked."""
 
 
 @dataclass
@@ -111,6 +113,9 @@ class RunLog:
     evaluation: Evaluation = field(default_factory=Evaluation)
     doubtful: list = field(default_factory=list)
     """:class:`DoubtfulPeriod` list, in time order."""
+    trustworthy: bool | None = None
+    """The verdict (:func:`vanpos.filter.integrity.verdict`); ``reasons`` says why not."""
+    reasons: list = field(default_factory=list)
     outputs: list = field(default_factory=list)
     outputs_dir: str = ""
     wall_time_s: dict = field(default_factory=dict)

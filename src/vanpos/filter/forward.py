@@ -20,8 +20,8 @@ from vanpos.errors import VanposInputError
 from vanpos.filter import kernel
 from vanpos.filter.layout import BLOCK_TABLE, BLOCKS, MISALIGNMENT_PAIRS, N_ESTIMATES, \
     N_PHYSICAL, SENSOR_BLOCKS, StateLayout, block_slice, estimate_slice
-from vanpos.filter.measurements import FORCED, KIND, KIND_TABLE, NOT_REACHED, REJECTED, USED, Measurements, \
-    PackedMeasurements, kind_arrays
+from vanpos.filter.measurements import FORCED, KIND, KIND_TABLE, NOT_REACHED, REJECTED, RESET, USED, \
+    Measurements, PackedMeasurements, kind_arrays
 from vanpos.filter.noise import NoiseModel
 from vanpos.filter.options import FilterOptions
 from vanpos.ins.strapdown import initial_state
@@ -149,7 +149,8 @@ class ForwardResult:
             used = sel & (self.status == USED)
             dof = np.maximum(dof_all[used], 1)
             out[name] = {"used": int(np.sum(st == USED)), "rejected": int(np.sum(st == REJECTED)),
-                         "forced": int(np.sum(st == FORCED)), "outside_data": int(np.sum(st == NOT_REACHED)),
+                         "forced": int(np.sum(st == FORCED)), "reset": int(np.sum(st == RESET)),
+                         "outside_data": int(np.sum(st == NOT_REACHED)),
                          "mean_nis_per_dof": float(np.nanmean(self.nis[used] / dof)) if np.any(used) else None}
         return out
 
@@ -158,7 +159,7 @@ class ForwardResult:
         freedom (K,)) of the used and forced measurements of ``source`` (a name)."""
         m = self.measurements
         s = m.sources.index(source)
-        sel = (m.source == s) & ((self.status == USED) | (self.status == FORCED))
+        sel = (m.source == s) & ((self.status == USED) | (self.status == FORCED) | (self.status == RESET))
         innov = m.rows_of(self.innovation, sel)
         use = m.rows_of(m.use, sel).astype(bool)
         dof = np.maximum(m.used_rows[sel], 1)
@@ -234,8 +235,9 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
                 use[meas.row_start[:-1][meas.kind == k.code] + k.reset_row] = 0
         meas = replace(meas, use=use)
     dof = meas.used_rows
+    bridge = np.zeros((n_samples, 2)) if imu.bridge_psd is None else np.ascontiguousarray(imu.bridge_psd[start:stop])
     imu_in = (time, np.ascontiguousarray(imu.dtheta_b[start:stop]), np.ascontiguousarray(imu.dv_b[start:stop]),
-              parked)
+              parked, bridge)
     start_in = (initial_state(init.lla, init.v_n, init.rph), init.estimates(options),
                 init.covariance(state_layout, noise, options))
     model = (np.asarray(state_layout.active, np.int64), q_psd, tau, kernel.block_offsets(),

@@ -21,6 +21,7 @@ from vanpos.filter.noise import NoiseModel
 from vanpos.filter.options import FilterOptions
 from vanpos.filter.smoother import smooth
 from vanpos.ins.alignment import baseline_angles, baseline_headings, coarse_level, course_heading, mean_heading
+from vanpos.ins.gaps import bridge_gaps
 from vanpos.rotation import wrap_pi
 
 
@@ -136,6 +137,8 @@ class IntegrationResult:
     alignment: AlignmentResult
     forward: ForwardResult
     smoothed: Trajectory | None
+    imu_gaps: list = field(default_factory=list)
+    """:class:`vanpos.ins.gaps.ImuGap` found in the IMU data and bridged (``forward.imu`` is the bridged data)."""
 
 
 @dataclass
@@ -211,9 +214,11 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
     ``static_windows``: (start, end) GPS-second pairs in which the vehicle is parked, the first at
     the start of the data; ``noise``: the IMU's error model; ``options``: the filter, the aids and the
     smoother (:class:`IntegrationOptions`). The time offset, its drift, the lever arm and the odometer
-    scale are not estimated in the parked alignment, where they are unobservable.
+    scale are not estimated in the parked alignment, where they are unobservable. Gaps in the IMU
+    record are bridged first (:func:`vanpos.ins.gaps.bridge_gaps`) and listed in the result.
     """
     aid, filter_options = options.aiding, options.filter
+    imu, gaps = bridge_gaps(imu, antennas[0].gnss if antennas else None)
     if not antennas:
         raise VanposInputError("no GNSS antenna given", field="gnss")
     if not static_windows:
@@ -258,4 +263,4 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
         t_course, course, sd_course = course_heading(primary.gnss)
         meas.add_heading("GNSS course heading", [t_course], [course], np.hypot(sd_course, COURSE_SLIP_SD))
     forward = run_forward(imu, init, meas, noise, filter_options, start=start)
-    return IntegrationResult(alignment, forward, smooth(forward) if options.smoother else None)
+    return IntegrationResult(alignment, forward, smooth(forward) if options.smoother else None, gaps)

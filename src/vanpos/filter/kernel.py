@@ -42,9 +42,13 @@ POS, VEL, ATT, BG, BA, SG, SA, GNSS, MG, MA, DT, ODO, LEVER, DTR = range(len(KER
 # constants of this file (a branch needs one), equal to vanpos.filter.measurements' KIND_TABLE codes
 # and statuses, which a test holds.
 _POSITION, _VELOCITY, _ZERO_VELOCITY, _HEADING, _BASELINE, _BODY_VELOCITY, _ODOMETER, _HEIGHT = range(8)
-_USED, _REJECTED, _NOT_REACHED, _FORCED = 1, 0, -1, 2
+_USED, _REJECTED, _NOT_REACHED, _FORCED, _RESET = 1, 0, -1, 2, 3
 MAX_INFLATION = 1e4
 """Largest covariance inflation of one forced measurement."""
+JUMP_CONSISTENCY = 0.2
+"""A run of rejected measurements is a jump of the measured quantity (re-initialise) when every
+innovation of the run is within this fraction of the first one's size from it; growing innovations are a
+filter that lost its way (inflate instead)."""
 _RATE = earth.RATE
 
 
@@ -453,14 +457,15 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
     """The forward pass over all IMU samples; fills the output arrays and returns the epoch count.
 
     ``imu`` = (time (N,), raw dtheta (N, 3), raw dv (N, 3), parked (N,) true where the vehicle is known to
-    stand still); ``start`` = (state0 (10,), estimates0 (N_ESTIMATES,), P0 (n, n) of the ``active``
+    stand still, bridge_psd (N, 2): extra velocity [m^2/s^3] and attitude [rad^2/s] noise density over each
+    sample's interval, non-zero on the samples that bridge a gap in the IMU data); ``start`` = (state0 (10,), estimates0 (N_ESTIMATES,), P0 (n, n) of the ``active``
     states); ``model`` = (active (n,) physical indices, q_psd (N_PHYSICAL,), tau (N_PHYSICAL,), off
     (:func:`block_offsets`), pairs (:func:`misalignment_pairs`), vertical_reset, max_interval [s],
     max_rejections); ``kinds`` = (reset_state, reset_row, reset_sign) per kind code
     (:func:`vanpos.filter.measurements.kind_arrays`); ``meas`` = (time (M,) sorted, kind (M,), source (M,),
     lever_arm_m (M, 3), row_start (M + 1,), value (R,), use (R,), cov_start (M + 1,), cov (flattened
     blocks), gate (M,) chi-square thresholds); after ``max_rejections`` consecutive rejections of one
-    source the next is FORCED.
+    source the next is FORCED (or RESET, for a kind that re-initialises a block).
 
     Outputs: ``nav_out`` = (lla, v_n (N, 3), q_nb (N, 4)); ``epoch_out`` = per epoch (E,) the sample index,
     P before / after the update, Phi from the previous epoch (its navigation rows (E, n_nav, n) and
@@ -468,10 +473,10 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
     estimates after the update; ``meas_out`` = (innovation (R,), NIS (M,), status (M,): USED, REJECTED,
     FORCED, NOT_REACHED).
     """
-    time, dtheta, dv, parked = imu
+    time, dtheta, dv, parked, bridge_psd = imu
     state0, sensor0, P0 = start
     active, q_psd, tau, off, pairs, vertical_reset, max_interval, max_rejections = model
-    reset_state, reset_row, reset_sign = kinds
+    reset_state, reset_row, reset_sign, reinit_block = kinds
     m_time, m_kind, m_source, m_lever, m_row_start, m_value, m_use, m_cov_start, m_cov, m_gate = meas
     out_lla, out_v, out_q = nav_out
     ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_sensor = epoch_out
@@ -553,7 +558,10 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
     while j < n_meas and m_time[j] + _offset(sensor, m_time[j], t_ref, off) <= time[0]:
         j += 1
     acc_dt = 0.0
+    acc_bridge_v, acc_bridge_a = 0.0, 0.0
     rejections = np.zeros(n_sources, np.int64)  # consecutive, per measurement source
+    run_first = np.zeros((n_sources, 3))  # the first rejected innovation of the current run, per source
+    run_spread = np.zeros(n_sources)  # and how far the run's others were from it
     # First-estimate Jacobian while parked: the error model keeps the linearisation of the first
     # epoch of each parked stretch. Relinearising at the corrected states there would rotate the
     # unobservable tilt / accelerometer-bias direction and invent information the data do not hold.
@@ -581,6 +589,8 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
                     sum_Gdv[r, c, axis] += C[r, c] * dv_c[axis]
                     sum_Gdth[r, c, axis] += C[r, c] * dth_c[axis]
         acc_dt += dt
+        acc_bridge_v += bridge_psd[k, 0] * dt
+        acc_bridge_a += bridge_psd[k, 1] * dt
         step(state, prev, dth_c, dv_c, dth_p, dv_p, dt)
         dth_p[:] = dth_c
         dv_p[:] = dv_c
@@ -638,6 +648,12 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
                         for a in range(3):
                             total += sum_C[pr, a] * sum_C[pc, a] * q_psd[blk + a]
                         Qc[r, c] = total / acc_dt
+            if acc_bridge_v > 0.0 or acc_bridge_a > 0.0:  # the motion over a gap in the IMU data is unknown
+                for r in range(n):
+                    if vel <= active[r] < vel + 3:
+                        Qc[r, r] += acc_bridge_v
+                    elif att <= active[r] < att + 3:
+                        Qc[r, r] += acc_bridge_a
             predict_into(P, Phi, Qc, n_nav, W1, W2, W3)
             for i in range(first, n_physical):
                 if math.isfinite(tau[i]):  # a Gauss-Markov estimate decays with its process
@@ -696,7 +712,30 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
                 m_nis[j] = nis
                 passed = chi2_gate(nis, m_gate[j])
                 forced = not passed and math.isfinite(nis) and rejections[src] >= max_rejections
-                if forced:
+                # A jump, not a lost filter: the run's innovations all one vector (within a fifth of it),
+                # where a filter that has lost its way sees them grow.
+                spread, size = 0.0, 0.0
+                for r in range(min(nr, 3)):
+                    spread += (zj[r] - run_first[src, r]) ** 2
+                    size += run_first[src, r] ** 2
+                spread = max(math.sqrt(spread), run_spread[src])
+                reinit = forced and reinit_block[kind] >= 0 and spread <= JUMP_CONSISTENCY * math.sqrt(size)
+                if reinit:
+                    # A persistent jump: re-initialise the block from this measurement. Its variance grows
+                    # by the innovation's square (process noise, positive semi-definite, so the smoother
+                    # reads it as a jump the dynamics allowed): the update then moves that block alone,
+                    # the others only by their correlation over the widened variance, and the smoother does
+                    # not carry the jump back in time.
+                    b0 = reinit_block[kind]
+                    for r in range(n):
+                        i = active[r] - b0
+                        if 0 <= i < 3 and i < nr:  # the block's rows are the measurement's, in order
+                            grow = zj[i] * zj[i] + m_cov[c0 + i * nr + i]
+                            P[r, r] += grow
+                            ep_Pm[e, r, r] += grow
+                    nis = innovation_into(P, Hm, Rm, zm, PHm, Sm, Lm, y1[:m])
+                    forced = math.isfinite(nis)
+                elif forced:
                     # Scale the navigation block of P by c so that the innovation fits: that adds the
                     # positive semi-definite (c - 1) P_nav as process noise, which the smoother sees in
                     # P_minus. Capped: a model error that no inflation cures would compound.
@@ -717,8 +756,17 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
                     correct_navigation(prev, dxp, off)
                     for i in range(n_physical):
                         dx_total[i] += dxp[i]
-                    m_status[j] = _FORCED if forced else _USED
+                    m_status[j] = (_RESET if reinit else _FORCED) if forced else _USED
                 else:
+                    if rejections[src] == 0:
+                        run_spread[src] = 0.0
+                        for r in range(min(nr, 3)):
+                            run_first[src, r] = zj[r]
+                    else:
+                        spread = 0.0
+                        for r in range(min(nr, 3)):
+                            spread += (zj[r] - run_first[src, r]) ** 2
+                        run_spread[src] = max(run_spread[src], math.sqrt(spread))
                     rejections[src] += 1
                     m_status[j] = _REJECTED
                 j += 1
@@ -735,6 +783,7 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
             sum_Gdth[:, :, :] = 0.0
             sum_dvn[:] = 0.0
             acc_dt = 0.0
+            acc_bridge_v, acc_bridge_a = 0.0, 0.0
         _store(state, out_lla, out_v, out_q, k)
     return e
 

@@ -22,10 +22,15 @@ import numpy as np
 from vanpos.errors import VanposInputError
 from vanpos.timescale import week_tow
 
-USED, REJECTED, NOT_REACHED, FORCED = 1, 0, -1, 2
+USED, REJECTED, NOT_REACHED, FORCED, RESET = 1, 0, -1, 2, 3
 """Measurement status. FORCED: used after ``max_rejections`` consecutive rejections of its source, with
 the covariance inflated so that its innovation fits: a filter that rejects everything it is told has
-lost its way, and inflating lets the measurements bring it back instead of leaving it to coast."""
+lost its way, and inflating lets the measurements bring it back instead of leaving it to coast.
+RESET: such a measurement of a kind that re-initialises a block, after a run of rejections whose
+innovations are one vector (a GNSS position after a persistent jump, not a filter drifting away): the
+block's variance grows by the innovation's square before the update (process noise), so the
+jump moves that block alone — the position, not the attitude — and the smoother does not carry it back
+across the reset."""
 
 
 @dataclass(frozen=True)
@@ -36,7 +41,9 @@ class MeasurementKind:
     ``reset_block`` / ``reset_row``: in a vertical-reset layout the row ``reset_row`` does not enter the
     filter but sets the vertical element of block ``reset_block`` (``pos``: the height, ``vel``: the
     down velocity) directly, the innovation times ``reset_sign`` added to it (the innovation is in the
-    down sense: +1 for the height, -1 for the down velocity).
+    down sense: +1 for the height, -1 for the down velocity). ``reinitialises``: the block (its rows in
+    the order of the measurement's) a forced measurement re-initialises (status RESET) instead of
+    inflating the navigation covariance.
     """
 
     code: int
@@ -47,12 +54,13 @@ class MeasurementKind:
     reset_block: str | None = None
     reset_row: int = -1
     reset_sign: float = 1.0
+    reinitialises: str | None = None
 
 
 KIND_TABLE = (
     MeasurementKind(0, "position", ("n", "e", "d"), ("m",) * 3,
                     "antenna lla through the lever arm (value: lat, lon [rad], h [m]; covariance NED)",
-                    "pos", 2, 1.0),
+                    "pos", 2, 1.0, "pos"),
     MeasurementKind(1, "velocity", ("n", "e", "d"), ("m/s",) * 3, "antenna NED velocity through the lever arm",
                     "vel", 2, -1.0),
     MeasurementKind(2, "zero_velocity", ("n", "e", "d"), ("m/s",) * 3, "IMU point at rest: v_n = 0",
@@ -86,12 +94,16 @@ _VERTICAL_NAV_STATE = {"pos": 2, "vel": 5}
 
 def kind_arrays():
     """The kind table for the compiled loop: per kind code, the navigation-state index its
-    vertical-reset row sets (-1: none), that row, and the sign of the innovation's share."""
+    vertical-reset row sets (-1: none), that row, the sign of the innovation's share, and the start
+    of the physical block a forced measurement re-initialises (-1: none)."""
+    from vanpos.filter.layout import BLOCKS
+
     state = np.array([-1 if k.reset_block is None else _VERTICAL_NAV_STATE[k.reset_block] for k in KIND_TABLE],
                      np.int64)
     row = np.array([k.reset_row for k in KIND_TABLE], np.int64)
     sign = np.array([k.reset_sign for k in KIND_TABLE], float)
-    return state, row, sign
+    reinit = np.array([-1 if k.reinitialises is None else BLOCKS[k.reinitialises] for k in KIND_TABLE], np.int64)
+    return state, row, sign, reinit
 
 
 @dataclass

@@ -132,6 +132,16 @@ def _plots(out, ref, used, fwd, smo, forward, windows):
     return names
 
 
+def _verdict_line(log):
+    if log.trustworthy is None:
+        return ""
+    if log.trustworthy:
+        return ("<p style='font-size:120%;color:#060'><b>Trustworthy</b>: no severe doubt, every source's "
+                "innovations consistent with its sigmas.</p>")
+    reasons = "".join(f"<li>{html.escape(r)}</li>" for r in log.reasons)
+    return f"<div style='font-size:120%;color:#a00'><b>Not trustworthy</b> until checked:<ul>{reasons}</ul></div>"
+
+
 def write_report(out, log, ref, used, fwd, smo, forward, windows):
     """Write the plots and ``report.html`` into ``out``; returns the file names written."""
     try:
@@ -144,6 +154,7 @@ def write_report(out, log, ref, used, fwd, smo, forward, windows):
              "<style>body{font-family:sans-serif;max-width:1300px;margin:auto}pre{background:#f4f4f4;"
              "padding:8px}img{max-width:100%}td,th{padding:2px 8px;text-align:right}</style></head><body>",
              f"<h1>vanpos process: {html.escape(log.project)}</h1>",
+             _verdict_line(log),
              f"<p>{html.escape(log.state)}. Every figure is in <code>log.json</code>.</p>"]
     if log.doubtful:
         parts.append("<h2>Doubtful periods</h2><table><tr><th>kind</th><th>from [s of week]</th><th>to</th>"

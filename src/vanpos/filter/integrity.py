@@ -1,0 +1,176 @@
+"""What in a run is doubtful, and input the data contradict.
+
+:func:`doubtful_periods` reads an integration's result and lists, in time order, every span a mapping
+engineer should look at: gaps bridged in the IMU record, GNSS jumps the position was re-initialised
+across, runs of rejected or forced measurements, and estimates that left their prior by more than
+:data:`PRIOR_SIGMAS` sigma (a time offset running away, a bias no datasheet allows). :func:`verdict`
+turns the list and the innovation statistics into the report's first line.
+
+:func:`gyro_scale_against_course` checks the gyro's declared unit against the GNSS: the heading change
+the gyro integrates while driving against the course change of the GNSS velocity. A gyro in rad/s
+declared as deg/s turns 57 times too little; the pipeline makes that an error naming the unit's key.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vanpos.containers import GnssSolution, ImuData
+from vanpos.filter.layout import BLOCK, BLOCKS, SIZES
+from vanpos.filter.measurements import FORCED, REJECTED, RESET
+
+PRIOR_SIGMAS = 4.0
+"""An estimate further than this many prior sigmas from its start is reported (a 1-in-16 000 event for
+a Gaussian prior, so a warning is a finding, not noise)."""
+MIN_REJECTED_RUN = 3
+"""Consecutive rejections of one source that make a doubtful period."""
+SEVERE_JUMP_M = 1.0
+"""A GNSS jump at least this large makes the run untrustworthy until checked: one side of it is wrong by
+more than a mapping tolerance (smaller ones are carried by the grown sigma)."""
+SENSOR_BLOCKS_WARN = ("bg", "ba", "sg", "sa", "mg", "ma")
+"""Blocks whose excursion from the datasheet prior is a warning only: a sensor-error estimate absorbs
+unmodelled errors without moving the trajectory much, a time offset, lever arm or odometer scale off its
+prior moves every product."""
+
+
+@dataclass
+class Doubt:
+    """A doubtful span [GPS s] of a run: its kind, what happened, the measurement source if any, and
+    whether it makes the run untrustworthy until someone has looked (``severe``)."""
+
+    kind: str
+    start: float
+    end: float
+    message: str
+    source: str | None = None
+    severe: bool = False
+
+
+def doubtful_periods(result, options, noise):
+    """Every :class:`Doubt` of an :class:`vanpos.filter.integration.IntegrationResult` run with the
+    :class:`~vanpos.filter.options.FilterOptions` ``options`` and the IMU ``noise`` model."""
+    out = []
+    for g in result.imu_gaps:
+        how = "turning through the GNSS course change" if g.course_bridged else "with the rates either side"
+        out.append(Doubt("imu_gap", g.start, g.end, f"{g.duration_s:.2f} s gap in the IMU record ({g.missing} samples "
+                         f"missing), bridged {how}; sigmas grown for it"))
+    out += _measurement_runs(result.forward)
+    out += _estimates_outside_priors(result, options, noise)
+    return sorted(out, key=lambda d: (d.start, d.kind))
+
+
+def _measurement_runs(forward):
+    m = forward.measurements
+    out = []
+    for s, name in enumerate(m.sources):
+        idx = np.flatnonzero(m.source == s)
+        status = forward.status[idx]
+        k = 0
+        while k < len(idx):
+            if status[k] != REJECTED:
+                if status[k] == FORCED:
+                    out.append(Doubt("forced", m.time[idx[k]], m.time[idx[k]], "measurement forced in after "
+                                     "consecutive rejections (covariance inflated)", name))
+                elif status[k] == RESET:
+                    out.append(_jump(forward, idx[k], m.time[idx[k]], name))
+                k += 1
+                continue
+            first = k
+            while k < len(idx) and status[k] == REJECTED:
+                k += 1
+            t0, t1 = m.time[idx[first]], m.time[idx[k - 1]]
+            if k < len(idx) and status[k] == RESET:
+                out.append(_jump(forward, idx[k], t0, name))
+                k += 1
+            elif k < len(idx) and status[k] == FORCED:
+                out.append(Doubt("forced", t0, m.time[idx[k]], f"{k - first} consecutive measurements rejected by "
+                                 "the gate, then one forced in with the covariance inflated", name))
+                k += 1
+            elif k - first >= MIN_REJECTED_RUN:
+                out.append(Doubt("rejected", t0, t1, f"{k - first} consecutive measurements rejected by the gate", name))
+    return out
+
+
+def _jump(forward, j, t0, name):
+    m = forward.measurements
+    r0, r1 = m.row_start[j], m.row_start[j + 1]
+    size = float(np.linalg.norm(forward.innovation[r0:r1]))
+    return Doubt("gnss_jump", float(t0), float(m.time[j]), f"the GNSS position jumped by {size:.2f} m and stayed: "
+                 "the position was re-initialised from it (attitude untouched)", name, size >= SEVERE_JUMP_M)
+
+
+def prior_sigmas(options, noise, span_s):
+    """Block name -> (start value (k,), prior sigma (k,)) of every estimated block whose prior is known:
+    the sensor blocks (their turn-on sigma grown by the random walk over ``span_s``) and the optional ones."""
+    out = {}
+    psd = noise.continuous_psd()
+    for name, sd in noise.block_sd().items():
+        walk = psd[BLOCKS[name]:BLOCKS[name] + SIZES[name]] * span_s
+        out[name] = (np.zeros(len(sd)), np.sqrt(sd ** 2 + walk))
+    for name, (initial, sd) in options.priors().items():
+        out[name] = (initial, sd)
+    return out
+
+
+def _estimates_outside_priors(result, options, noise):
+    out = []
+    traj = result.smoothed if result.smoothed is not None else result.forward.trajectory
+    span = float(traj.time[-1] - traj.time[0])
+    for name, (start, sd) in prior_sigmas(options, noise, span).items():
+        series = traj.estimates.get(name)
+        if series is None or not np.all(sd > 0):
+            continue
+        value = series.value
+        outside = np.abs(value - start) > PRIOR_SIGMAS * sd
+        if not np.any(outside[-1]):
+            continue
+        block = BLOCK[name]
+        first = int(np.argmax(np.any(outside, axis=1)))
+        scale = block.to_datasheet(np.ones(len(sd)))
+        single = len(sd) == 1
+        shown = ", ".join(f"{'' if single else block.axes[i] + ' '}{value[-1, i] * scale[i]:.4g} (prior "
+                          f"{start[i] * scale[i]:.4g} +- {sd[i] * scale[i]:.3g})" for i in np.flatnonzero(outside[-1]))
+        out.append(Doubt("estimate_outside_prior", float(series.time[first]), float(series.time[-1]),
+                         f"{block.datasheet_key} left its prior by more than {PRIOR_SIGMAS:.0f} sigma: {shown}",
+                         name, name not in SENSOR_BLOCKS_WARN))
+    return out
+
+
+def verdict(doubts, measurement_summary):
+    """(trustworthy, reasons): untrustworthy with any ``severe`` doubt, or a source whose used measurements'
+    mean NIS per degree of freedom is beyond 5 (its sigmas are far too small)."""
+    reasons = [f"{d.kind}: {d.message}" + (f" ({d.source})" if d.source else "") for d in doubts if d.severe]
+    for name, m in measurement_summary.items():
+        nis = m.get("mean_nis_per_dof")
+        if nis is not None and nis > 5.0:
+            reasons.append(f"{name}: mean NIS per degree of freedom {nis:.1f} (its sigmas are too small)")
+    return not reasons, reasons
+
+
+def gyro_scale_against_course(imu: ImuData, gnss: GnssSolution, min_speed_mps=5.0, min_turn_rad=np.radians(90.0)):
+    """(scale, correlation, total course change [rad]) of the GNSS course change per interval between fixes
+    against the heading change the gyro integrates about the down direction (from the accelerometers);
+    None where the GNSS has no velocity or the drive turns less than ``min_turn_rad`` in all above
+    ``min_speed_mps``. A scale near 1 is a gyro in the declared unit; 57.3 one in rad/s declared as deg/s."""
+    if gnss.v_n is None or len(imu) < 10 or len(gnss) < 10:
+        return None
+    speed = np.hypot(gnss.v_n[:, 0], gnss.v_n[:, 1])
+    course = np.arctan2(gnss.v_n[:, 1], gnss.v_n[:, 0])
+    down = -imu.f_b / np.maximum(np.linalg.norm(imu.f_b, axis=1, keepdims=True), 1e-9)
+    yaw_rate = np.sum(imu.omega_ib_b * down, axis=1)
+    # the yaw angle the gyro integrates, read at the fixes
+    yaw = np.concatenate([[0.0], np.cumsum(yaw_rate[1:] * np.diff(imu.time))])
+    inside = (gnss.time > imu.time[0]) & (gnss.time < imu.time[-1])
+    t = gnss.time[inside]
+    g_yaw = np.interp(t, imu.time, yaw)
+    c, s = course[inside], speed[inside]
+    ok = (s[1:] >= min_speed_mps) & (s[:-1] >= min_speed_mps) & (np.diff(t) <= 2.0)
+    d_course = np.angle(np.exp(1j * np.diff(c)))[ok]
+    d_gyro = np.diff(g_yaw)[ok]
+    total = float(np.sum(np.abs(d_course)))
+    if total < min_turn_rad or np.sum(d_gyro ** 2) == 0:
+        return None
+    scale = float(np.sum(d_course * d_gyro) / np.sum(d_gyro ** 2))
+    corr = float(np.corrcoef(d_course, d_gyro)[0, 1])
+    return scale, corr, total
+

@@ -1,0 +1,122 @@
+"""Faults a real drive has, built with truth: a hole in the IMU record (driving and parked) and a GNSS
+solution that jumps and stays there. Each is found and reported, and the sigmas stay honest."""
+
+import numpy as np
+import pytest
+
+from vanpos.containers import GnssSolution, ImuData
+from vanpos.evaluation import errors_against_truth
+from vanpos.filter.integration import AidingOptions, Antenna, IntegrationOptions, integrate
+from vanpos.filter.measurements import RESET
+from vanpos.filter.options import FilterOptions
+from vanpos.ins.gaps import bridge_gaps, find_gaps
+from vanpos.sim import simulate
+from vanpos.simulated import dataset_inputs
+
+
+@pytest.fixture(scope="module")
+def van(short_van_scenario):
+    ds = simulate(short_van_scenario, np.random.default_rng(11))
+    return ds, dataset_inputs(ds, short_van_scenario)
+
+
+def _run(ds, inputs, imu=None, antennas=None, smoother=True):
+    options = IntegrationOptions(FilterOptions("full21", inputs.gnss_error), AidingOptions(), smoother)
+    return integrate(imu or ds.imu, antennas or inputs.antennas, inputs.static_windows, inputs.noise, options)
+
+
+def _drop(imu, t0, t1):
+    keep = (imu.time <= t0) | (imu.time >= t1)
+    return ImuData(imu.time[keep], imu.dtheta_b[keep], imu.dv_b[keep])
+
+
+def test_bridging_keeps_the_record_at_its_rate():
+    t = np.arange(0.0, 10.0, 0.01)
+    imu = ImuData.from_rates(t, np.tile([0.0, 0.0, 0.1], (len(t), 1)), np.tile([0.0, 0.0, -9.8], (len(t), 1)))
+    gappy = _drop(imu, 3.0, 5.0)
+    after, nominal = find_gaps(gappy.time)
+    assert len(after) == 1 and nominal == pytest.approx(0.01)
+    bridged, gaps = bridge_gaps(gappy)
+    assert len(gaps) == 1 and gaps[0].duration_s == pytest.approx(2.0, abs=0.011) and gaps[0].missing == 199
+    assert len(bridged) == len(imu) and np.allclose(np.diff(bridged.time), 0.01)
+    # a constant rate is bridged exactly; the increments keep their total
+    np.testing.assert_allclose(bridged.dtheta_b.sum(axis=0), imu.dtheta_b.sum(axis=0), rtol=1e-9)
+    inside = (bridged.time > 3.0) & (bridged.time <= 5.0 + 1e-9)
+    assert np.all(bridged.bridge_psd[inside] > 0) and np.all(bridged.bridge_psd[~inside] == 0)
+    assert bridge_gaps(imu)[1] == []
+
+
+@pytest.mark.parametrize("where, t0", [("driving", 103.0), ("parked", 280.0)])
+def test_imu_gap_is_reported_and_bridged_honestly(van, where, t0):
+    ds, inputs = van
+    start = ds.truth.time[0]
+    gap = (start + t0, start + t0 + 5.0)
+    result = _run(ds, inputs, _drop(ds.imu, *gap))
+    assert len(result.imu_gaps) == 1
+    g = result.imu_gaps[0]
+    assert g.start == pytest.approx(gap[0], abs=0.03) and g.end == pytest.approx(gap[1], abs=0.03)
+    for label, traj in (("forward", result.forward.trajectory), ("smoothed", result.smoothed)):
+        err = errors_against_truth(traj, ds.truth)
+        after = (traj.time >= gap[1]) & (traj.time <= gap[1] + 10.0)
+        pos = np.abs(err["position"][after]) / traj.sd_ned[after]
+        heading = np.degrees(np.abs(err["attitude"][after, 2]))
+        print(f"{where}, {label}: after the 5 s gap, largest position error {np.abs(err['position'][after]).max():.2f} m"
+              f" = {pos.max():.2f} sigma; heading error up to {heading.max():.2f} deg "
+              f"(sigma up to {np.degrees(traj.sd_rph[after, 2]).max():.2f})")
+        later = (traj.time >= gap[1] + 30.0) & (traj.time <= gap[1] + 40.0)
+        if where == "driving":
+            print(f"    30-40 s after it: heading error up to {np.degrees(np.abs(err['attitude'][later, 2])).max():.3f} deg")
+        assert np.all(pos <= 3.0)
+        assert heading.max() < 45.0  # no flip
+        assert np.all(np.abs(err["attitude"][after, 2]) <= 3.0 * traj.sd_rph[after, 2])
+        if where == "driving":  # and the GNSS brings it back (parked, nothing can)
+            assert np.degrees(np.abs(err["attitude"][later, 2])).max() < 1.0
+
+
+def test_persistent_gnss_step_reinitialises_the_position_not_the_attitude(van):
+    ds, inputs = van
+    primary = inputs.antennas[0]
+    g = primary.gnss
+    step_at = ds.truth.time[0] + 215.0  # cruising, after the last turn
+    lla = g.lla.copy()
+    jumped = g.time >= step_at
+    lla[jumped, 1] += 100.0 / (6.37e6 * np.cos(lla[0, 0]))  # 100 m east, and stays
+    stepped = GnssSolution(g.time, lla, g.cov_ned, g.v_n, g.cov_v_ned, g.quality, g.n_sat)
+    antennas = [Antenna(primary.name, stepped, primary.lever_arm_m)] + inputs.antennas[1:]
+    result = _run(ds, inputs, antennas=antennas)
+    fwd = result.forward
+    m = fwd.measurements
+    resets = m.time[fwd.status == RESET]
+    print(f"resets at {resets - step_at} s after the step")
+    assert len(resets) == 1 and step_at < resets[0] < step_at + 10.0
+    for label, traj in (("forward", fwd.trajectory), ("smoothed", result.smoothed)):
+        err = errors_against_truth(traj, ds.truth)
+        heading = np.degrees(np.abs(err["attitude"][:, 2]))
+        before = traj.time < step_at
+        east = err["position"][before, 1]
+        print(f"{label}: heading error up to {heading.max():.3f} deg; east error before the step up to "
+              f"{np.abs(east).max():.2f} m")
+        assert heading.max() < 1.0
+        assert np.abs(east).max() < 1.0  # the smoother does not drag the step back in time
+
+
+def test_time_offset_runaway_is_reported(van):
+    from dataclasses import replace as dc_replace
+
+    from vanpos.filter.integrity import doubtful_periods, verdict
+
+    ds, inputs = van
+    late = ImuData(ds.imu.time + 0.3, ds.imu.dtheta_b, ds.imu.dv_b)  # stamps 0.3 s late; the prior says 10 ms
+    windows = [(a + 0.3, b - 0.3) for a, b in inputs.static_windows]
+    options = IntegrationOptions(FilterOptions("full21", inputs.gnss_error, time_offset_sd_s=0.01), AidingOptions())
+    result = integrate(late, inputs.antennas, windows, inputs.noise, options)
+    doubts = doubtful_periods(result, options.filter, inputs.noise)
+    flagged = [d for d in doubts if d.kind == "estimate_outside_prior" and d.source == "dt"]
+    offset = result.smoothed.estimates["dt"].value[-1, 0]
+    print(f"estimated offset {offset * 1e3:.0f} ms; {flagged[0].message if flagged else 'not flagged'}")
+    assert flagged and flagged[0].severe
+    ok, reasons = verdict(doubts, result.forward.measurement_summary())
+    assert not ok and any("time offset" in r or "dt" in r for r in reasons)
+    # the same drive on time: nothing flagged
+    clean = integrate(ds.imu, inputs.antennas, inputs.static_windows, inputs.noise, dc_replace(options))
+    assert not [d for d in doubtful_periods(clean, options.filter, inputs.noise) if d.severe]
