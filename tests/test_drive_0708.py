@@ -62,10 +62,12 @@ def test_real_drive_imu_delay_is_estimated(drive_0708):
     Estimated, the smoothed track (on GPS time) comes closer to the RTK fixes than with the delay fixed
     at 0.1 s (0.048 m in the test above)."""
     imu, gnss, parked = _load(drive_0708)
+    # the converted file's clock runs 290 ppm fast (see the example's comment): 0.16 s over the drive, so the
+    # offset at the start is found with its drift (without it, the estimate is the drive's mean offset)
     result = integrate(imu, [Antenna("rover", gnss, LEVER)], parked, NOISE,
-                       IntegrationOptions(FilterOptions(misalignment=False, time_offset_sd_s=0.1)))
-    fwd = result.forward.trajectory
-    tau, sd = fwd.estimates["dt"].value[-1, 0], fwd.estimates["dt"].sd[-1, 0]
+                       IntegrationOptions(FilterOptions(misalignment=False, time_offset_sd_s=0.1,
+                                                        time_drift_sd=1e-3)))
+    tau, sd = result.smoothed.estimates["dt"].value[0, 0], result.smoothed.estimates["dt"].sd[0, 0]
     rms = _horizontal_rms(result.smoothed, gnss)
     print(f"IMU delay beyond {IMU_DELAY_S} s: {tau * 1e3:.1f} ms (sigma {sd * 1e3:.1f} ms); smoothed horizontal "
           f"RMS against the RTK fixes {rms:.3f} m")

@@ -178,8 +178,12 @@ def integration_options(project: Project, headings=(), odometer=None) -> Integra
     the odometer's data (:class:`vanpos.containers.OdometerData`) where the project has one.
     """
     f, ai, imu = project.filter, project.aiding, project.imu
+    if f.gnss_error_sd_m:
+        gnss_error = GnssErrorModel(f.gnss_error_sd_m, f.gnss_error_tau_s)
+    else:
+        gnss_error = "auto" if f.gnss_error == "auto" else None
     filter_options = FilterOptions(
-        layout=f.layout, gnss_error=GnssErrorModel(f.gnss_error_sd_m, f.gnss_error_tau_s) if f.gnss_error_sd_m else None,
+        layout=f.layout, gnss_error=gnss_error,
         misalignment=f.misalignment,
         time_offset_sd_s=imu.time_offset_sd_s if imu.estimate_time_offset else None,
         time_drift_sd=imu.time_drift_sd_ppm * 1e-6 if imu.estimate_time_drift else None,
@@ -195,7 +199,7 @@ def integration_options(project: Project, headings=(), odometer=None) -> Integra
         heading_sd=None if ai.heading_sd_deg is None else np.radians(ai.heading_sd_deg),
         headings=tuple(headings),
         nonholonomic=NonholonomicAid(ai.nonholonomic_lever_arm_m, ai.nonholonomic_sd_mps) if ai.nonholonomic else None,
-        odometer=odo)
+        odometer=odo, adapt_gnss=f.adapt_gnss)
     return IntegrationOptions(filter_options, aiding, smoother=f.smoother)
 
 
@@ -281,6 +285,10 @@ def run_project(project: Project, out_dir=None, outages=None, progress=print):
         doubtful=[DoubtfulPeriod(d.kind, float(seconds_of_week(d.start)), float(seconds_of_week(d.end)), d.message,
                                  d.source, d.severe) for d in doubts])
     log.trustworthy, log.reasons = verdict(doubts, log.measurements)
+    log.gnss_model = {"correlated_sd_ned_m": None if result.gnss_error is None else list(result.gnss_error.sd_ned),
+                      "correlation_time_s": None if result.gnss_error is None else result.gnss_error.tau,
+                      "variance_factors": {name: {str(q): f for q, f in per.items()}
+                                           for name, per in result.gnss_scale.items()}}
     if forward.layout.has("dt"):
         log.time_offset = _time_offset_log(project, forward, fwd_traj, smoothed, imu)
     lever = np.asarray(project.gnss[0].lever_arm_m, dtype=float)

@@ -88,6 +88,8 @@ class FilterSettings:
     misalignment: bool
     gnss_error_sd_m: tuple | None
     gnss_error_tau_s: float
+    gnss_error: str  # "auto" (the default model where gnss_error_sd_m is not given) or "off"
+    adapt_gnss: bool
     lever_arm_sd_m: float
     gate_probability: float
     max_interval_s: float
@@ -284,6 +286,8 @@ def load_project(path) -> Project:
         misalignment=s.get("misalignment", bool, False),
         gnss_error_sd_m=gnss_error,
         gnss_error_tau_s=s.get("gnss_error_tau_s", float, 300.0, minimum=0.0, exclusive=True),
+        gnss_error=s.get("gnss_error", str, "auto", choices=("auto", "off")),
+        adapt_gnss=s.get("adapt_gnss_sigmas", bool, True),
         lever_arm_sd_m=s.get("lever_arm_sd_m", float, 0.0, minimum=0.0),
         gate_probability=s.get("gate_probability", float, 0.9999, minimum=0.5),
         max_interval_s=s.get("max_interval_s", float, 1.0, minimum=0.0, exclusive=True),

@@ -113,6 +113,9 @@ class RunLog:
     evaluation: Evaluation = field(default_factory=Evaluation)
     doubtful: list = field(default_factory=list)
     """:class:`DoubtfulPeriod` list, in time order."""
+    gnss_model: dict = field(default_factory=dict)
+    """The correlated GNSS error carried (``correlated_sd_ned_m``, ``correlation_time_s``) and the variance
+    factors the innovations put on the stated covariances per source and fix class."""
     trustworthy: bool | None = None
     """The verdict (:func:`vanpos.filter.integrity.verdict`); ``reasons`` says why not."""
     reasons: list = field(default_factory=list)

@@ -16,8 +16,8 @@ from vanpos.containers import GnssSolution, ImuData, Trajectory
 from vanpos.errors import VanposInputError
 from vanpos.filter.alignment import AlignmentResult, fine_align, initial_conditions
 from vanpos.filter.forward import ForwardResult, run_forward
-from vanpos.filter.measurements import Measurements
-from vanpos.filter.noise import NoiseModel
+from vanpos.filter.measurements import USED, Measurements
+from vanpos.filter.noise import GnssErrorModel, NoiseModel
 from vanpos.filter.options import FilterOptions
 from vanpos.filter.smoother import smooth
 from vanpos.ins.alignment import baseline_angles, baseline_headings, coarse_level, course_heading, mean_heading
@@ -98,7 +98,8 @@ class AidingOptions:
     ``heading_sd``: a known initial heading [rad] and its sigma; ``headings``: heading measurements
     (:class:`HeadingSeries`); ``heights``: height measurements (:class:`HeightSeries`);
     ``nonholonomic`` / ``odometer``: the vehicle-motion aids, outside the static windows (the odometer
-    carries the non-holonomic rows too where both are on).
+    carries the non-holonomic rows too where both are on); ``adapt_gnss``: scale the primary antenna's
+    stated covariances per fix class where the innovations show them too small (:func:`gnss_variance_factors`).
     """
 
     gnss_velocity: bool = True
@@ -110,6 +111,7 @@ class AidingOptions:
     heights: tuple = ()
     nonholonomic: NonholonomicAid | None = None
     odometer: OdometerAid | None = None
+    adapt_gnss: bool = True
 
     def __post_init__(self):
         if self.twin_antenna not in ("alignment", "always"):
@@ -139,6 +141,10 @@ class IntegrationResult:
     smoothed: Trajectory | None
     imu_gaps: list = field(default_factory=list)
     """:class:`vanpos.ins.gaps.ImuGap` found in the IMU data and bridged (``forward.imu`` is the bridged data)."""
+    gnss_error: GnssErrorModel | None = None
+    """The correlated GNSS error model the run carried (the default one derived from the solution, where asked)."""
+    gnss_scale: dict = field(default_factory=dict)
+    """Source name -> {quality flag: factor} applied to the stated covariances (only those above 1)."""
 
 
 @dataclass
@@ -232,14 +238,87 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
     heading, sd, baseline, source = alignment_heading(imu, antennas, window, heading, sd_heading)
     if compass is not None:
         source = compass[2]
+    if isinstance(filter_options.gnss_error, str):  # "auto": the default model of the primary's solution
+        filter_options = replace(filter_options, gnss_error=GnssErrorModel.from_solution(primary.gnss))
     alignment = fine_align(imu, primary.gnss, primary.lever_arm_m, window, noise, heading, sd,
                            baseline, source, filter_options, aid.zero_velocity_sd_mps)
     start = int(np.searchsorted(imu.time, window[0]))
     stop = int(np.searchsorted(imu.time, window[1], side="right"))
     init = initial_conditions(imu, start, stop, primary.gnss, primary.lever_arm_m, heading, sd, noise)
+    if aid.odometer is not None:
+        filter_options = replace(filter_options, odometer_scale_sd=aid.odometer.scale_sd)
+    factors = {}
+    for attempt in range(ADAPT_ROUNDS + 1):
+        meas = _measurements(imu, primary, factors, static_windows, window, baseline, source, aid, filter_options)
+        forward = run_forward(imu, init, meas, noise, filter_options, start=start)
+        if not aid.adapt_gnss or attempt == ADAPT_ROUNDS:
+            break
+        found = gnss_variance_factors(forward, primary.name, primary.gnss)
+        if not found:
+            break
+        for name, per_quality in found.items():
+            for q, f in per_quality.items():
+                factors.setdefault(name, {})[q] = factors.get(name, {}).get(q, 1.0) * f
+    return IntegrationResult(alignment, forward, smooth(forward) if options.smoother else None, gaps,
+                             filter_options.gnss_error, factors)
+
+
+ADAPT_ROUNDS = 3
+"""Reruns of the forward filter with the GNSS covariances scaled by the innovations' evidence."""
+MIN_ADAPT_EPOCHS = 20
+"""Fewest used epochs of a fix class that may scale its covariance."""
+MAX_VARIANCE_FACTOR = 100.0
+"""Largest variance factor of one round (sigmas at most 10 times the stated)."""
+
+
+def gnss_variance_factors(forward, name, gnss):
+    """Variance factors {source: {quality: factor}} for the primary antenna's position and velocity per fix
+    class: the mean NIS per degree of freedom of the class's used epochs where it is significantly above 1
+    (beyond three standard errors of the mean of a chi-square per degree of freedom, and beyond 1.1), never
+    below 1: a file whose sigmas are honest or cautious is left as it is. The factors apply to the position's
+    white part (the innovations between fixes see that, not the slowly varying correlated part) and to the
+    velocity."""
+    out = {}
+    quality = np.zeros(len(gnss), int) if gnss.quality is None else np.asarray(gnss.quality)
+    m = forward.measurements
+    for source in (f"{name} position", f"{name} velocity"):
+        if source not in m.sources:
+            continue
+        s = m.sources.index(source)
+        sel = (m.source == s) & (forward.status == USED)
+        if not np.any(sel):
+            continue
+        dof = np.maximum(m.used_rows[sel], 1)
+        nis = forward.nis[sel] / dof
+        epoch = np.clip(np.searchsorted(gnss.time, m.time[sel] - 1e-6), 0, len(gnss) - 1)
+        for q in np.unique(quality[epoch]):
+            inside = quality[epoch] == q
+            count = int(np.count_nonzero(inside))
+            if count < MIN_ADAPT_EPOCHS:
+                continue
+            mean = float(np.mean(nis[inside]))
+            limit = max(1.1, 1.0 + 3.0 * np.sqrt(2.0 / (float(np.mean(dof[inside])) * count)))
+            if mean > limit:
+                out.setdefault(source, {})[int(q)] = min(mean, MAX_VARIANCE_FACTOR)
+    return out
+
+
+def epoch_factors(gnss: GnssSolution, per_quality):
+    """(M,) the factor of each epoch's quality in ``per_quality`` ({quality: factor}; 1 where absent)."""
+    quality = np.zeros(len(gnss), int) if gnss.quality is None else np.asarray(gnss.quality)
+    return np.array([per_quality.get(int(q), 1.0) for q in quality])
+
+
+def _measurements(imu, primary, factors, static_windows, window, baseline, source, aid, filter_options):
+    """Every measurement of the run: the primary's GNSS (its white position noise and its velocity noise
+    times the ``factors`` {source: {quality: factor}}), zero velocity, the baseline, the vehicle aids,
+    headings, heights, and the course heading where the alignment took its heading from the course."""
     meas = Measurements.empty()
-    meas.add_gnss(primary.name, primary.gnss, primary.lever_arm_m, velocity=aid.gnss_velocity,
-                  correlated=filter_options.gnss_error)
+    gnss = primary.gnss
+    meas.add_gnss(primary.name, gnss, primary.lever_arm_m, velocity=aid.gnss_velocity,
+                  correlated=filter_options.gnss_error,
+                  white_factor=epoch_factors(gnss, factors.get(f"{primary.name} position", {})),
+                  velocity_factor=epoch_factors(gnss, factors.get(f"{primary.name} velocity", {})))
     meas.add_zero_velocity(imu.time, static_windows, sd_mps=aid.zero_velocity_sd_mps)
     if baseline is not None:
         baseline.add_to(meas, "twin-antenna baseline", window if aid.twin_antenna == "alignment" else None)
@@ -251,7 +330,6 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
             meas.add_nonholonomic(imu.time, nonholonomic.lever_arm_m, nonholonomic.sd_mps, nonholonomic.rate_hz,
                                   static_windows)
         meas.add_odometer(odometer.data, odometer.lever_arm_m, odometer.sd_mps, nhc_sd, odometer.min_interval_s)
-        filter_options = replace(filter_options, odometer_scale_sd=odometer.scale_sd)
     elif nonholonomic is not None:
         meas.add_nonholonomic(imu.time, nonholonomic.lever_arm_m, nonholonomic.sd_mps, nonholonomic.rate_hz,
                               static_windows)
@@ -260,7 +338,6 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
     for series in aid.heights:
         meas.add_height(series.name, series.time, series.height_m, series.sd_m, series.lever_arm_m)
     if source == "GNSS course":  # the heading itself, measured when the van first moves
-        t_course, course, sd_course = course_heading(primary.gnss)
+        t_course, course, sd_course = course_heading(gnss)
         meas.add_heading("GNSS course heading", [t_course], [course], np.hypot(sd_course, COURSE_SLIP_SD))
-    forward = run_forward(imu, init, meas, noise, filter_options, start=start)
-    return IntegrationResult(alignment, forward, smooth(forward) if options.smoother else None, gaps)
+    return meas

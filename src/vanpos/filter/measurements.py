@@ -259,21 +259,29 @@ class Measurements:
 
     # --- builders, one per kind -------------------------------------------------------------------
 
-    def add_gnss(self, name, gnss, lever_arm_m, velocity=True, correlated=None):
+    def add_gnss(self, name, gnss, lever_arm_m, velocity=True, correlated=None, white_factor=None,
+                 velocity_factor=None):
         """GNSS position (and velocity, where the solution has it) of one antenna.
 
         ``correlated``: the correlated GNSS position error the filter carries as a state
         (:class:`vanpos.filter.noise.GnssErrorModel`), or None. The solution's covariance is the total
         error; the state carries the correlated part, so the position's R is the rest (the total minus
         the correlated variance on the diagonal, at least :data:`WHITE_FLOOR` of the total), counted once.
+        ``white_factor`` / ``velocity_factor`` (M,): variance factors on that white part and on the velocity
+        covariance (the innovations' evidence, :func:`vanpos.filter.integration.gnss_variance_factors`).
         """
         lever = np.asarray(lever_arm_m, dtype=float)
         cov = gnss.cov_ned
         if correlated is not None:
-            cov = white_part(cov, correlated.sd_ned)
+            cov = white_part(cov * correlated.stated_scale ** 2, correlated.sd_ned)
+        if white_factor is not None:
+            cov = cov * np.asarray(white_factor, dtype=float)[:, None, None]
         self.add(f"{name} position", POSITION, gnss.time, gnss.lla, cov, lever)
         if velocity and gnss.v_n is not None:
-            self.add(f"{name} velocity", VELOCITY, gnss.time, gnss.v_n, gnss.cov_v_ned, lever)
+            cov_v = gnss.cov_v_ned
+            if velocity_factor is not None:
+                cov_v = cov_v * np.asarray(velocity_factor, dtype=float)[:, None, None]
+            self.add(f"{name} velocity", VELOCITY, gnss.time, gnss.v_n, cov_v, lever)
         return self
 
     def add_heading(self, name, time, heading, sd):

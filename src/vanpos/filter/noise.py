@@ -119,6 +119,27 @@ class NoiseModel:
         return self.gyro.misalignment_sd > 0 or self.accel.misalignment_sd > 0
 
 
+def best_quality(gnss):
+    """The fix class (quality flag) of ``gnss`` with the smallest median stated sigma among the classes
+    with 10 epochs or more (any class where none has)."""
+    sd = np.sqrt(np.maximum(np.diagonal(gnss.cov_ned, axis1=1, axis2=2), 0.0)).sum(axis=1)
+    quality = np.zeros(len(sd), int) if gnss.quality is None else np.asarray(gnss.quality)
+    classes = np.unique(quality)
+    big = [q for q in classes if np.count_nonzero(quality == q) >= 10] or list(classes)
+    return int(min(big, key=lambda q: np.median(sd[quality == q])))
+
+
+CORRELATED_SCALE = 1.5
+"""The correlated GNSS error's sigma, in stated sigmas, where the solution says nothing of it. A receiver's
+(or RTKLIB's) stated sigma is the formal precision of a solution that takes its errors as white; multipath
+and the atmosphere correlate them over tens of seconds, and formal sigmas of carrier-phase solutions are
+known to be optimistic by 1.5 to 3 times for that reason (El-Rabbany 1994; Tiberius & Kenselaar 2003):
+the low end of that range. Not chosen on any drive's score."""
+CORRELATION_TIME_S = 30.0
+"""[s] correlation time of the default correlated GNSS error: multipath at road speeds and residual
+atmosphere decorrelate over 10 to 100 s; the geometric middle."""
+
+
 @dataclass(frozen=True)
 class GnssErrorModel:
     """Time-correlated GNSS position error: first-order Gauss-Markov per NED axis.
@@ -130,13 +151,37 @@ class GnssErrorModel:
 
     sd_ned: tuple
     tau: float
+    stated_scale: float = 1.0
+    """How much the solution's stated sigmas understate its total error: the total is ``stated_scale``
+    times the stated sigma, the ``gnss`` state carries ``sd_ned`` of it and R the rest (1: the stated
+    covariance is the total)."""
 
     def __post_init__(self):
+        if not (np.isfinite(self.stated_scale) and self.stated_scale >= 1.0):
+            raise VanposInputError(f"expected a stated-sigma scale >= 1, got {self.stated_scale}", field="gnss")
         sd = np.asarray(self.sd_ned, dtype=float)
         if sd.shape != (3,) or not np.all(np.isfinite(sd)) or np.any(sd < 0):
             raise VanposInputError(f"expected three non-negative sigmas, got {self.sd_ned}", field="gnss sd_ned")
         if not self.tau > 0:
             raise VanposInputError(f"expected a positive correlation time, got {self.tau}", field="gnss tau")
+
+    @classmethod
+    def from_solution(cls, gnss, scale=None, tau=None):
+        """The default model of a solution that says nothing of its correlation: per NED axis
+        ``scale`` (:data:`CORRELATED_SCALE`) times the median sigma the solution states for its best fix
+        class (the quality with the smallest median sigma among those with 10 epochs or more), with the
+        correlation time ``tau`` (:data:`CORRELATION_TIME_S`); every epoch's total error is taken as ``scale``
+        times its stated sigma (``stated_scale``), so a float or single fix keeps its larger share as R."""
+        scale = CORRELATED_SCALE if scale is None else scale
+        tau = CORRELATION_TIME_S if tau is None else tau
+        sd = np.sqrt(np.maximum(np.diagonal(gnss.cov_ned, axis1=1, axis2=2), 0.0))
+        quality = np.zeros(len(sd), int) if gnss.quality is None else np.asarray(gnss.quality)
+        best = np.median(sd[quality == best_quality(gnss)], axis=0)
+        return cls(tuple(float(x) for x in scale * best), float(tau), float(scale))
+
+    def scaled(self, factor):
+        """This model with the sigmas times ``factor``."""
+        return GnssErrorModel(tuple(float(x) * factor for x in self.sd_ned), self.tau, self.stated_scale)
 
     def apply(self, q, tau):
         """Fill the ``gnss`` block of the PSD and correlation-time vectors (N_PHYSICAL,) in place."""

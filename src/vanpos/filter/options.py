@@ -26,7 +26,8 @@ class FilterOptions:
     """The filter's settings (SI units).
 
     ``layout``: ``full21`` or ``paper19`` (:data:`vanpos.filter.layout.LAYOUTS`); ``gnss_error``: a
-    correlated GNSS position error to estimate (adds ``gnss``); ``misalignment``: estimate the sensor
+    correlated GNSS position error to estimate (adds ``gnss``; ``"auto"``: the default model derived from
+    the primary antenna's solution by :meth:`GnssErrorModel.from_solution`, when the run starts); ``misalignment``: estimate the sensor
     axes' misalignment (adds ``mg`` and ``ma``; ``"gyro"``: ``mg`` only; None: when the noise model
     gives it a sigma); ``time_offset_sd_s``: estimate the IMU time offset (the IMU stamps run late by
     it) from ``time_offset_s`` with this sigma (adds ``dt``); ``time_drift_sd``: and its drift [s/s]
@@ -38,7 +39,7 @@ class FilterOptions:
     """
 
     layout: str = "full21"
-    gnss_error: GnssErrorModel | None = None
+    gnss_error: GnssErrorModel | str | None = None
     misalignment: bool | str | None = None
     time_offset_s: float = 0.0
     time_offset_sd_s: float | None = None
@@ -50,6 +51,9 @@ class FilterOptions:
     max_rejections: int = DEFAULT_MAX_REJECTIONS
 
     def __post_init__(self):
+        if isinstance(self.gnss_error, str) and self.gnss_error != "auto":
+            raise VanposInputError(f"expected a GnssErrorModel, 'auto' or None, got {self.gnss_error!r}",
+                                   field="gnss_error")
         if not self.max_interval_s > 0:
             raise VanposInputError(f"expected a positive propagation interval, got {self.max_interval_s}",
                                    field="max_interval_s")
