@@ -100,6 +100,8 @@ class GnssSolution:
     cov_v_ned : (N, 3, 3) velocity covariance [m^2/s^2], or None.
     quality : (N,) integer flag, RTKLIB's Q (1 fix, 2 float, 3 SBAS, 4 DGPS, 5 single, 6 PPP).
     n_sat : (N,) number of satellites (0 where unknown).
+    sigma_source : ``"stated"`` (the covariance is the receiver's own, a formal precision) or
+        ``"assumed"`` (the file had none: the reader's figure for the fix type and HDOP).
     """
 
     time: np.ndarray
@@ -109,6 +111,7 @@ class GnssSolution:
     cov_v_ned: np.ndarray | None = None
     quality: np.ndarray | None = None
     n_sat: np.ndarray | None = None
+    sigma_source: str = "stated"
 
     def __post_init__(self):
         self.time = _as_column("time", self.time)

@@ -16,7 +16,7 @@ from vanpos.containers import GnssSolution, ImuData
 from vanpos.errors import VanposInputError
 from vanpos.evaluation import horizontal_errors, in_windows, outage_score, parse_outages, seconds_of_week, \
     withhold
-from vanpos.filter.integration import AidingOptions, Antenna, HeadingSeries, IntegrationOptions, NonholonomicAid, \
+from vanpos.filter.integration import PARKED_START_S, AidingOptions, Antenna, HeadingSeries, IntegrationOptions, NonholonomicAid, \
     OdometerAid, integrate
 from vanpos.filter.layout import BLOCK, estimate_slice
 from vanpos.filter.integrity import doubtful_periods, gyro_scale_against_course, verdict
@@ -76,7 +76,7 @@ def read_gnss(gnss_in, repairs: Repairs):
     sol = GnssSolution(sol.time[keep], sol.lla[keep], sol.cov_ned[keep] * scale2,
                        None if sol.v_n is None else sol.v_n[keep],
                        None if sol.cov_v_ned is None else sol.cov_v_ned[keep] * scale2,
-                       sol.quality[keep], sol.n_sat[keep])
+                       sol.quality[keep], sol.n_sat[keep], sol.sigma_source)
     return sol, headings
 
 
@@ -188,6 +188,8 @@ def integration_options(project: Project, headings=(), odometer=None) -> Integra
         time_offset_sd_s=imu.time_offset_sd_s if imu.estimate_time_offset else None,
         time_drift_sd=imu.time_drift_sd_ppm * 1e-6 if imu.estimate_time_drift else None,
         lever_arm_sd_m=f.lever_arm_sd_m if f.lever_arm_sd_m > 0 else None,
+        vehicle_misalignment_sd=np.radians(ai.vehicle_misalignment_sd_deg)
+        if ai.vehicle_misalignment_sd_deg > 0 and (ai.nonholonomic or odometer is not None) else None,
         gate_probability=f.gate_probability, max_interval_s=f.max_interval_s, max_rejections=f.max_rejections)
     odo = None
     if odometer is not None:
@@ -240,10 +242,6 @@ def run_project(project: Project, out_dir=None, outages=None, progress=print):
     else:
         stops = []
     stops = [w for w in stops if w[1] > imu.time[0] and w[0] < imu.time[-1]]
-    if not stops or stops[0][0] > imu.time[0] + 600.0:
-        raise VanposInputError("no static period near the start of the IMU data to align in (the van must stand "
-                               "still for a few seconds first); give aiding.zero_velocity_windows", project.path,
-                               field="aiding.zero_velocity")
     antennas = [Antenna(g.name, s, np.asarray(g.lever_arm_m)) for g, s in zip(project.gnss, gnss_used)]
     headings = []
     for g, hdt in zip(project.gnss, headings_all):
@@ -253,8 +251,9 @@ def run_project(project: Project, out_dir=None, outages=None, progress=print):
                                           hdt[1][keep] - np.radians(g.heading_offset_deg), np.radians(g.heading_sd_deg)))
     options = integration_options(project, headings, odometer)
     check_gyro_unit(project, imu, primary)
-    progress(f"3/6 aligning in {stops[0][1] - stops[0][0]:.0f} s parked, filtering {len(imu)} IMU samples "
-             f"({imu.time[-1] - imu.time[0]:.0f} s) and smoothing")
+    parked = bool(stops) and stops[0][0] <= imu.time[0] + PARKED_START_S
+    how = f"aligning in {stops[0][1] - stops[0][0]:.0f} s parked" if parked else "starting while moving"
+    progress(f"3/6 {how}, filtering {len(imu)} IMU samples ({imu.time[-1] - imu.time[0]:.0f} s) and smoothing")
     t0 = _time.perf_counter()
     result = integrate(imu, antennas, stops, project.imu.noise_model(imu.rate_hz), options)
     t_filter = _time.perf_counter() - t0

@@ -75,6 +75,7 @@ class Aiding:
     nonholonomic: bool
     nonholonomic_lever_arm_m: tuple
     nonholonomic_sd_mps: tuple
+    vehicle_misalignment_sd_deg: float
     twin_antenna: str
     heading_deg: float | None
     heading_sd_deg: float | None
@@ -271,6 +272,7 @@ def load_project(path) -> Project:
         nonholonomic=s.get("nonholonomic", bool, True),
         nonholonomic_lever_arm_m=s.vector("nonholonomic_lever_arm_m", 3, (0.0, 0.0, 0.0)),
         nonholonomic_sd_mps=s.vector("nonholonomic_sd_mps", 2, (0.1, 0.1), nonnegative=True),
+        vehicle_misalignment_sd_deg=s.get("vehicle_misalignment_sd_deg", float, 5.0, minimum=0.0),
         twin_antenna=s.get("twin_antenna", str, "alignment", choices=("alignment", "always")),
         heading_deg=heading_deg,
         heading_sd_deg=s.get("heading_sd_deg", float, None, minimum=0.0, exclusive=True))

@@ -40,7 +40,8 @@ class AlignmentResult:
     coarse_rph: np.ndarray
     heading_source: str
     duration_s: float
-    forward: ForwardResult
+    forward: ForwardResult | None
+    """The filter run over the window (None for a moving start)."""
 
     def as_dict(self):
         """Degrees and datasheet units, for reports (the paper's table 3 and the sensor errors)."""
@@ -112,3 +113,130 @@ def fine_align(imu: ImuData, gnss: GnssSolution, lever_arm_m, window, noise: Noi
     sd_sensor = np.concatenate([traj.estimates[b].last[1] for b in SENSOR_BLOCKS])
     return AlignmentResult(float(traj.time[-1]), traj.lla[-1], traj.rph[-1], traj.sd_rph[-1], sensor, sd_sensor,
                            init.rph, heading_source, float(traj.time[-1] - traj.time[0]), fwd)
+
+
+KINEMATIC_MIN_SPEED = 5.0
+"""[m/s] slowest GNSS speed at which a moving start takes the course as the heading."""
+KINEMATIC_WINDOW_S = 1.0
+"""[s] half-width of the window over which the GNSS acceleration and the IMU's specific force are averaged
+for the moving levelling."""
+KINEMATIC_HEADING_SD = np.radians(5.0)
+"""Heading sigma of a course start: the course's noise, a car's side slip (2 degrees) and an IMU mounted a
+few degrees off the car's axis, together."""
+KINEMATIC_TILT_FLOOR = np.radians(1.0)
+"""Smallest roll / pitch sigma of a moving levelling: the vehicle's attitude changes inside the window."""
+REVERSING_CORRELATION = -0.5
+"""Correlation of the longitudinal accelerometer with the along-track GNSS acceleration below which the
+vehicle is taken to be reversing (its heading is the course plus 180 degrees)."""
+
+
+def gnss_velocity(gnss: GnssSolution):
+    """(N, 3) NED velocity of the solution: its own, or central differences of the positions where it has
+    none (position-only GNSS), with their (N, 3, 3) covariance."""
+    if gnss.v_n is not None:
+        return gnss.v_n, gnss.cov_v_ned
+    from vanpos.geodesy import lla_difference_ned
+
+    if len(gnss) < 3:
+        raise VanposInputError("fewer than three GNSS epochs: no velocity for a moving start", field="gnss")
+    d = lla_difference_ned(gnss.lla[2:], gnss.lla[:-2])
+    span = (gnss.time[2:] - gnss.time[:-2])[:, None]
+    v = np.vstack([d[:1] / span[:1], d / span, d[-1:] / span[-1:]])
+    var = np.diagonal(gnss.cov_ned, axis1=1, axis2=2)
+    sd = np.sqrt(2.0 * var) / np.concatenate([span[:1], span, span[-1:]])
+    cov = np.zeros((len(gnss), 3, 3))
+    for i in range(3):
+        cov[:, i, i] = sd[:, i] ** 2
+    return v, cov
+
+
+def kinematic_start(imu: ImuData, gnss: GnssSolution, lever_arm_m, noise: NoiseModel, heading=None,
+                    sd_heading=None, heading_source=None):
+    """Initial conditions for a vehicle already moving: (InitialConditions, IMU row it holds at,
+    :class:`AlignmentResult`).
+
+    At the first GNSS epoch faster than :data:`KINEMATIC_MIN_SPEED` (with data for a window either
+    side): the heading is the course (a car does not slip much), or ``heading`` where given; the
+    roll and pitch level the IMU's mean specific force against the GNSS acceleration minus gravity
+    over the window (``C_nb f_b = a_n - g_n``), not against gravity alone, which would tilt the
+    attitude by the acceleration; the velocity and position are the GNSS's moved to the IMU. A
+    vehicle reversing at the start (its longitudinal accelerometer against the along-track
+    acceleration, :data:`REVERSING_CORRELATION`) is turned by 180 degrees. The sigmas are wide
+    enough for the linear filter that takes over (:data:`KINEMATIC_HEADING_SD`,
+    :data:`KINEMATIC_TILT_FLOOR`).
+    """
+    from scipy.optimize import least_squares
+
+    v_n, cov_v = gnss_velocity(gnss)
+    speed = np.hypot(v_n[:, 0], v_n[:, 1])
+    w = KINEMATIC_WINDOW_S
+    usable = (speed >= KINEMATIC_MIN_SPEED) & (gnss.time - w >= imu.time[0]) & (gnss.time + w <= imu.time[-1])
+    candidates = np.flatnonzero(usable)
+    i0 = None
+    for i in candidates:
+        near = np.abs(gnss.time - gnss.time[i]) <= w
+        if np.count_nonzero(near) >= 3 and np.all(speed[near] >= 0.5 * KINEMATIC_MIN_SPEED):
+            i0 = int(i)
+            break
+    if i0 is None:
+        raise VanposInputError(f"no parked period to align in and the vehicle is never faster than "
+                               f"{KINEMATIC_MIN_SPEED} m/s with GNSS around it: no moving start either", field="gnss")
+    t0 = gnss.time[i0]
+    near = np.abs(gnss.time - t0) <= w
+    a_n = np.array([np.polyfit(gnss.time[near] - t0, v_n[near, i], 1)[0] for i in range(3)])
+    rows = (imu.time > t0 - w) & (imu.time <= t0 + w)
+    f_b = imu.dv_b[rows].sum(axis=0) / np.sum(imu.dt[rows])
+    g = earth.gravity(gnss.lla[i0, 0], gnss.lla[i0, 2])
+    f_n = a_n - np.array([0.0, 0.0, g])
+    source = heading_source or "given"
+    if heading is None:
+        heading = float(np.arctan2(v_n[i0, 1], v_n[i0, 0]))
+        source = "GNSS course while moving"
+        if _reversing(imu, gnss, v_n, t0):
+            heading = float(rotation.wrap_pi(heading + np.pi))
+            source += " (reversing: +180 deg)"
+        sd_course = float(np.sqrt(0.5 * (cov_v[i0, 0, 0] + cov_v[i0, 1, 1])) / speed[i0])
+        sd_heading = max(KINEMATIC_HEADING_SD, sd_course)
+    elif sd_heading is None:
+        sd_heading = np.radians(1.0)
+    C_hn = rotation.mat_from_rph(np.array([0.0, 0.0, heading])).T
+    f_h = C_hn @ f_n
+
+    def residual(x):
+        return rotation.mat_from_rph(np.array([x[0], x[1], 0.0])) @ f_b - f_h
+
+    guess = np.array([np.arctan2(-f_b[1], -f_b[2]), np.arctan2(f_b[0], np.hypot(f_b[1], f_b[2]))])
+    roll, pitch = least_squares(residual, guess).x
+    rph = np.array([rotation.wrap_pi(roll), pitch, heading])
+    # tilt sigma: the GNSS acceleration's (velocity sigma over the window), the accelerometer bias, the floor
+    sd_v = float(np.sqrt(np.max(np.diagonal(cov_v[near], axis1=1, axis2=2))))
+    sd_a = sd_v * np.sqrt(12.0 / np.count_nonzero(near)) / (2.0 * w)
+    sd_tilt = float(max(np.hypot(sd_a, noise.accel.bias_sd) / g, KINEMATIC_TILT_FLOOR))
+    C_nb = rotation.mat_from_rph(rph)
+    start = int(np.searchsorted(imu.time, t0))
+    dt = imu.time[start] - t0
+    lla = lla_offset(gnss.lla[i0], v_n[i0] * dt - C_nb @ np.asarray(lever_arm_m, dtype=float))
+    sd_pos = np.sqrt(np.diag(gnss.cov_ned[i0])) + 0.1
+    sd_vel = np.sqrt(np.diag(cov_v[i0])) + 0.2
+    init = InitialConditions(lla, v_n[i0].copy(), rph, sd_pos, np.minimum(sd_vel, 10.0),
+                             np.array([sd_tilt, sd_tilt, sd_heading]))
+    sd_rph = np.array([sd_tilt, sd_tilt, sd_heading])
+    sensor = np.zeros(12)
+    sd_sensor = np.concatenate([noise.block_sd()[b] for b in ("bg", "ba", "sg", "sa")])
+    result = AlignmentResult(float(imu.time[start]), lla, rph, sd_rph, sensor, sd_sensor, rph.copy(), source, 0.0,
+                             None)
+    return init, start, result
+
+
+def _reversing(imu, gnss, v_n, t0, span_s=20.0):
+    """True when the longitudinal accelerometer runs against the along-track GNSS acceleration over the
+    first ``span_s`` seconds from ``t0`` (a vehicle reversing: its nose points against the course)."""
+    sel = (gnss.time >= t0) & (gnss.time <= t0 + span_s)
+    if np.count_nonzero(sel) < 5:
+        return False
+    t = gnss.time[sel]
+    along = np.gradient(np.hypot(v_n[sel, 0], v_n[sel, 1]), t)
+    f_x = np.interp(t, imu.time, imu.f_b[:, 0])
+    if np.std(along) < 0.05 or np.std(f_x) == 0:
+        return False
+    return bool(np.corrcoef(along, f_x)[0, 1] < REVERSING_CORRELATION)

@@ -14,7 +14,7 @@ import numpy as np
 
 from vanpos.containers import GnssSolution, ImuData, Trajectory
 from vanpos.errors import VanposInputError
-from vanpos.filter.alignment import AlignmentResult, fine_align, initial_conditions
+from vanpos.filter.alignment import AlignmentResult, fine_align, initial_conditions, kinematic_start
 from vanpos.filter.forward import ForwardResult, run_forward
 from vanpos.filter.measurements import USED, Measurements
 from vanpos.filter.noise import GnssErrorModel, NoiseModel
@@ -214,11 +214,13 @@ def parked_heading(headings, window, min_count=3):
 
 def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
               options: IntegrationOptions = IntegrationOptions()) -> IntegrationResult:
-    """Align in ``static_windows[0]``, filter forward over everything, smooth.
+    """Align in ``static_windows[0]`` (or, where the data start moving, from the GNSS course and
+    acceleration), filter forward over everything, smooth.
 
     ``antennas``: list of :class:`Antenna`, the first is the primary (its GNSS aids the filter);
-    ``static_windows``: (start, end) GPS-second pairs in which the vehicle is parked, the first at
-    the start of the data; ``noise``: the IMU's error model; ``options``: the filter, the aids and the
+    ``static_windows``: (start, end) GPS-second pairs in which the vehicle is parked; the first aligns
+    when it starts within :data:`PARKED_START_S` of the data, else the run starts moving
+    (:func:`vanpos.filter.alignment.kinematic_start`); ``noise``: the IMU's error model; ``options``: the filter, the aids and the
     smoother (:class:`IntegrationOptions`). The time offset, its drift, the lever arm and the odometer
     scale are not estimated in the parked alignment, where they are unobservable. Gaps in the IMU
     record are bridged first (:func:`vanpos.ins.gaps.bridge_gaps`) and listed in the result.
@@ -227,24 +229,29 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
     imu, gaps = bridge_gaps(imu, antennas[0].gnss if antennas else None)
     if not antennas:
         raise VanposInputError("no GNSS antenna given", field="gnss")
-    if not static_windows:
-        raise VanposInputError("no static window for the alignment", field="static window")
-    window = static_windows[0]
     primary = antennas[0]
-    heading, sd_heading = aid.heading, aid.heading_sd
-    compass = parked_heading(aid.headings, window) if heading is None and len(antennas) < 2 else None
-    if compass is not None:
-        heading, sd_heading = compass[0], compass[1]
-    heading, sd, baseline, source = alignment_heading(imu, antennas, window, heading, sd_heading)
-    if compass is not None:
-        source = compass[2]
     if isinstance(filter_options.gnss_error, str):  # "auto": the default model of the primary's solution
         filter_options = replace(filter_options, gnss_error=GnssErrorModel.from_solution(primary.gnss))
-    alignment = fine_align(imu, primary.gnss, primary.lever_arm_m, window, noise, heading, sd,
-                           baseline, source, filter_options, aid.zero_velocity_sd_mps)
-    start = int(np.searchsorted(imu.time, window[0]))
-    stop = int(np.searchsorted(imu.time, window[1], side="right"))
-    init = initial_conditions(imu, start, stop, primary.gnss, primary.lever_arm_m, heading, sd, noise)
+    parked_start = bool(static_windows) and static_windows[0][0] <= imu.time[0] + PARKED_START_S
+    if parked_start:
+        window = static_windows[0]
+        heading, sd_heading = aid.heading, aid.heading_sd
+        compass = parked_heading(aid.headings, window) if heading is None and len(antennas) < 2 else None
+        if compass is not None:
+            heading, sd_heading = compass[0], compass[1]
+        heading, sd, baseline, source = alignment_heading(imu, antennas, window, heading, sd_heading)
+        if compass is not None:
+            source = compass[2]
+        alignment = fine_align(imu, primary.gnss, primary.lever_arm_m, window, noise, heading, sd,
+                               baseline, source, filter_options, aid.zero_velocity_sd_mps)
+        start = int(np.searchsorted(imu.time, window[0]))
+        stop = int(np.searchsorted(imu.time, window[1], side="right"))
+        init = initial_conditions(imu, start, stop, primary.gnss, primary.lever_arm_m, heading, sd, noise)
+    else:  # already moving: a kinematic start from the GNSS course and acceleration
+        window, baseline = None, None
+        init, start, alignment = kinematic_start(imu, primary.gnss, primary.lever_arm_m, noise, aid.heading,
+                                                 aid.heading_sd)
+        source = alignment.heading_source
     if aid.odometer is not None:
         filter_options = replace(filter_options, odometer_scale_sd=aid.odometer.scale_sd)
     factors = {}
@@ -263,6 +270,9 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
                              filter_options.gnss_error, factors)
 
 
+PARKED_START_S = 60.0
+"""A static window starting within this many seconds of the IMU data aligns parked (the data before it
+are skipped); later, or none, and the run starts moving (:func:`vanpos.filter.alignment.kinematic_start`)."""
 ADAPT_ROUNDS = 3
 """Reruns of the forward filter with the GNSS covariances scaled by the innovations' evidence."""
 MIN_ADAPT_EPOCHS = 20

@@ -33,10 +33,10 @@ from vanpos.filter.kalman import chi2_gate, innovation_into, joseph_update_into,
 from vanpos.filter.layout import BLOCKS, MISALIGNMENT_PAIRS
 from vanpos.ins.strapdown import dcm_from_quat, gravity, radii, step
 
-KERNEL_BLOCKS = ("pos", "vel", "att", "bg", "ba", "sg", "sa", "gnss", "mg", "ma", "dt", "odo", "lever", "dtr")
+KERNEL_BLOCKS = ("pos", "vel", "att", "bg", "ba", "sg", "sa", "gnss", "mg", "ma", "dt", "odo", "lever", "dtr", "mv")
 """The blocks the compiled code addresses, in the order of its identities below; their offsets come in
 as the argument ``off`` (:func:`block_offsets`)."""
-POS, VEL, ATT, BG, BA, SG, SA, GNSS, MG, MA, DT, ODO, LEVER, DTR = range(len(KERNEL_BLOCKS))
+POS, VEL, ATT, BG, BA, SG, SA, GNSS, MG, MA, DT, ODO, LEVER, DTR, MV = range(len(KERNEL_BLOCKS))
 
 # The measurement-kind codes the dispatcher branches on and the status codes it writes: compile-time
 # constants of this file (a branch needs one), equal to vanpos.filter.measurements' KIND_TABLE codes
@@ -311,16 +311,26 @@ def _h_baseline(C_nb, baseline_b, value, off, z, H):
 
 
 @njit(cache=True)
-def _h_body_velocity(v_n, C_nb, lever_arm_m, omega_ib_b, value, off, pairs, work, z, H):
-    """``v_b = C_bn v_n + omega x l`` of the point at ``lever_arm_m``. Filter: ``C_bn (I + [phi x]) (v_n + dv)``
+def _h_body_velocity(v_n, C_nb, lever_arm_m, omega_ib_b, value, estimates, off, pairs, work, z, H):
+    """``v_v = C_vb (C_bn v_n + omega x l)`` of the point at ``lever_arm_m``, in the vehicle frame: the body
+    frame turned by the estimated vehicle misalignment (``mv``: pitch, yaw; ``C_vb = I - [(0, pitch, yaw)
+    x]`` to first order; zero where the block is not carried). Filter: ``C_bn (I + [phi x]) (v_n + dv)``
     gives ``H_att = -C_bn [v_n x]``; the filter's rate is omega + bg (+ scale, misalignment):
-    ``d(omega x l) = -[l x] d(omega)``."""
+    ``d(omega x l) = -[l x] d(omega)``; an estimate's column is minus the derivative by it (estimates
+    are corrected by adding the state)."""
     wl, vb = work[0], work[1]
     _cross(omega_ib_b, lever_arm_m, wl)
     _rotate_t(C_nb, v_n, vb)
-    v, a, bg, sg, mg = off[VEL], off[ATT], off[BG], off[SG], off[MG]
+    v, a, bg, sg, mg, mv = off[VEL], off[ATT], off[BG], off[SG], off[MG], off[MV]
+    pitch, yaw = estimates[mv - bg], estimates[mv + 1 - bg]
+    px, py, pz = vb[0] + wl[0], vb[1] + wl[1], vb[2] + wl[2]
+    z[0] = px - (pitch * pz - yaw * py) - value[0]
+    z[1] = py - yaw * px - value[1]
+    z[2] = pz + pitch * px - value[2]
+    H[0, mv], H[0, mv + 1] = pz, -py
+    H[1, mv + 1] = px
+    H[2, mv] = -px
     for i in range(3):
-        z[i] = vb[i] + wl[i] - value[i]
         for j in range(3):
             H[i, v + j] = C_nb[j, i]
             cv = 0.0
@@ -369,7 +379,7 @@ def measurement_model(kind, lla, v_n, a_n, C_nb, lever_arm_m, omega_ib_b, value,
     elif kind == _BASELINE:
         _h_baseline(C_nb, lever_arm_m, value, off, z, H)
     elif kind == _BODY_VELOCITY or kind == _ODOMETER:
-        _h_body_velocity(v_n, C_nb, lever_arm_m, omega_ib_b, value, off, pairs, work, z, H)
+        _h_body_velocity(v_n, C_nb, lever_arm_m, omega_ib_b, value, estimates, off, pairs, work, z, H)
         if kind == _ODOMETER:
             # measured (1 + k) v, corrected by the estimate: v (1 + k) / (1 + k_hat) = v (1 + dk)
             corrected = value[0] / (1.0 + estimates[off[ODO] - off[BG]])

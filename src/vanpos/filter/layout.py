@@ -86,6 +86,10 @@ BLOCK_TABLE = (
     Block("lever", tuple("xyz"), "m", "lever_arm", "residual IMU-to-antenna lever arm of the GNSS, b"),
     Block("dtr", ("rate",), "s/s", "time_drift",
           "residual drift of the IMU time offset: offset(t) = dt + dtr (t - t_start)"),
+    Block("mv", ("pitch", "yaw"), "rad", "vehicle_misalignment",
+          "pitch and yaw of the vehicle frame (the non-holonomic constraint's and the odometer's axes) from "
+          "the IMU body frame: v_v = C_vb v_b, C_vb = I - [(0, pitch, yaw) x] to first order",
+          datasheet=("deg", units.DEG)),
 )
 """The physical error vector, block by block, in order."""
 

@@ -135,6 +135,10 @@ CORRELATED_SCALE = 1.5
 and the atmosphere correlate them over tens of seconds, and formal sigmas of carrier-phase solutions are
 known to be optimistic by 1.5 to 3 times for that reason (El-Rabbany 1994; Tiberius & Kenselaar 2003):
 the low end of that range. Not chosen on any drive's score."""
+ASSUMED_CORRELATED_SHARE = float(np.sqrt(0.5))
+"""Share of an assumed sigma (a file without covariance) taken as correlated: an even split of the variance
+between the correlated and the white part, the receiver saying nothing either way; the innovations then
+scale the white part up where it is too small."""
 CORRELATION_TIME_S = 30.0
 """[s] correlation time of the default correlated GNSS error: multipath at road speeds and residual
 atmosphere decorrelate over 10 to 100 s; the geometric middle."""
@@ -166,18 +170,21 @@ class GnssErrorModel:
             raise VanposInputError(f"expected a positive correlation time, got {self.tau}", field="gnss tau")
 
     @classmethod
-    def from_solution(cls, gnss, scale=None, tau=None):
-        """The default model of a solution that says nothing of its correlation: per NED axis
-        ``scale`` (:data:`CORRELATED_SCALE`) times the median sigma the solution states for its best fix
-        class (the quality with the smallest median sigma among those with 10 epochs or more), with the
-        correlation time ``tau`` (:data:`CORRELATION_TIME_S`); every epoch's total error is taken as ``scale``
-        times its stated sigma (``stated_scale``), so a float or single fix keeps its larger share as R."""
-        scale = CORRELATED_SCALE if scale is None else scale
+    def from_solution(cls, gnss, tau=None):
+        """The default model of a solution that says nothing of its correlation, per NED axis from the
+        median sigma of its best fix class (the quality with the smallest median sigma among those with
+        10 epochs or more) and the correlation time ``tau`` (:data:`CORRELATION_TIME_S`). Sigmas the
+        receiver stated (formal precisions): the total error is :data:`CORRELATED_SCALE` times the stated
+        sigma at every epoch (``stated_scale``) and the state carries that much of the best class's; sigmas
+        a reader assumed for a file without them (fix type and HDOP): those are the total, and the state
+        carries :data:`ASSUMED_CORRELATED_SHARE` of the best class's."""
         tau = CORRELATION_TIME_S if tau is None else tau
         sd = np.sqrt(np.maximum(np.diagonal(gnss.cov_ned, axis1=1, axis2=2), 0.0))
         quality = np.zeros(len(sd), int) if gnss.quality is None else np.asarray(gnss.quality)
         best = np.median(sd[quality == best_quality(gnss)], axis=0)
-        return cls(tuple(float(x) for x in scale * best), float(tau), float(scale))
+        if getattr(gnss, "sigma_source", "stated") == "assumed":
+            return cls(tuple(float(x) for x in ASSUMED_CORRELATED_SHARE * best), float(tau), 1.0)
+        return cls(tuple(float(x) for x in CORRELATED_SCALE * best), float(tau), float(CORRELATED_SCALE))
 
     def scaled(self, factor):
         """This model with the sigmas times ``factor``."""

@@ -33,7 +33,9 @@ class FilterOptions:
     it) from ``time_offset_s`` with this sigma (adds ``dt``); ``time_drift_sd``: and its drift [s/s]
     (adds ``dtr``: an IMU clock at the wrong rate); ``lever_arm_sd_m``: estimate the primary
     antenna's lever arm residual (adds ``lever``); ``odometer_scale_sd``: estimate the odometer scale
-    factor (adds ``odo``; set where odometer measurements are given); ``gate_probability``: chi-square
+    factor (adds ``odo``; set where odometer measurements are given); ``vehicle_misalignment_sd``: estimate
+    the pitch and yaw of the vehicle frame the non-holonomic constraint and the odometer refer to from the
+    IMU body frame, with this prior sigma [rad] (adds ``mv``); ``gate_probability``: chi-square
     gate (None: no gate); ``max_interval_s``: longest propagation step [s]; ``max_rejections``:
     consecutive rejections of one source before the next is forced in.
     """
@@ -46,6 +48,7 @@ class FilterOptions:
     time_drift_sd: float | None = None
     lever_arm_sd_m: float | None = None
     odometer_scale_sd: float | None = None
+    vehicle_misalignment_sd: float | None = None
     gate_probability: float | None = DEFAULT_GATE_PROBABILITY
     max_interval_s: float = DEFAULT_MAX_INTERVAL_S
     max_rejections: int = DEFAULT_MAX_REJECTIONS
@@ -59,7 +62,8 @@ class FilterOptions:
                                    field="max_interval_s")
         if self.time_drift_sd is not None and self.time_offset_sd_s is None:
             raise VanposInputError("a time-offset drift needs the time offset estimated too", field="time_drift_sd")
-        for name in ("time_offset_sd_s", "time_drift_sd", "lever_arm_sd_m", "odometer_scale_sd"):
+        for name in ("time_offset_sd_s", "time_drift_sd", "lever_arm_sd_m", "odometer_scale_sd",
+                     "vehicle_misalignment_sd"):
             value = getattr(self, name)
             if value is not None and not (np.isfinite(value) and value > 0):
                 # a zero prior makes a state the filter cannot move and P singular for the smoother
@@ -84,7 +88,7 @@ class FilterOptions:
 
     def _optional_priors(self):
         return (("dt", self.time_offset_sd_s), ("dtr", self.time_drift_sd), ("odo", self.odometer_scale_sd),
-                ("lever", self.lever_arm_sd_m))
+                ("lever", self.lever_arm_sd_m), ("mv", self.vehicle_misalignment_sd))
 
     def priors(self):
         """Block name -> (initial estimate (k,), sigma (k,)) of the optional blocks these options carry."""
@@ -97,6 +101,6 @@ class FilterOptions:
 
     def parked(self):
         """These options for a parked alignment: without the blocks a parked vehicle cannot observe
-        (time offset and its drift, lever arm, odometer scale)."""
+        (time offset and its drift, lever arm, odometer scale, vehicle misalignment)."""
         return replace(self, time_offset_sd_s=None, time_drift_sd=None, lever_arm_sd_m=None,
-                       odometer_scale_sd=None)
+                       odometer_scale_sd=None, vehicle_misalignment_sd=None)

@@ -162,7 +162,7 @@ def read_nmea(path, date=None, repairs: Repairs | None = None) -> NmeaLog:
             cov_v[:, 0, 0] = cov_v[:, 1, 1] = sd_v ** 2
             cov_v[:, 2, 2] = UNKNOWN_SD ** 2
     lla = np.column_stack([np.radians(fixes[:, 1]), np.radians(fixes[:, 2]), fixes[:, 3]])
-    solution = GnssSolution(t, lla, cov, v_n, cov_v, q, fixes[:, 5].astype(int))
+    solution = GnssSolution(t, lla, cov, v_n, cov_v, q, fixes[:, 5].astype(int), sigma_source="assumed")
     heading = np.array(headings).reshape(-1, 2)
     return NmeaLog(solution, heading[:, 0], heading[:, 1])
 

@@ -10,7 +10,7 @@
 """
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +27,7 @@ from vanpos.grades import ImuGrade, grade
 from vanpos.sim.imu_errors import ImuErrors
 from vanpos.sim.odometer import simulate_odometer
 from vanpos.sim.scenario import Scenario, build_segments
+from vanpos.rotation import mat_from_rph, rph_from_mat
 from vanpos.timescale import week_tow
 
 
@@ -119,10 +120,23 @@ def simulate(scenario: Scenario, rng: np.random.Generator, imu_rate_hz=None, imu
     gps_time0 = scenario.gps_time0
     truth = motion.trajectory(t, gps_time0)
     imu_ideal = motion.ideal_imu(t, gps_time0)
+    gnss_spec, odometer_spec = scenario.gnss, scenario.odometer
+    if any(scenario.imu.mount_rph_deg):
+        # the IMU's axes b are the vehicle's v rotated by C_vb: it senses C_bv omega_v and C_bv f_v, its
+        # attitude is C_nv C_vb, and the lever arms (given in b) point from it in v as C_vb l_b
+        C_vb = mat_from_rph(np.radians(scenario.imu.mount_rph_deg))
+        imu_ideal = ImuData(imu_ideal.time, imu_ideal.dtheta_b @ C_vb, imu_ideal.dv_b @ C_vb)
+        rph = rph_from_mat(mat_from_rph(truth.rph) @ C_vb)
+        rph[:, 2] = np.mod(rph[:, 2], 2.0 * np.pi)
+        truth = Trajectory(truth.time, truth.lla, truth.v_n, rph)
+        gnss_spec = replace(gnss_spec, antennas=[replace(a, lever_arm_m=C_vb @ np.asarray(a.lever_arm_m))
+                                                 for a in gnss_spec.antennas])
+        if odometer_spec is not None:
+            odometer_spec = replace(odometer_spec, lever_arm_m=C_vb @ np.asarray(odometer_spec.lever_arm_m))
     errors = ImuErrors.draw(imu_grade, rng)
     imu = errors.apply(imu_ideal, rng)
-    gnss = simulate_gnss(motion, scenario.gnss, scenario.outages, rng, gps_time0)
-    odometer = None if scenario.odometer is None else simulate_odometer(motion, scenario.odometer, gps_time0)
+    gnss = simulate_gnss(motion, gnss_spec, scenario.outages, rng, gps_time0)
+    odometer = None if odometer_spec is None else simulate_odometer(motion, odometer_spec, gps_time0)
     ds = SimulatedDataset(scenario, truth, imu_ideal, imu, errors, gnss, odometer, seed)
     if scenario.cameras:  # drawn last: a scenario without cameras keeps its random stream
         ds.cameras, ds.targets, ds.roadside = simulate_cameras(scenario, truth, rng)

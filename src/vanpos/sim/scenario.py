@@ -86,10 +86,13 @@ class GnssSpec:
 
 @dataclass
 class ImuSpec:
-    """The scenario's ``[imu]``: rate and error grade (:mod:`vanpos.grades`)."""
+    """The scenario's ``[imu]``: rate, error grade (:mod:`vanpos.grades`) and how the IMU is mounted in
+    the vehicle: ``mount_rph_deg`` rotates the vehicle's axes (x forward along the track, y right, z down)
+    into the IMU's (C_vb); lever arms are given in the IMU's axes, and the truth is the IMU's attitude."""
 
     rate_hz: float = 50.0
     grade: str = "vg600ca"
+    mount_rph_deg: tuple = (0.0, 0.0, 0.0)
 
 
 @dataclass
@@ -137,6 +140,8 @@ class Scenario:
     outages: list
     source: str = "<built-in>"
     cameras: list = field(default_factory=list)
+    speed0: float = 0.0
+    """[m/s] speed at the start (0: parked; a drive may start moving)."""
 
     @property
     def gps_time0(self):
@@ -174,13 +179,15 @@ def _scenario(top) -> Scenario:
     lon = start.get("lon_deg", float, required=True)
     h = start.get("h_m", float, default=0.0)
     heading = start.get("heading_deg", float, default=0.0)
+    speed0 = start.get("speed_mps", float, default=0.0, minimum=0.0)
     if not -90.0 < lat < 90.0:
         raise start.error("lat_deg", f"expected a latitude strictly between -90 and 90, got {lat}")
     start.done()
 
     imu_table = top.table("imu")
     imu = ImuSpec(imu_table.get("rate_hz", float, default=50.0, minimum=0.0, exclusive=True),
-                  imu_table.get("grade", str, default="vg600ca"))
+                  imu_table.get("grade", str, default="vg600ca"),
+                  imu_table.vector("mount_rph_deg", 3, [0.0, 0.0, 0.0]))
     if imu.grade not in PRESETS:
         raise imu_table.error("grade", f"unknown IMU grade '{imu.grade}'; expected one of: {', '.join(PRESETS)}")
     imu_table.done()
@@ -202,7 +209,10 @@ def _scenario(top) -> Scenario:
     top.done()
 
     scenario = Scenario(name, gps_week, gps_tow_s, np.array([np.radians(lat), np.radians(lon), h]),
-                        np.radians(heading), segments, imu, gnss, odometer, outages, source=path, cameras=cameras)
+                        np.radians(heading), segments, imu, gnss, odometer, outages, source=path, cameras=cameras,
+                        speed0=speed0)
+    if any(imu.mount_rph_deg) and cameras:
+        raise imu_table.error("mount_rph_deg", "a mounting rotation of the IMU is not simulated with cameras")
     build_segments(scenario)  # checks the segment sequence (speeds, radii) and reports the line
     return scenario
 
@@ -295,7 +305,7 @@ def build_segments(scenario) -> MotionSegments:
     n = len(scenario.segments)
     start, duration = np.zeros(n), np.zeros(n)
     value0, step, bump = np.zeros((n, 4)), np.zeros((n, 4)), np.zeros((n, 4))
-    current = np.array([0.0, scenario.heading0, 0.0, 0.0])
+    current = np.array([scenario.speed0, scenario.heading0, 0.0, 0.0])
     t = 0.0
     for i, seg in enumerate(scenario.segments):
         p, speed = seg.params, current[SPEED]

@@ -1,0 +1,147 @@
+"""A drive that starts moving, as users bring them: consumer MEMS IMU mounted 3 deg pitch / 1 deg yaw off the
+car, 10 Hz GNSS with ~2 m white + 1 m correlated error and no sigma in the file (the reader's figure for a
+single fix), wheel speed; the car at 18 m/s from the first sample. The run starts from the GNSS course and
+acceleration, estimates the vehicle frame's misalignment against the non-holonomic constraint, and after 20 s
+the smoothed attitude is within the issue's bounds with honest sigmas, on every seed."""
+
+import numpy as np
+import pytest
+
+from vanpos.containers import GnssSolution
+from vanpos.evaluation import consistency, errors_against_truth
+from vanpos.filter.integration import AidingOptions, Antenna, IntegrationOptions, NonholonomicAid, OdometerAid, \
+    integrate
+from vanpos.filter.options import FilterOptions
+from vanpos.io.nmea import SD_BY_QUALITY
+from vanpos.sim import parse_scenario, simulate
+from vanpos.simulated import dataset_inputs
+
+MOVING = """
+name = "moving-start"
+[start]
+gps_week = 2300
+gps_tow_s = 300000.0
+lat_deg = 48.0
+lon_deg = 11.0
+h_m = 500.0
+heading_deg = 75.0
+speed_mps = 18.0
+[imu]
+rate_hz = 100.0
+grade = "consumer_mems"
+mount_rph_deg = [0.0, 3.0, 1.0]
+[gnss]
+rate_hz = 10.0
+quality = 5
+sd_white_ned_m = [2.0, 2.0, 3.0]
+sd_correlated_ned_m = [1.0, 1.0, 1.5]
+correlation_time_s = 30.0
+sd_velocity_ned_mps = [0.1, 0.1, 0.15]
+[[gnss.antenna]]
+name = "ublox"
+lever_arm_m = [0.5, 0.0, -1.2]
+[odometer]
+rate_hz = 10.0
+scale_factor_error_ppm = 5000.0
+resolution_m = 0.02
+lever_arm_m = [-1.5, 0.0, 0.8]
+[[segment]]
+type = "cruise"
+duration_s = 8.0
+[[segment]]
+type = "accelerate"
+speed_mps = 22.0
+duration_s = 6.0
+[[segment]]
+type = "turn"
+angle_deg = 60.0
+duration_s = 8.0
+[[segment]]
+type = "cruise"
+duration_s = 15.0
+[[segment]]
+type = "turn"
+angle_deg = -90.0
+duration_s = 12.0
+[[segment]]
+type = "accelerate"
+speed_mps = 15.0
+duration_s = 6.0
+[[segment]]
+type = "climb"
+height_m = 5.0
+duration_s = 15.0
+[[segment]]
+type = "turn"
+angle_deg = 45.0
+duration_s = 6.0
+[[segment]]
+type = "cruise"
+duration_s = 14.0
+"""
+SEEDS = range(4)
+
+
+def _no_sigma(g):
+    """The fixes as a file without covariance gives them: the NMEA reader's single-fix figure at HDOP 1."""
+    sd = SD_BY_QUALITY[5]
+    cov = np.zeros((len(g), 3, 3))
+    cov[:, 0, 0] = cov[:, 1, 1] = sd ** 2
+    cov[:, 2, 2] = (2.0 * sd) ** 2
+    cov_v = np.zeros((len(g), 3, 3))
+    cov_v[:, 0, 0] = cov_v[:, 1, 1] = 0.1 ** 2
+    cov_v[:, 2, 2] = 100.0 ** 2
+    return GnssSolution(g.time, g.lla, cov, g.v_n, cov_v, g.quality, g.n_sat, sigma_source="assumed")
+
+
+def _run(seed, misalignment=True):
+    scenario = parse_scenario(MOVING, path="moving.toml")
+    ds = simulate(scenario, np.random.default_rng(seed))
+    inputs = dataset_inputs(ds, scenario)
+    antenna = inputs.antennas[0]
+    wheel = tuple(scenario.odometer.lever_arm_m)
+    aid = AidingOptions(nonholonomic=NonholonomicAid(wheel), odometer=OdometerAid(ds.odometer, wheel, 0.05, 0.02))
+    options = FilterOptions("full21", "auto", vehicle_misalignment_sd=np.radians(5.0) if misalignment else None)
+    result = integrate(ds.imu, [Antenna(antenna.name, _no_sigma(antenna.gnss), antenna.lever_arm_m)], [],
+                       inputs.noise, IntegrationOptions(options, aid))
+    return ds, result
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return [_run(seed) for seed in SEEDS]
+
+
+def test_moving_start_converges_with_honest_sigmas(runs):
+    for seed, (ds, result) in zip(SEEDS, runs):
+        assert result.alignment.heading_source.startswith("GNSS course while moving")
+        assert result.forward.trajectory.time[0] - ds.truth.time[0] < 2.0  # from the first seconds, not a stop
+        for label, traj in (("forward", result.forward.trajectory), ("smoothed", result.smoothed)):
+            after = traj.time > traj.time[0] + 20.0
+            err = errors_against_truth(traj, ds.truth)["attitude"]
+            rms = np.degrees(np.sqrt(np.mean(err[after] ** 2, axis=0)))
+            c = consistency(traj, ds.truth, after)["attitude"]
+            inside = [c[n]["inside_3sd"] for n in ("roll", "pitch", "heading")]
+            print(f"seed {seed} {label}: roll / pitch / heading RMS {rms.round(3)} deg, inside 3 sigma "
+                  f"{np.round(inside, 3)}")
+            # never a reversed heading with a small sigma
+            assert not np.any((np.abs(err[:, 2]) > np.radians(90.0)) & (traj.sd_rph[:, 2] < np.radians(10.0)))
+            if label == "smoothed":
+                assert rms[0] <= 1.0 and rms[1] <= 0.5 and rms[2] <= 0.5
+                assert min(inside) >= 0.95
+        mv = result.smoothed.estimates["mv"]
+        print(f"    vehicle misalignment pitch / yaw {np.degrees(mv.value[-1]).round(2)} deg "
+              f"(sigma {np.degrees(mv.sd[-1]).round(2)}), true -3 / -1")
+        assert np.all(np.abs(mv.value[-1] - np.radians([-3.0, -1.0])) <= 3.0 * mv.sd[-1] + np.radians(0.1))
+
+
+def test_without_the_vehicle_misalignment_nhc_bends_the_attitude():
+    """The same drive without the ``mv`` block: the non-holonomic constraint pulls the IMU's attitude to the
+    car's axes and the sigmas do not know it (what the issue saw)."""
+    ds, result = _run(0, misalignment=False)
+    traj = result.smoothed
+    after = traj.time > traj.time[0] + 20.0
+    c = consistency(traj, ds.truth, after)["attitude"]
+    print(f"without mv: inside 3 sigma roll / pitch / heading "
+          f"{[round(c[n]['inside_3sd'], 3) for n in ('roll', 'pitch', 'heading')]}")
+    assert min(c[n]["inside_3sd"] for n in ("pitch", "heading")) < 0.5
