@@ -319,3 +319,45 @@ def test_gyro_in_rad_per_s_declared_deg_per_s_is_an_error_naming_the_unit(sim_dr
                                str(tmp_path / "out")], capture_output=True, text=True)
         assert done.returncode == 2 and "imu.gyro_unit" in done.stderr and "Traceback" not in done.stderr
         assert not (tmp_path / "out").exists()
+
+
+def test_a_drive_that_starts_moving_is_processed(tmp_path):
+    """`vanpos process` on a drive already at 18 m/s at its first sample (the moving-start scenario with its
+    odometer): no stop to align in, so the run starts from the GNSS course and acceleration."""
+    from vanpos.evaluation import errors_against_truth
+
+    from .test_moving_start import MOVING
+
+    scenario = parse_scenario(MOVING, path="moving.toml")
+    ds = simulate(scenario, np.random.default_rng(2))
+    folder = write_dataset(ds, tmp_path / "data")
+    config = tmp_path / "moving.toml"
+    config.write_text(f"""
+[imu]
+file = "{folder / 'imu.csv'}"
+format = "vanpos"
+estimate_time_offset = false
+[imu.noise]
+preset = "consumer_mems"
+[[gnss]]
+name = "ublox"
+file = "{folder / 'gnss_ublox.pos'}"
+lever_arm_m = [0.5, 0.0, -1.2]
+[odometer]
+file = "{folder / 'odometer.csv'}"
+lever_arm_m = [-1.5, 0.0, 0.8]
+[aiding]
+nonholonomic_lever_arm_m = [-1.5, 0.0, 0.8]
+[output]
+dir = "out"
+report = false
+""")
+    log = process_file(config, progress=lambda m: None)
+    assert log.alignment["heading_source"].startswith("GNSS course while moving") and log.stops == []
+    smoothed = read_trajectory_csv(tmp_path / "out" / "smoothed.csv", int(ds.truth.time[0] // 604800))
+    err = errors_against_truth(smoothed, ds.truth)["attitude"]
+    after = smoothed.time > smoothed.time[0] + 20.0
+    rms = np.degrees(np.sqrt(np.mean(err[after] ** 2, axis=0)))
+    print(f"moving start through vanpos process: roll / pitch / heading RMS {rms.round(3)} deg after 20 s; "
+          f"vehicle misalignment {log.sensor_errors_smoothed_end['vehicle_misalignment_deg']}")
+    assert np.all(rms < [1.0, 0.5, 0.5])

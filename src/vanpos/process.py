@@ -161,9 +161,14 @@ def check_gyro_unit(project: Project, imu: ImuData, gnss: GnssSolution):
             hint = " (rad/s declared as deg/s?)"
         elif abs(scale * np.degrees(1.0) - 1.0) < 0.3:
             hint = " (deg/s declared as rad/s?)"
+        columns = ""
+        if project.imu.format == "table":
+            cols = project.imu.table.columns
+            columns = f"; the gyro columns {', '.join(repr(cols[k]) for k in ('gx', 'gy', 'gz'))} are read as " \
+                      f"{project.imu.table.gyro_unit!r}"
         raise VanposInputError(f"the GNSS course turns {scale:.3g} times as far as the gyro integrates over "
-                               f"{np.degrees(total):.0f} deg of turns while driving{hint}", project.imu.file,
-                               field=key)
+                               f"{np.degrees(total):.0f} deg of turns while driving{hint}{columns}",
+                               project.imu.file, field=key)
     if corr < -0.7:
         raise VanposInputError(f"the gyro turns the opposite way to the GNSS course (scale {scale:.2f} over "
                                f"{np.degrees(total):.0f} deg of turns): a mirrored axis? check the columns and "

@@ -263,6 +263,7 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
         found = gnss_variance_factors(forward, primary.name, primary.gnss)
         if not found:
             break
+        forward = None  # the rerun replaces it: not two runs' records in memory at once
         for name, per_quality in found.items():
             for q, f in per_quality.items():
                 factors.setdefault(name, {})[q] = factors.get(name, {}).get(q, 1.0) * f
