@@ -101,7 +101,7 @@ def _measure(kind, state, C_nb, lever, omega, value, estimates):
     rows = len(KIND_TABLE[kind].rows)
     z, H = np.zeros(rows), np.zeros((rows, N_PHYSICAL))
     kernel.measurement_model(kind, state[0:3], state[3:6], np.zeros(3), C_nb, lever, omega, value, estimates, 0.0,
-                             OFF, PAIRS, np.zeros((6, 3)), z, H)
+                             OFF, PAIRS, np.zeros((kernel.WORK_ROWS, 3)), z, H)
     return z, H
 
 
@@ -172,5 +172,5 @@ def test_an_unknown_measurement_kind_is_an_error():
     state[6] = 1.0
     with pytest.raises(ValueError, match="unknown measurement kind"):
         kernel.measurement_model(len(KIND_TABLE), state[0:3], state[3:6], np.zeros(3), np.eye(3), np.zeros(3),
-                                 np.zeros(3), np.zeros(1), np.zeros(N_ESTIMATES), 0.0, OFF, PAIRS, np.zeros((6, 3)),
+                                 np.zeros(3), np.zeros(1), np.zeros(N_ESTIMATES), 0.0, OFF, PAIRS, np.zeros((kernel.WORK_ROWS, 3)),
                                  np.zeros(1), np.zeros((1, N_PHYSICAL)))

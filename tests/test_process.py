@@ -346,8 +346,6 @@ lever_arm_m = [0.5, 0.0, -1.2]
 [odometer]
 file = "{folder / 'odometer.csv'}"
 lever_arm_m = [-1.5, 0.0, 0.8]
-[aiding]
-nonholonomic_lever_arm_m = [-1.5, 0.0, 0.8]
 [output]
 dir = "out"
 report = false

@@ -125,6 +125,9 @@ KINEMATIC_HEADING_SD = np.radians(5.0)
 few degrees off the car's axis, together."""
 KINEMATIC_TILT_FLOOR = np.radians(1.0)
 """Smallest roll / pitch sigma of a moving levelling: the vehicle's attitude changes inside the window."""
+ROAD_SLOPE = 0.1
+"""Steepest road (10 %): where the GNSS gives no vertical velocity, a moving start takes 0 with the
+speed times this as its sigma."""
 REVERSING_CORRELATION = -0.5
 """Correlation of the longitudinal accelerometer with the along-track GNSS acceleration below which the
 vehicle is taken to be reversing (its heading is the course plus 180 degrees)."""
@@ -217,9 +220,12 @@ def kinematic_start(imu: ImuData, gnss: GnssSolution, lever_arm_m, noise: NoiseM
     dt = imu.time[start] - t0
     lla = lla_offset(gnss.lla[i0], v_n[i0] * dt - C_nb @ np.asarray(lever_arm_m, dtype=float))
     sd_pos = np.sqrt(np.diag(gnss.cov_ned[i0])) + 0.1
+    v0 = v_n[i0].copy()
     sd_vel = np.sqrt(np.diag(cov_v[i0])) + 0.2
-    init = InitialConditions(lla, v_n[i0].copy(), rph, sd_pos, np.minimum(sd_vel, 10.0),
-                             np.array([sd_tilt, sd_tilt, sd_heading]))
+    road = ROAD_SLOPE * speed[i0]
+    if sd_vel[2] > road:  # no usable vertical velocity (NMEA, course and speed only): a road's slope bounds it
+        v0[2], sd_vel[2] = 0.0, road
+    init = InitialConditions(lla, v0, rph, sd_pos, sd_vel, np.array([sd_tilt, sd_tilt, sd_heading]))
     sd_rph = np.array([sd_tilt, sd_tilt, sd_heading])
     sensor = np.zeros(12)
     sd_sensor = np.concatenate([noise.block_sd()[b] for b in ("bg", "ba", "sg", "sa")])

@@ -43,6 +43,8 @@ POS, VEL, ATT, BG, BA, SG, SA, GNSS, MG, MA, DT, ODO, LEVER, DTR, MV = range(len
 # and statuses, which a test holds.
 _POSITION, _VELOCITY, _ZERO_VELOCITY, _HEADING, _BASELINE, _BODY_VELOCITY, _ODOMETER, _HEIGHT = range(8)
 _USED, _REJECTED, _NOT_REACHED, _FORCED, _RESET = 1, 0, -1, 2, 3
+WORK_ROWS = 8
+"""Rows of the (WORK_ROWS, 3) scratch array the h-functions share."""
 MAX_INFLATION = 1e4
 """Largest covariance inflation of one forced measurement."""
 JUMP_CONSISTENCY = 0.2
@@ -187,7 +189,7 @@ def error_rate_matrix(lat, h, vn, ve, vd, sum_C, sum_Gdv, sum_Gdth, sum_dvn, sca
 def _h_position(lla, C_nb, lever_arm_m, value, estimates, off, v_n, work, z, H):
     """NED position of the point at ``lever_arm_m`` (the antenna), less the estimated correlated GNSS
     error; ``H`` includes the attitude through the lever arm, the residual lever arm and the IMU time
-    offset (``-v_n``). ``work`` (6, 3) workspace."""
+    offset (``-v_n``). ``work`` (WORK_ROWS, 3) workspace."""
     ln = work[0]
     _rotate(C_nb, lever_arm_m, ln)
     ln0, ln1, ln2 = ln[0], ln[1], ln[2]
@@ -225,7 +227,7 @@ def _h_height(lla, C_nb, lever_arm_m, value, off, v_n, work, z, H):
 @njit(cache=True)
 def _h_velocity(lla, v_n, a_n, C_nb, lever_arm_m, omega_ib_b, value, off, pairs, work, z, H):
     """NED velocity of the point at ``lever_arm_m``: ``v_n + C_nb (omega_ib_b x l) - omega_in_n x (C_nb l)``;
-    ``a_n`` (3,) the acceleration, for the time-offset column. ``work`` (6, 3) workspace."""
+    ``a_n`` (3,) the acceleration, for the time-offset column. ``work`` (WORK_ROWS, 3) workspace."""
     wl, wl_n, ln, win, cross = work[0], work[1], work[2], work[3], work[4]
     _cross(omega_ib_b, lever_arm_m, wl)
     _rotate(C_nb, wl, wl_n)
@@ -313,23 +315,16 @@ def _h_baseline(C_nb, baseline_b, value, off, z, H):
 @njit(cache=True)
 def _h_body_velocity(v_n, C_nb, lever_arm_m, omega_ib_b, value, estimates, off, pairs, work, z, H):
     """``v_v = C_vb (C_bn v_n + omega x l)`` of the point at ``lever_arm_m``, in the vehicle frame: the body
-    frame turned by the estimated vehicle misalignment (``mv``: pitch, yaw; ``C_vb = I - [(0, pitch, yaw)
-    x]`` to first order; zero where the block is not carried). Filter: ``C_bn (I + [phi x]) (v_n + dv)``
-    gives ``H_att = -C_bn [v_n x]``; the filter's rate is omega + bg (+ scale, misalignment):
-    ``d(omega x l) = -[l x] d(omega)``; an estimate's column is minus the derivative by it (estimates
-    are corrected by adding the state)."""
-    wl, vb = work[0], work[1]
+    frame turned by the estimated vehicle misalignment (``mv``: pitch, yaw, the rotation vector
+    ``d = (0, pitch, yaw)`` with ``C_vb = exp(-[d x])``; the identity where the block is not carried).
+    Filter: ``C_bn (I + [phi x]) (v_n + dv)`` gives ``H_att = -C_bn [v_n x]`` in b, turned into v by
+    ``C_vb``; the filter's rate is omega + bg (+ scale, misalignment): ``d(omega x l) = -[l x] d(omega)``;
+    ``d(C_vb p) = [(C_vb p) x] dd``. An estimate's column is minus the derivative by it (estimates are
+    corrected by adding the state)."""
+    wl, vb, q, row = work[0], work[1], work[2], work[3]
     _cross(omega_ib_b, lever_arm_m, wl)
     _rotate_t(C_nb, v_n, vb)
     v, a, bg, sg, mg, mv = off[VEL], off[ATT], off[BG], off[SG], off[MG], off[MV]
-    pitch, yaw = estimates[mv - bg], estimates[mv + 1 - bg]
-    px, py, pz = vb[0] + wl[0], vb[1] + wl[1], vb[2] + wl[2]
-    z[0] = px - (pitch * pz - yaw * py) - value[0]
-    z[1] = py - yaw * px - value[1]
-    z[2] = pz + pitch * px - value[2]
-    H[0, mv], H[0, mv + 1] = pz, -py
-    H[1, mv + 1] = px
-    H[2, mv] = -px
     for i in range(3):
         for j in range(3):
             H[i, v + j] = C_nb[j, i]
@@ -340,8 +335,33 @@ def _h_body_velocity(v_n, C_nb, lever_arm_m, omega_ib_b, value, estimates, off, 
             lb = _skew(lever_arm_m, i, j)
             H[i, bg + j] = -lb
             H[i, sg + j] = -lb * omega_ib_b[j]
-        for q in range(pairs.shape[0]):
-            H[i, mg + q] = -_skew(lever_arm_m, i, pairs[q, 0]) * omega_ib_b[pairs[q, 1]]
+        for p in range(pairs.shape[0]):
+            H[i, mg + p] = -_skew(lever_arm_m, i, pairs[p, 0]) * omega_ib_b[pairs[p, 1]]
+    # C_vb = exp(-[d x]), Rodrigues
+    d0, d1, d2 = 0.0, -estimates[mv - bg], -estimates[mv + 1 - bg]
+    angle = math.sqrt(d1 * d1 + d2 * d2)
+    C = work[4:7]
+    if angle > 0.0:
+        sa, ca = math.sin(angle) / angle, (1.0 - math.cos(angle)) / (angle * angle)
+    else:
+        sa, ca = 1.0, 0.5
+    C[0, 0], C[0, 1], C[0, 2] = 1.0 - ca * (d1 * d1 + d2 * d2), -sa * d2 + ca * d0 * d1, sa * d1 + ca * d0 * d2
+    C[1, 0], C[1, 1], C[1, 2] = sa * d2 + ca * d0 * d1, 1.0 - ca * (d0 * d0 + d2 * d2), -sa * d0 + ca * d1 * d2
+    C[2, 0], C[2, 1], C[2, 2] = -sa * d1 + ca * d0 * d2, sa * d0 + ca * d1 * d2, 1.0 - ca * (d0 * d0 + d1 * d1)
+    for i in range(3):
+        q[i] = C[i, 0] * (vb[0] + wl[0]) + C[i, 1] * (vb[1] + wl[1]) + C[i, 2] * (vb[2] + wl[2])
+        z[i] = q[i] - value[i]
+    for c in range(H.shape[1]):  # the body-frame rows turned into the vehicle frame
+        if H[0, c] == 0.0 and H[1, c] == 0.0 and H[2, c] == 0.0:
+            continue
+        for i in range(3):
+            row[i] = C[i, 0] * H[0, c] + C[i, 1] * H[1, c] + C[i, 2] * H[2, c]
+        for i in range(3):
+            H[i, c] = row[i]
+    # d z / d(pitch, yaw) = [q x] columns y and z; the state's column is minus that
+    H[0, mv], H[0, mv + 1] = q[2], -q[1]
+    H[1, mv], H[1, mv + 1] = 0.0, q[0]
+    H[2, mv], H[2, mv + 1] = -q[0], 0.0
 
 
 @njit(cache=True)
@@ -354,7 +374,7 @@ def measurement_model(kind, lla, v_n, a_n, C_nb, lever_arm_m, omega_ib_b, value,
     ``lever_arm_m``: IMU to the measured point in b [m] (the baseline for a baseline); ``omega_ib_b``: body
     rate [rad/s]; ``value`` (r,): the measurement; ``estimates`` (N_ESTIMATES,): the filter's estimates
     (GNSS error, odometer scale, lever-arm residual); ``t_rel``: the measurement's time since the run's
-    start [s] (for the time-offset drift column); ``work`` (6, 3) workspace. Raises on an unknown kind.
+    start [s] (for the time-offset drift column); ``work`` (WORK_ROWS, 3) workspace. Raises on an unknown kind.
     """
     for i in range(z.shape[0]):
         z[i] = 0.0
@@ -381,9 +401,18 @@ def measurement_model(kind, lla, v_n, a_n, C_nb, lever_arm_m, omega_ib_b, value,
     elif kind == _BODY_VELOCITY or kind == _ODOMETER:
         _h_body_velocity(v_n, C_nb, lever_arm_m, omega_ib_b, value, estimates, off, pairs, work, z, H)
         if kind == _ODOMETER:
-            # measured (1 + k) v, corrected by the estimate: v (1 + k) / (1 + k_hat) = v (1 + dk)
+            # The wheel's speed, the norm of its velocity (signed by the forward component): the attitude
+            # and the vehicle misalignment do not enter it, so a slope's second-order effect on the forward
+            # component is not taken as first-order information about them. Measured (1 + k) v, corrected by
+            # the estimate: v (1 + k) / (1 + k_hat) = v (1 + dk).
+            q = work[2]
+            speed = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2])
+            sign = 1.0 if q[0] >= 0.0 else -1.0
+            if speed > 0.0:
+                for c in range(H.shape[1]):
+                    H[0, c] = sign * (q[0] * H[0, c] + q[1] * H[1, c] + q[2] * H[2, c]) / speed
             corrected = value[0] / (1.0 + estimates[off[ODO] - off[BG]])
-            z[0] += value[0] - corrected
+            z[0] = sign * speed - corrected
             H[0, off[ODO]] = -corrected
     else:
         raise ValueError("unknown measurement kind")
@@ -541,7 +570,7 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
     y1 = np.zeros(max_rows)
     y2 = np.zeros(max_rows)
     dx = np.zeros(n)
-    work = np.zeros((6, 3))
+    work = np.zeros((WORK_ROWS, 3))
     dxp = np.zeros(n_physical)
     dx_total = np.zeros(n_physical)
     lla = np.empty(3)

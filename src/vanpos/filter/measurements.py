@@ -73,7 +73,8 @@ KIND_TABLE = (
                     "velocity in b of the point at the lever arm, v_b = C_bn v_n + omega_ib_b x l (the "
                     "non-holonomic constraint: rows y and z, value 0)"),
     MeasurementKind(6, "odometer", ("x", "y", "z"), ("m/s",) * 3,
-                    "body velocity with row x the odometer's speed divided by 1 + k (k: the odometer scale)"),
+                    "the wheel point's speed (the norm of its velocity, signed by its forward component) in row x, "
+                    "the odometer's speed divided by 1 + k (k: the odometer scale); rows y and z as body_velocity"),
     MeasurementKind(7, "height", ("h",), ("m",),
                     "ellipsoidal height of the point at the lever arm: a known height (a surveyed "
                     "benchmark, a road of known profile) or a calibrated barometer", "pos", 0, 1.0),
