@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 
 from vanpos.filter import kernel
 from vanpos.filter.layout import BLOCKS, MISALIGNMENT_PAIRS, N_ESTIMATES, N_PHYSICAL, block_slice, estimate_slice
-from vanpos.filter.measurements import BASELINE, FORCED, HEADING, HEIGHT, KIND_TABLE, NOT_REACHED, ODOMETER, RESET, \
+from vanpos.filter.measurements import BASELINE, FORCED, HEADING, HEIGHT, KIND_TABLE, NOT_REACHED, ODOMETER, REALIGN, RESET, \
     POSITION, REJECTED, USED
 from vanpos.geodesy import lla_difference_ned
 from vanpos.ins.strapdown import initial_state, integrate_states
@@ -162,8 +162,8 @@ def test_the_kernel_and_the_registries_agree():
     assert [BLOCKS[name] for name in kernel.KERNEL_BLOCKS] == OFF.tolist()
     assert (kernel._POSITION, kernel._VELOCITY, kernel._ZERO_VELOCITY, kernel._HEADING, kernel._BASELINE,
             kernel._BODY_VELOCITY, kernel._ODOMETER, kernel._HEIGHT) == tuple(k.code for k in KIND_TABLE)
-    assert (kernel._USED, kernel._REJECTED, kernel._NOT_REACHED, kernel._FORCED, kernel._RESET) == \
-        (USED, REJECTED, NOT_REACHED, FORCED, RESET)
+    assert (kernel._USED, kernel._REJECTED, kernel._NOT_REACHED, kernel._FORCED, kernel._RESET, kernel._REALIGN) == \
+        (USED, REJECTED, NOT_REACHED, FORCED, RESET, REALIGN)
     assert _VERTICAL_NAV_STATE == {"pos": strapdown.HEIGHT, "vel": strapdown.VD}
 
 

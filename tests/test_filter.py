@@ -17,7 +17,7 @@ from vanpos.filter.integration import AidingOptions, Antenna, HeadingSeries, Hei
 from vanpos.filter.options import FilterOptions
 from vanpos.simulated import dataset_inputs, static_windows
 from vanpos.filter.layout import estimate_slice, layout
-from vanpos.filter.measurements import FORCED
+from vanpos.filter.measurements import FORCED, REALIGN
 from vanpos.filter.noise import GnssErrorModel
 from vanpos.filter.smoother import smooth_epochs
 from vanpos.geodesy import lla_difference_ned
@@ -266,8 +266,9 @@ def test_alignment_heading_sources(short_van_scenario):
 
 def test_a_lost_filter_is_brought_back_by_forced_measurements(short_van_scenario):
     """Started 20 deg off in heading with a 0.5 deg sigma, the filter rejects every GNSS fix once the
-    van moves; after five in a row of one source the next is forced in with the covariance inflated to
-    fit, and the filter converges. With forcing switched off it stays lost."""
+    van moves; after five in a row of one source the next re-aligns the heading to the course (a
+    velocity) or is forced in with the covariance inflated to fit (a position), and the filter
+    converges. With that switched off it stays lost."""
     ds, noise, gnss_error, antennas, windows = _setup(short_van_scenario, 10)
     wrong = ds.truth.rph[0, 2] + np.radians(20.0)
     runs = {}
@@ -278,7 +279,7 @@ def test_a_lost_filter_is_brought_back_by_forced_measurements(short_van_scenario
         late = result.forward.trajectory.time > windows[-1][0] - 30.0
         runs[label] = (result, np.sqrt(np.mean(pos[late, :2] ** 2)))
     recovering, error = runs["recovering"]
-    assert len(recovering.forward.rejected(FORCED)) > 0
+    assert len(recovering.forward.rejected(FORCED)) + len(recovering.forward.rejected(REALIGN)) > 0
     assert error < 1.0, error
     assert runs["never"][1] > 10 * error
 

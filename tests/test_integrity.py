@@ -120,3 +120,35 @@ def test_time_offset_runaway_is_reported(van):
     # the same drive on time: nothing flagged
     clean = integrate(ds.imu, inputs.antennas, inputs.static_windows, inputs.noise, dc_replace(options))
     assert not [d for d in doubtful_periods(clean, options.filter, inputs.noise) if d.severe]
+
+
+def test_a_wrong_given_heading_is_realigned_not_forced(van):
+    """The operator gives the parked heading 180 deg off with a 1 deg sigma (the issue's reversed heading):
+    once the van drives, the GNSS velocity's innovations grow past the gate, and the filter re-aligns to
+    the course instead of forcing them into the reversed attitude; the re-alignment is reported."""
+    from vanpos.filter.integrity import doubtful_periods
+    from vanpos.filter.measurements import REALIGN
+
+    ds, inputs = van
+    wrong = np.radians(180.0)  # the van is parked facing north
+    options = IntegrationOptions(FilterOptions("full21", inputs.gnss_error),
+                                 AidingOptions(heading=wrong, heading_sd=np.radians(1.0)))
+    result = integrate(ds.imu, inputs.antennas[:1], inputs.static_windows, inputs.noise, options)
+    fwd = result.forward
+    m = fwd.measurements
+    realigned = m.time[fwd.status == REALIGN] - ds.truth.time[0]
+    err = errors_against_truth(fwd.trajectory, ds.truth)["attitude"][:, 2]
+    later = fwd.trajectory.time > ds.truth.time[0] + 120.0
+    end = fwd.trajectory.time > fwd.trajectory.time[-1] - 60.0
+    print(f"re-aligned at {realigned.round(1)} s; heading error after 120 s up to "
+          f"{np.degrees(np.abs(err[later])).max():.2f} deg (sigma up to "
+          f"{np.degrees(fwd.trajectory.sd_rph[later, 2]).max():.2f}); over the last minute up to "
+          f"{np.degrees(np.abs(err[end])).max():.2f} deg")
+    assert len(realigned) >= 1 and realigned[0] < 80.0  # soon after it starts moving at 60 s
+    assert np.degrees(np.abs(err[later])).max() < 10.0  # back from 180 deg
+    inside = float(np.mean(np.abs(err[later]) <= 3.0 * fwd.trajectory.sd_rph[later, 2]))
+    print(f"    after 120 s {inside:.3f} of the heading errors inside 3 sigma")
+    assert inside >= 0.95
+    assert np.degrees(np.abs(err[end])).max() < 2.0
+    doubts = doubtful_periods(result, options.filter, inputs.noise)
+    assert any(d.kind == "realignment" and d.severe for d in doubts)

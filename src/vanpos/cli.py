@@ -129,7 +129,8 @@ def cmd_process(args):
                      f"{est.at_end_s * 1e3:.1f} ms at the end")
         print(line)
     for name, m in log.measurements.items():
-        print(f"  {name}: {m['used']} used, {m['rejected']} rejected, {m['forced']} forced")
+        extra = "".join(f", {m[k]} {k}" for k in ("reset", "realign") if m.get(k))
+        print(f"  {name}: {m['used']} used, {m['rejected']} rejected, {m['forced']} forced{extra}")
     for period in log.doubtful:
         where = f", {period.source}" if period.source else ""
         print(f"  {'SEVERE ' if period.severe else ''}doubtful {period.start_tow_s:.1f}-{period.end_tow_s:.1f} s of week "

@@ -20,7 +20,7 @@ from vanpos.errors import VanposInputError
 from vanpos.filter import kernel
 from vanpos.filter.layout import BLOCK_TABLE, BLOCKS, MISALIGNMENT_PAIRS, N_ESTIMATES, \
     N_PHYSICAL, SENSOR_BLOCKS, StateLayout, block_slice, estimate_slice
-from vanpos.filter.measurements import FORCED, KIND, KIND_TABLE, NOT_REACHED, REJECTED, RESET, USED, \
+from vanpos.filter.measurements import FORCED, KIND, KIND_TABLE, NOT_REACHED, REALIGN, REJECTED, RESET, USED, \
     Measurements, PackedMeasurements, kind_arrays
 from vanpos.filter.noise import NoiseModel
 from vanpos.filter.options import FilterOptions
@@ -150,6 +150,7 @@ class ForwardResult:
             dof = np.maximum(dof_all[used], 1)
             out[name] = {"used": int(np.sum(st == USED)), "rejected": int(np.sum(st == REJECTED)),
                          "forced": int(np.sum(st == FORCED)), "reset": int(np.sum(st == RESET)),
+                         "realign": int(np.sum(st == REALIGN)),
                          "outside_data": int(np.sum(st == NOT_REACHED)),
                          "mean_nis_per_dof": float(np.nanmean(self.nis[used] / dof)) if np.any(used) else None}
         return out
@@ -159,7 +160,7 @@ class ForwardResult:
         freedom (K,)) of the used and forced measurements of ``source`` (a name)."""
         m = self.measurements
         s = m.sources.index(source)
-        sel = (m.source == s) & ((self.status == USED) | (self.status == FORCED) | (self.status == RESET))
+        sel = (m.source == s) & np.isin(self.status, (USED, FORCED, RESET, REALIGN))
         innov = m.rows_of(self.innovation, sel)
         use = m.rows_of(m.use, sel).astype(bool)
         dof = np.maximum(m.used_rows[sel], 1)
@@ -247,6 +248,12 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
                meas.cov, gate_thresholds(dof, options.gate_probability))
     count = kernel.run_forward(imu_in, start_in, model, kind_arrays(), meas_in, (lla, v_n, q_nb), epoch_out,
                                (innovation, nis, status))
+    finite = np.isfinite(lla).all(axis=1) & np.isfinite(v_n).all(axis=1) & np.isfinite(q_nb).all(axis=1)
+    if not finite.all():
+        k = int(np.argmin(finite))
+        raise VanposInputError(f"the filter diverged at GPS {time[k]:.3f} s (week second {time[k] % 604800.0:.3f}): "
+                               "the state is no longer finite; check the IMU's units and axes, the lever arms and "
+                               "the GNSS sigmas", field="filter")
     ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_est = (x[:count] for x in epoch_out)
     result = ForwardResult(state_layout, noise, imu, start, ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_est,
                            meas, status, nis, innovation)

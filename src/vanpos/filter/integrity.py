@@ -3,7 +3,7 @@
 :func:`doubtful_periods` reads an integration's result and lists, in time order, every span a mapping
 engineer should look at: gaps bridged in the IMU record, GNSS jumps the position was re-initialised
 across, runs of rejected or forced measurements, and estimates that left their prior by more than
-:data:`PRIOR_SIGMAS` sigma (a time offset running away, a bias no datasheet allows). :func:`verdict`
+:data:`PRIOR_SIGMAS` sigma (a time offset running away, a bias no datasheet allows), and re-alignments of a filter that lost its heading. :func:`verdict`
 turns the list and the innovation statistics into the report's first line.
 
 :func:`gyro_scale_against_course` checks the gyro's declared unit against the GNSS: the heading change
@@ -17,7 +17,7 @@ import numpy as np
 
 from vanpos.containers import GnssSolution, ImuData
 from vanpos.filter.layout import BLOCK, BLOCKS, SIZES
-from vanpos.filter.measurements import FORCED, REJECTED, RESET
+from vanpos.filter.measurements import FORCED, REALIGN, REJECTED, RESET
 
 PRIOR_SIGMAS = 4.0
 """An estimate further than this many prior sigmas from its start is reported (a 1-in-16 000 event for
@@ -73,6 +73,8 @@ def _measurement_runs(forward):
                                      "consecutive rejections (covariance inflated)", name))
                 elif status[k] == RESET:
                     out.append(_jump(forward, idx[k], m.time[idx[k]], name))
+                elif status[k] == REALIGN:
+                    out.append(_realign(forward, idx[k], m.time[idx[k]], name))
                 k += 1
                 continue
             first = k
@@ -81,6 +83,9 @@ def _measurement_runs(forward):
             t0, t1 = m.time[idx[first]], m.time[idx[k - 1]]
             if k < len(idx) and status[k] == RESET:
                 out.append(_jump(forward, idx[k], t0, name))
+                k += 1
+            elif k < len(idx) and status[k] == REALIGN:
+                out.append(_realign(forward, idx[k], t0, name))
                 k += 1
             elif k < len(idx) and status[k] == FORCED:
                 out.append(Doubt("forced", t0, m.time[idx[k]], f"{k - first} consecutive measurements rejected by "
@@ -97,6 +102,12 @@ def _jump(forward, j, t0, name):
     size = float(np.linalg.norm(forward.innovation[r0:r1]))
     return Doubt("gnss_jump", float(t0), float(m.time[j]), f"the GNSS position jumped by {size:.2f} m and stayed: "
                  "the position was re-initialised from it (attitude untouched)", name, size >= SEVERE_JUMP_M)
+
+
+def _realign(forward, j, t0, name):
+    return Doubt("realignment", float(t0), float(forward.measurements.time[j]),
+                 "the filter had lost its heading (the velocity's innovations grew past the gate): re-aligned to "
+                 "the GNSS course", name, True)
 
 
 def prior_sigmas(options, noise, span_s):

@@ -42,11 +42,15 @@ POS, VEL, ATT, BG, BA, SG, SA, GNSS, MG, MA, DT, ODO, LEVER, DTR, MV = range(len
 # constants of this file (a branch needs one), equal to vanpos.filter.measurements' KIND_TABLE codes
 # and statuses, which a test holds.
 _POSITION, _VELOCITY, _ZERO_VELOCITY, _HEADING, _BASELINE, _BODY_VELOCITY, _ODOMETER, _HEIGHT = range(8)
-_USED, _REJECTED, _NOT_REACHED, _FORCED, _RESET = 1, 0, -1, 2, 3
+_USED, _REJECTED, _NOT_REACHED, _FORCED, _RESET, _REALIGN = 1, 0, -1, 2, 3, 4
 WORK_ROWS = 8
 """Rows of the (WORK_ROWS, 3) scratch array the h-functions share."""
 MAX_INFLATION = 1e4
 """Largest covariance inflation of one forced measurement."""
+REALIGN_SPEED = 5.0
+"""[m/s] slowest measured speed at which a forced velocity re-aligns the heading to its course."""
+REALIGN_HEADING_SD = math.radians(5.0)
+"""Heading sigma added at a re-alignment besides the turn it made (side slip, mounting)."""
 JUMP_CONSISTENCY = 0.2
 """A run of rejected measurements is a jump of the measured quantity (re-initialise) when every
 innovation of the run is within this fraction of the first one's size from it; growing innovations are a
@@ -504,7 +508,8 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
     (:func:`vanpos.filter.measurements.kind_arrays`); ``meas`` = (time (M,) sorted, kind (M,), source (M,),
     lever_arm_m (M, 3), row_start (M + 1,), value (R,), use (R,), cov_start (M + 1,), cov (flattened
     blocks), gate (M,) chi-square thresholds); after ``max_rejections`` consecutive rejections of one
-    source the next is FORCED (or RESET, for a kind that re-initialises a block).
+    source the next is FORCED (or RESET, for a kind that re-initialises a block after a jump; or REALIGN,
+    for a kind that re-aligns the heading while moving after its innovations grew).
 
     Outputs: ``nav_out`` = (lla, v_n (N, 3), q_nb (N, 4)); ``epoch_out`` = per epoch (E,) the sample index,
     P before / after the update, Phi from the previous epoch (its navigation rows (E, n_nav, n) and
@@ -515,7 +520,7 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
     time, dtheta, dv, parked, bridge_psd = imu
     state0, sensor0, P0 = start
     active, q_psd, tau, off, pairs, vertical_reset, max_interval, max_rejections = model
-    reset_state, reset_row, reset_sign, reinit_block = kinds
+    reset_state, reset_row, reset_sign, reinit_block, realigns = kinds
     m_time, m_kind, m_source, m_lever, m_row_start, m_value, m_use, m_cov_start, m_cov, m_gate = meas
     out_lla, out_v, out_q = nav_out
     ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_sensor = epoch_out
@@ -601,6 +606,7 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
     rejections = np.zeros(n_sources, np.int64)  # consecutive, per measurement source
     run_first = np.zeros((n_sources, 3))  # the first rejected innovation of the current run, per source
     run_spread = np.zeros(n_sources)  # and how far the run's others were from it
+    run_t0 = np.zeros(n_sources)  # and when it began
     # First-estimate Jacobian while parked: the error model keeps the linearisation of the first
     # epoch of each parked stretch. Relinearising at the corrected states there would rotate the
     # unobservable tilt / accelerometer-bias direction and invent information the data do not hold.
@@ -759,6 +765,44 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
                     size += run_first[src, r] ** 2
                 spread = max(math.sqrt(spread), run_spread[src])
                 reinit = forced and reinit_block[kind] >= 0 and spread <= JUMP_CONSISTENCY * math.sqrt(size)
+                realign = forced and not reinit and realigns[kind] and \
+                    math.hypot(m_value[r0], m_value[r0 + 1]) >= REALIGN_SPEED
+                if realign:
+                    # Lost: turn the heading to the course and take the measured velocity, growing their
+                    # variances by the change (process noise: the smoother does not carry the old heading
+                    # across), instead of forcing the measurement into the wrong attitude.
+                    dcm_from_quat(state[6:10], C)
+                    turn = math.atan2(m_value[r0 + 1], m_value[r0]) - math.atan2(C[1, 0], C[0, 0])
+                    turn = math.atan2(math.sin(turn), math.cos(turn))
+                    dxp[:] = 0.0
+                    dxp[att + 2] = turn
+                    for i in range(3):
+                        dxp[vel + i] = state[3 + i] - m_value[r0 + i]
+                    # the position drifted as far as the vehicle went while lost, at the wrong heading
+                    lost = (m_time[j] - run_t0[src] + 1.0) * math.hypot(m_value[r0], m_value[r0 + 1]) * \
+                        abs(2.0 * math.sin(0.5 * turn))
+                    for r in range(n):
+                        pr = active[r]
+                        grow = 0.0
+                        if pr == att + 2:
+                            grow = turn * turn + REALIGN_HEADING_SD * REALIGN_HEADING_SD
+                        elif vel <= pr < vel + 3:
+                            grow = dxp[pr] * dxp[pr] + m_cov[c0 + (pr - vel) * nr + (pr - vel)]
+                        elif off[POS] <= pr < off[POS] + 2:
+                            grow = lost * lost
+                        elif off[BG] <= pr < off[BG] + 3:
+                            # gyro biases learnt under the lost heading (the Earth rate's share): their prior again
+                            grow = P0[r, r]
+                        P[r, r] += grow
+                        ep_Pm[e, r, r] += grow
+                    apply_correction(state, sensor, dxp, off)
+                    correct_navigation(prev, dxp, off)
+                    for i in range(n_physical):
+                        dx_total[i] += dxp[i]
+                    rejections[src] = 0
+                    m_status[j] = _REALIGN
+                    j += 1
+                    continue
                 if reinit:
                     # A persistent jump: re-initialise the block from this measurement. Its variance grows
                     # by the innovation's square (process noise, positive semi-definite, so the smoother
@@ -799,6 +843,7 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
                 else:
                     if rejections[src] == 0:
                         run_spread[src] = 0.0
+                        run_t0[src] = m_time[j]
                         for r in range(min(nr, 3)):
                             run_first[src, r] = zj[r]
                     else:

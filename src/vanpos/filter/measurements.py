@@ -22,7 +22,7 @@ import numpy as np
 from vanpos.errors import VanposInputError
 from vanpos.timescale import week_tow
 
-USED, REJECTED, NOT_REACHED, FORCED, RESET = 1, 0, -1, 2, 3
+USED, REJECTED, NOT_REACHED, FORCED, RESET, REALIGN = 1, 0, -1, 2, 3, 4
 """Measurement status. FORCED: used after ``max_rejections`` consecutive rejections of its source, with
 the covariance inflated so that its innovation fits: a filter that rejects everything it is told has
 lost its way, and inflating lets the measurements bring it back instead of leaving it to coast.
@@ -30,7 +30,10 @@ RESET: such a measurement of a kind that re-initialises a block, after a run of 
 innovations are one vector (a GNSS position after a persistent jump, not a filter drifting away): the
 block's variance grows by the innovation's square before the update (process noise), so the
 jump moves that block alone — the position, not the attitude — and the smoother does not carry it back
-across the reset."""
+across the reset. REALIGN: such a measurement of a kind that re-aligns (a GNSS velocity while moving,
+the run's innovations growing: the filter has lost its heading): the heading is turned to the course and
+the velocity set to the measured one, their variances grown by the change, instead of forcing the
+measurement into a wrong attitude."""
 
 
 @dataclass(frozen=True)
@@ -43,7 +46,8 @@ class MeasurementKind:
     down velocity) directly, the innovation times ``reset_sign`` added to it (the innovation is in the
     down sense: +1 for the height, -1 for the down velocity). ``reinitialises``: the block (its rows in
     the order of the measurement's) a forced measurement re-initialises (status RESET) instead of
-    inflating the navigation covariance.
+    inflating the navigation covariance; ``realigns``: a forced measurement of this kind re-aligns the
+    heading to its course while moving (status REALIGN).
     """
 
     code: int
@@ -55,6 +59,7 @@ class MeasurementKind:
     reset_row: int = -1
     reset_sign: float = 1.0
     reinitialises: str | None = None
+    realigns: bool = False
 
 
 KIND_TABLE = (
@@ -62,7 +67,7 @@ KIND_TABLE = (
                     "antenna lla through the lever arm (value: lat, lon [rad], h [m]; covariance NED)",
                     "pos", 2, 1.0, "pos"),
     MeasurementKind(1, "velocity", ("n", "e", "d"), ("m/s",) * 3, "antenna NED velocity through the lever arm",
-                    "vel", 2, -1.0),
+                    "vel", 2, -1.0, realigns=True),
     MeasurementKind(2, "zero_velocity", ("n", "e", "d"), ("m/s",) * 3, "IMU point at rest: v_n = 0",
                     "vel", 2, -1.0),
     MeasurementKind(3, "heading", ("heading",), ("rad",), "heading of the body x axis"),
@@ -95,8 +100,8 @@ _VERTICAL_NAV_STATE = {"pos": 2, "vel": 5}
 
 def kind_arrays():
     """The kind table for the compiled loop: per kind code, the navigation-state index its
-    vertical-reset row sets (-1: none), that row, the sign of the innovation's share, and the start
-    of the physical block a forced measurement re-initialises (-1: none)."""
+    vertical-reset row sets (-1: none), that row, the sign of the innovation's share, the start of the
+    physical block a forced measurement re-initialises (-1: none), and whether a forced one re-aligns."""
     from vanpos.filter.layout import BLOCKS
 
     state = np.array([-1 if k.reset_block is None else _VERTICAL_NAV_STATE[k.reset_block] for k in KIND_TABLE],
@@ -104,7 +109,8 @@ def kind_arrays():
     row = np.array([k.reset_row for k in KIND_TABLE], np.int64)
     sign = np.array([k.reset_sign for k in KIND_TABLE], float)
     reinit = np.array([-1 if k.reinitialises is None else BLOCKS[k.reinitialises] for k in KIND_TABLE], np.int64)
-    return state, row, sign, reinit
+    realign = np.array([k.realigns for k in KIND_TABLE], np.bool_)
+    return state, row, sign, reinit, realign
 
 
 @dataclass

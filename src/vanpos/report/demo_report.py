@@ -148,12 +148,13 @@ def plots(out, truth, runs, imu_errors, windows):
 
 def measurement_table(measurements):
     """HTML table of ``ForwardResult.measurement_summary()``: counts and mean NIS per source."""
-    rows = ["<table><tr><th>source</th><th>used</th><th>rejected</th><th>forced</th><th>outside data</th>"
-            "<th>mean NIS / dof</th></tr>"]
+    rows = ["<table><tr><th>source</th><th>used</th><th>rejected</th><th>forced</th><th>reset</th><th>re-aligned</th>"
+            "<th>outside data</th><th>mean NIS / dof</th></tr>"]
     for src, m in measurements.items():
         nis = "" if m["mean_nis_per_dof"] is None else f"{m['mean_nis_per_dof']:.3f}"
         rows.append(f"<tr><td>{html.escape(src)}</td><td>{m['used']}</td><td>{m['rejected']}</td>"
-                    f"<td>{m['forced']}</td><td>{m['outside_data']}</td><td>{nis}</td></tr>")
+                    f"<td>{m['forced']}</td><td>{m.get('reset', 0)}</td><td>{m.get('realign', 0)}</td>"
+                    f"<td>{m['outside_data']}</td><td>{nis}</td></tr>")
     return "".join(rows) + "</table>"
 
 
