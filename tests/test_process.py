@@ -359,3 +359,20 @@ report = false
     print(f"moving start through vanpos process: roll / pitch / heading RMS {rms.round(3)} deg after 20 s; "
           f"vehicle misalignment {log.sensor_errors_smoothed_end['vehicle_misalignment_deg']}")
     assert np.all(rms < [1.0, 0.5, 0.5])
+
+
+def test_an_outage_window_withholds_every_fix_from_its_start_to_its_end():
+    """4 Hz fixes stamped 243298.499 ... 243313.249 (60 of them) in week 2374, as an RTKLIB file gives them,
+    and the window 243298.499:243313.249: all 60 are withheld, the fix at the end too (its stamp, via GPS
+    seconds since 1980 and back, comes out a float's resolution off)."""
+    from vanpos.containers import GnssSolution
+    from vanpos.evaluation import withhold
+    from vanpos.timescale import gps_seconds
+
+    tow = np.round(243290.0 + 0.249 + 0.25 * np.arange(120), 3)
+    t = gps_seconds(2374, tow)
+    n = len(t)
+    gnss = GnssSolution(t, np.zeros((n, 3)), np.tile(np.eye(3), (n, 1, 1)), quality=np.ones(n, int),
+                        n_sat=np.full(n, 10))
+    kept = withhold(gnss, [(243298.499, 243313.249)])
+    assert n - len(kept) == 60

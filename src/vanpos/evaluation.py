@@ -82,11 +82,18 @@ def parse_outages(text=None, path=None):
     return windows
 
 
+WINDOW_TOLERANCE_S = 1e-6
+"""Window ends are inclusive to a microsecond: a stamp read from a file as seconds of week, turned into GPS
+seconds since 1980 and back, comes out some 1e-7 s off (a float's resolution there), and a fix stamped
+exactly at a window's end must fall inside it."""
+
+
 def in_windows(tow, windows):
-    """(N,) True where seconds of week ``tow`` fall in any [start, end] window."""
+    """(N,) True where seconds of week ``tow`` fall in any [start, end] window (ends inclusive, to
+    :data:`WINDOW_TOLERANCE_S`)."""
     inside = np.zeros(len(tow), bool)
     for start, end in windows:
-        inside |= (tow >= start) & (tow <= end)
+        inside |= (tow >= start - WINDOW_TOLERANCE_S) & (tow <= end + WINDOW_TOLERANCE_S)
     return inside
 
 
@@ -139,7 +146,7 @@ def outage_score(traj: Trajectory, reference: GnssSolution, lever_arm_m, windows
     tow = seconds_of_week(t)
     per = []
     for start, end in windows:
-        sel = (tow >= start) & (tow <= end)
+        sel = in_windows(tow, [(start, end)])
         if np.any(sel):
             per.append({"start": start, "end": end, "epochs": int(sel.sum()), "max_m": float(err[sel].max()),
                         "rms_m": float(np.sqrt(np.mean(err[sel] ** 2)))})
