@@ -2,7 +2,8 @@
 car, 10 Hz GNSS with ~2 m white + 1 m correlated error and no sigma in the file (the reader's figure for a
 single fix), wheel speed; the car at 18 m/s from the first sample. The run starts from the GNSS course and
 acceleration, estimates the vehicle frame's misalignment against the non-holonomic constraint, and after 20 s
-the smoothed attitude is within the issue's bounds with honest sigmas, on every seed."""
+the smoothed attitude is within the issue's bounds with honest sigmas, on every seed (the start is linearised
+twice: see :func:`vanpos.filter.integration.integrate`)."""
 
 import numpy as np
 import pytest
@@ -93,7 +94,7 @@ def _no_sigma(g):
     return GnssSolution(g.time, g.lla, cov, g.v_n, cov_v, g.quality, g.n_sat, sigma_source="assumed")
 
 
-def _run(seed, misalignment=True):
+def _run(seed, misalignment=True, odometer=True):
     scenario = parse_scenario(MOVING, path="moving.toml")
     ds = simulate(scenario, np.random.default_rng(seed))
     inputs = dataset_inputs(ds, scenario)
@@ -101,23 +102,17 @@ def _run(seed, misalignment=True):
     wheel = tuple(scenario.odometer.lever_arm_m)
     # the simulated car does not slide at its reference point, the IMU's: the non-holonomic point is there
     aid = AidingOptions(nonholonomic=NonholonomicAid((0.0, 0.0, 0.0)),
-                        odometer=OdometerAid(ds.odometer, wheel, 0.05, 0.02))
+                        odometer=OdometerAid(ds.odometer, wheel, 0.05, 0.02) if odometer else None)
     options = FilterOptions("full21", "auto", vehicle_misalignment_sd=np.radians(5.0) if misalignment else None)
     result = integrate(ds.imu, [Antenna(antenna.name, _no_sigma(antenna.gnss), antenna.lever_arm_m)], [],
                        inputs.noise, IntegrationOptions(options, aid))
     return ds, result
 
 
-KNOWN_MISS = pytest.mark.xfail(strict=True, reason=(
-    "seed 1 (its accelerometer-x bias drawn at 2.7 sigma): the vertical channel settles on a vehicle pitch "
-    "about 1 deg off (IMU pitch -0.6, mv pitch -0.5 deg) with 0.1 deg sigmas, the correlated GNSS error "
-    "state absorbing the height ramp (+8 to -15 m); "
-    "an open weakness of the filter (issue note), not hidden by a looser bound"))
-
-
-@pytest.mark.parametrize("seed", [0, pytest.param(1, marks=KNOWN_MISS), 2, 3])
-def test_moving_start_converges_with_honest_sigmas(seed):
-    ds, result = _run(seed)
+@pytest.mark.parametrize("seed, odometer", [(0, True), (1, True), (2, True), (3, True), (0, False), (1, False)])
+def test_moving_start_converges_with_honest_sigmas(seed, odometer):
+    """With the wheel speed (the issue's case) and, for two seeds, with the non-holonomic constraint alone."""
+    ds, result = _run(seed, odometer=odometer)
     assert result.alignment.heading_source.startswith("GNSS course while moving")
     assert result.forward.trajectory.time[0] - ds.truth.time[0] < 2.0  # from the first seconds, not a stop
     for label, traj in (("forward", result.forward.trajectory), ("smoothed", result.smoothed)):

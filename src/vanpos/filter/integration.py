@@ -267,8 +267,18 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
         for name, per_quality in found.items():
             for q, f in per_quality.items():
                 factors.setdefault(name, {})[q] = factors.get(name, {}).get(q, 1.0) * f
-    return IntegrationResult(alignment, forward, smooth(forward) if options.smoother else None, gaps,
-                             filter_options.gnss_error, factors)
+    smoothed = smooth(forward) if options.smoother else None
+    if not parked_start and smoothed is not None:
+        # A moving start is linearised again: the forward filter reruns from the first pass's smoothed
+        # attitude, velocity and sensor errors at the start, the priors' sigmas unchanged (one Gauss-Newton
+        # step). Started several degrees and tens of mg off, the first pass can settle on a wrong vertical
+        # channel (pitch, accelerometer bias, vehicle pitch) with small sigmas.
+        init = replace(init, rph=smoothed.rph[0].copy(), v_n=smoothed.v_n[0].copy(),
+                       sensor=smoothed.extra["sensor"][0].copy())
+        forward = smoothed = None
+        forward = run_forward(imu, init, meas, noise, filter_options, start=start)
+        smoothed = smooth(forward)
+    return IntegrationResult(alignment, forward, smoothed, gaps, filter_options.gnss_error, factors)
 
 
 PARKED_START_S = 60.0
