@@ -1,6 +1,7 @@
 """The command line: simulate and ins end to end, and one-line errors for user mistakes."""
 
 import numpy as np
+import pytest
 
 from vanpos.cli import main
 from vanpos.io.trajectory_csv import read_trajectory_csv
@@ -144,3 +145,15 @@ def test_bad_simulate_options_are_one_line_errors(tmp_path, capsys):
         simulate(scenario, np.random.default_rng(0), imu_grade="toy")
     with pytest.raises(VanposInputError, match="positive IMU rate"):
         simulate(scenario, np.random.default_rng(0), imu_rate_hz=0.0)
+
+
+def test_simulate_refuses_an_impossible_imu_rate(tmp_path, capsys):
+    from vanpos.cli import main
+
+    for rate in ("inf", "1e9"):
+        assert main(["simulate", "4s-van", "--imu-rate", rate, "--out", str(tmp_path / "x")]) == 2
+        assert "'imu rate'" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:  # refused by the argument parser itself
+        main(["simulate", "4s-van", "--imu-rate", "0", "--out", str(tmp_path / "x")])
+    assert info.value.code == 2 and "positive number" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()

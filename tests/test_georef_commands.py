@@ -210,3 +210,14 @@ def test_georef_project_errors_name_the_key(tmp_path):
         with pytest.raises(VanposInputError, match=message) as info:
             load_georef(path)
         assert info.value.field == field, (field, info.value)
+
+
+def test_an_exposure_file_with_a_header_only_is_an_error(tmp_path):
+    from vanpos.errors import VanposInputError
+    from vanpos.georef.project import read_exposures
+
+    path = tmp_path / "exposures.csv"
+    path.write_text("image,gps_week,gps_tow_s\n")
+    with pytest.raises(VanposInputError, match="no exposure rows") as info:
+        read_exposures(path)
+    assert str(path) in str(info.value)

@@ -195,8 +195,11 @@ def read_text_table(path, required, numeric=()):
 
 
 def read_exposures(path):
-    """(names, GPS times) from ``image,gps_week,gps_tow_s``."""
+    """(names, GPS times) from ``image,gps_week,gps_tow_s``; a file without one exposure is an error."""
     t = read_text_table(path, ("image", "gps_week", "gps_tow_s"), ("gps_week", "gps_tow_s"))
+    if not t["image"]:
+        raise VanposInputError("no exposure rows (a header alone?): expected image,gps_week,gps_tow_s lines", path,
+                               field="image")
     return t["image"], gps_seconds(np.array(t["gps_week"]), np.array(t["gps_tow_s"]))
 
 

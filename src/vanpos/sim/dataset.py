@@ -101,6 +101,10 @@ def simulate_cameras(scenario, truth, rng):
     return cameras, targets, roadside
 
 
+MAX_IMU_RATE_HZ = 10_000.0
+"""Fastest IMU rate the simulator makes (no strapdown IMU logs faster)."""
+
+
 def imu_sample_times(duration, rate_hz):
     """IMU sample times [s from start] ``k / rate_hz`` covering [0, duration]."""
     return np.arange(int(np.floor(duration * rate_hz + 1e-9)) + 1) / rate_hz
@@ -111,8 +115,9 @@ def simulate(scenario: Scenario, rng: np.random.Generator, imu_rate_hz=None, imu
     """Simulate ``scenario``; ``imu_rate_hz`` and ``imu_grade`` (a preset name or an
     :class:`~vanpos.sim.imu_errors.ImuGrade`) override the file's."""
     rate = scenario.imu.rate_hz if imu_rate_hz is None else float(imu_rate_hz)
-    if not rate > 0:
-        raise VanposInputError(f"expected a positive IMU rate, got {imu_rate_hz}", field="imu rate")
+    if not (np.isfinite(rate) and 0 < rate <= MAX_IMU_RATE_HZ):
+        raise VanposInputError(f"expected an IMU rate above 0 and at most {MAX_IMU_RATE_HZ:.0f} Hz, got {imu_rate_hz}",
+                               field="imu rate")
     if not isinstance(imu_grade, ImuGrade):
         imu_grade = grade(scenario.imu.grade if imu_grade is None else imu_grade)
     motion = scenario.motion()
