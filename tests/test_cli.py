@@ -143,7 +143,7 @@ def test_bad_simulate_options_are_one_line_errors(tmp_path, capsys):
     scenario = load_scenario("4s-van")
     with pytest.raises(VanposInputError, match="unknown IMU grade 'toy'"):
         simulate(scenario, np.random.default_rng(0), imu_grade="toy")
-    with pytest.raises(VanposInputError, match="positive IMU rate"):
+    with pytest.raises(VanposInputError, match="IMU rate above 0"):
         simulate(scenario, np.random.default_rng(0), imu_rate_hz=0.0)
 
 
