@@ -152,3 +152,13 @@ def test_a_wrong_given_heading_is_realigned_not_forced(van):
     assert np.degrees(np.abs(err[end])).max() < 2.0
     doubts = doubtful_periods(result, options.filter, inputs.noise)
     assert any(d.kind == "realignment" and d.severe for d in doubts)
+
+
+def test_gnss_that_does_not_overlap_the_imu_is_an_error_saying_so(van):
+    from vanpos.errors import VanposInputError
+
+    ds, inputs = van
+    g = inputs.antennas[0].gnss
+    week_later = GnssSolution(g.time + 604800.0, g.lla, g.cov_ned, g.v_n, g.cov_v_ned, g.quality, g.n_sat)
+    with pytest.raises(VanposInputError, match="does not overlap the IMU data.*wrong GPS week"):
+        _run(ds, inputs, antennas=[Antenna("primary", week_later, inputs.antennas[0].lever_arm_m)])

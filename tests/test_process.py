@@ -376,3 +376,15 @@ def test_an_outage_window_withholds_every_fix_from_its_start_to_its_end():
                         n_sat=np.full(n, 10))
     kept = withhold(gnss, [(243298.499, 243313.249)])
     assert n - len(kept) == 60
+
+
+def test_project_outage_windows_may_not_overlap(sim_drive, tmp_path):
+    folder, _ = sim_drive
+    config = tmp_path / "overlap.toml"
+    config.write_text(project_text(folder) + "\n[evaluation]\noutages = [[100.0, 120.0], [110.0, 130.0]]\n")
+    with pytest.raises(VanposInputError, match="overlap") as info:
+        load_project(config)
+    assert info.value.field == "evaluation.outages" and "outages" in config.read_text().splitlines()[info.value.line - 1]
+    config.write_text(project_text(folder) + "\n[evaluation]\noutages = [[100.0, inf]]\n")
+    with pytest.raises(VanposInputError, match="pairs"):
+        load_project(config)

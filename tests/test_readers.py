@@ -302,3 +302,16 @@ def test_time_tag_layout_and_bad_files(tmp_path):
     (tmp_path / "c.tag").write_bytes(b"TIMETAG RTKLIB 2.4.3".ljust(60, b"\0") + body)
     with pytest.raises(VanposInputError, match="demo5"):
         read_time_tag(tmp_path / "c.tag")
+
+
+def test_pos_latitude_out_of_range_is_an_error_naming_the_line(tmp_path):
+    from vanpos.io.rtklib_pos import read_pos
+
+    path = tmp_path / "bad.pos"
+    path.write_text("%  GPST          latitude(deg) longitude(deg)  height(m)   Q  ns   sdn(m)   sde(m)   sdu(m)  "
+                    "sdne(m)  sdeu(m)  sdun(m) age(s)  ratio\n"
+                    "2374 243300.000   40.0966  -105.1474  1601.47  1 21 0.01 0.01 0.01 0 0 0 0 0\n"
+                    "2374 243300.250  140.0966  -105.1474  1601.47  1 21 0.01 0.01 0.01 0 0 0 0 0\n")
+    with pytest.raises(VanposInputError, match="latitude within") as info:
+        read_pos(path)
+    assert info.value.line == 3 and info.value.field == "latitude(deg)"

@@ -308,7 +308,10 @@ def load_project(path) -> Project:
         track_interval_s=s.get("track_interval_s", float, 1.0, minimum=0.0))
     s.done()
     s = root.table("evaluation")
-    outages = s.windows("outages")
+    outages = sorted(s.windows("outages"))
+    for a, b in zip(outages, outages[1:]):
+        if b[0] < a[1]:
+            raise s.error("outages", f"outage windows {a[0]}:{a[1]} and {b[0]}:{b[1]} overlap (scored twice)")
     outage_file = s.file("outage_file", required=False)
     s.done()
     root.mark_used("georef", "camera", "scanner", "calibration")  # vanpos.georef.project reads these

@@ -230,6 +230,12 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
     if not antennas:
         raise VanposInputError("no GNSS antenna given", field="gnss")
     primary = antennas[0]
+    g_t = primary.gnss.time
+    if len(g_t) == 0 or g_t[-1] < imu.time[0] or g_t[0] > imu.time[-1]:
+        span = "none" if len(g_t) == 0 else f"GPS {g_t[0]:.1f}..{g_t[-1]:.1f} s (week {int(g_t[0] // 604800)})"
+        raise VanposInputError(f"the GNSS solution ({span}) does not overlap the IMU data (GPS {imu.time[0]:.1f}.."
+                               f"{imu.time[-1]:.1f} s, week {int(imu.time[0] // 604800)}): a wrong GPS week, time "
+                               "base or file?", field="gnss")
     if isinstance(filter_options.gnss_error, str):  # "auto": the default model of the primary's solution
         filter_options = replace(filter_options, gnss_error=GnssErrorModel.from_solution(primary.gnss))
     parked_start = bool(static_windows) and static_windows[0][0] <= imu.time[0] + PARKED_START_S

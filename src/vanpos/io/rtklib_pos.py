@@ -108,6 +108,12 @@ def read_pos(path) -> GnssSolution:
         C_en = geodesy.mat_en(lla[:, 0], lla[:, 1])
         cov = np.einsum("nji,njk,nkl->nil", C_en, _cov_from_rtklib(values[:, 5:8], values[:, 8:11]), C_en)
     else:
+        bad = np.flatnonzero((np.abs(values[:, 0]) > 90.0) | (np.abs(values[:, 1]) > 360.0))
+        if bad.size:
+            hint = " (ECEF numbers under an llh header?)" if np.abs(values[bad[0], 0]) > 1e4 else ""
+            raise VanposInputError(f"expected a latitude within +-90 deg and a longitude within +-360 deg, got "
+                                   f"{values[bad[0], 0]:.9g}, {values[bad[0], 1]:.9g}{hint}", path, lines[bad[0]],
+                                   "latitude(deg)")
         lla = np.column_stack([np.radians(values[:, 0]), np.radians(values[:, 1]), values[:, 2]])
         cov = _neu_cov_to_ned(_cov_from_rtklib(values[:, 5:8], values[:, 8:11]))
     v_n = cov_v = None
