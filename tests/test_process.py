@@ -3,6 +3,7 @@ the vehicle aids shortening an outage's coast, the odometer scale factor found, 
 files stopped with an error naming the key before anything is written."""
 
 import json
+import re
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -388,3 +389,38 @@ def test_project_outage_windows_may_not_overlap(sim_drive, tmp_path):
     config.write_text(project_text(folder) + "\n[evaluation]\noutages = [[100.0, inf]]\n")
     with pytest.raises(VanposInputError, match="pairs"):
         load_project(config)
+
+
+@pytest.mark.parametrize("case, message", [
+    ("value_1e30", "beyond any vehicle's IMU"),
+    ("three_rows", "too short to align"),
+    ("binary_tail", "not a text \\(UTF-8\\) file"),
+    ("folder", "is a folder, not a file"),
+    ("lever_1e6", "longer than any vehicle"),
+])
+def test_bad_inputs_are_named_errors_not_tracebacks(sim_drive, tmp_path, case, message):
+    folder, _ = sim_drive
+    lines = (folder / "imu.csv").read_text().splitlines()
+    imu = tmp_path / "imu.csv"
+    text = project_text(folder, odometer=False)
+    if case == "value_1e30":
+        cells = lines[2000].split(",")
+        cells[3] = "1e30"
+        lines[2000] = ",".join(cells)
+        imu.write_text("\n".join(lines) + "\n")
+    elif case == "three_rows":
+        imu.write_text("\n".join(lines[:4]) + "\n")
+    elif case == "binary_tail":
+        imu.write_bytes(("\n".join(lines[:3000]) + "\n").encode() + b"\xff\xfe\x00\x01" * 64)
+    elif case == "folder":
+        imu = tmp_path
+    else:
+        imu = folder / "imu.csv"
+        text = text.replace("lever_arm_m = [0.0, 0.0, -1.6]", "lever_arm_m = [0.0, 0.0, -1600.0]")
+    config = tmp_path / "bad.toml"
+    config.write_text(text.replace(str(folder / "imu.csv"), str(imu)).replace('dir = "out"', f'dir = "{tmp_path / "o"}"'))
+    done = subprocess.run([sys.executable, "-m", "vanpos.cli", "process", str(config)], capture_output=True,
+                          text=True)
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+    assert re.search(message, done.stderr), done.stderr
+    assert not (tmp_path / "o").exists()

@@ -47,7 +47,33 @@ def read_imu(project: Project, repairs: Repairs) -> ImuData:
         imu = read_imu_csv(imu_in.file)
     if imu_in.time_offset_s:
         imu = ImuData(imu.time - imu_in.time_offset_s, imu.dtheta_b, imu.dv_b)
+    check_imu(imu, imu_in.file)
     return imu
+
+
+MIN_IMU_SPAN_S = 10.0
+"""Shortest IMU record a run is made of."""
+MAX_RATE = 100.0
+"""[rad/s] a sample beyond this (10 times the fastest vehicle's) is not a measurement."""
+MAX_SPECIFIC_FORCE = 50.0 * 9.80665
+"""[m/s^2] a sample beyond 50 g is not a car's."""
+
+
+def check_imu(imu: ImuData, path):
+    """An IMU record too short to process, or a sample no vehicle's IMU measures, is an error naming the file
+    and the sample's time."""
+    span = float(imu.time[-1] - imu.time[0]) if len(imu) else 0.0
+    if len(imu) < 10 or span < MIN_IMU_SPAN_S:
+        raise VanposInputError(f"the IMU record holds {len(imu)} samples over {span:.2f} s: too short to align and "
+                               f"filter (at least {MIN_IMU_SPAN_S:.0f} s)", path, field="imu.file")
+    rate = np.linalg.norm(imu.omega_ib_b, axis=1)
+    force = np.linalg.norm(imu.f_b, axis=1)
+    bad = np.flatnonzero((rate > MAX_RATE) | (force > MAX_SPECIFIC_FORCE) | ~np.isfinite(rate + force))
+    if bad.size:
+        k = int(bad[0])
+        raise VanposInputError(f"sample {k + 1} (week second {seconds_of_week(imu.time[k]):.3f}) reads "
+                               f"{rate[k]:.3g} rad/s and {force[k]:.3g} m/s^2: beyond any vehicle's IMU "
+                               f"({MAX_RATE:.0f} rad/s, 50 g); a corrupt row or a wrong unit", path, field="imu.file")
 
 
 def read_gnss(gnss_in, repairs: Repairs):

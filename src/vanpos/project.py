@@ -10,6 +10,8 @@ The keys, their units and defaults are in ``docs/project-file.md`` and the comme
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from vanpos.errors import VanposInputError
 from vanpos.io.toml_table import TomlTable, read_toml
 
@@ -159,6 +161,18 @@ def _noise(sec: TomlTable):
     return NoiseModel.from_datasheet(**values)
 
 
+MAX_LEVER_ARM_M = 50.0
+"""Longest lever arm on a vehicle [m]: anything longer is a unit mistake (mm for m) or a typo."""
+
+
+def _lever(sec: TomlTable, name, default=None, required=False):
+    value = sec.vector(name, 3, default, required)
+    if value is not None and float(np.linalg.norm(value)) > MAX_LEVER_ARM_M:
+        raise sec.error(name, f"a lever arm of {float(np.linalg.norm(value)):.4g} m is longer than any vehicle "
+                              f"({MAX_LEVER_ARM_M:.0f} m): millimetres for metres?")
+    return value
+
+
 def _imu(sec: TomlTable):
     from vanpos.io.imu_csv import ACCEL_UNITS, GYRO_UNITS, TIME_REFERENCES, TIME_UNITS, ImuTableFormat
 
@@ -225,7 +239,7 @@ def _gnss(sec: TomlTable, index):
         name=sec.get("name", str, f"gnss{index + 1}"),
         file=sec.file("file"),
         format=fmt,
-        lever_arm_m=sec.vector("lever_arm_m", 3, required=True),
+        lever_arm_m=_lever(sec, "lever_arm_m", required=True),
         velocity=sec.get("velocity", bool, True),
         date=sec.get("date", str, None),
         gps_week=sec.get("gps_week", int, None, minimum=0),
@@ -258,7 +272,7 @@ def load_project(path) -> Project:
     odometer = None
     if root.has("odometer"):
         s = root.table("odometer")
-        odometer = OdometerInput(s.file("file"), s.vector("lever_arm_m", 3, (0.0, 0.0, 0.0)),
+        odometer = OdometerInput(s.file("file"), _lever(s, "lever_arm_m", (0.0, 0.0, 0.0)),
                                  s.get("sd_mps", float, 0.05, minimum=0.0, exclusive=True),
                                  s.get("scale_sd", float, 0.01, minimum=0.0, exclusive=True),
                                  s.get("min_interval_s", float, 0.1, minimum=0.0))
@@ -270,7 +284,7 @@ def load_project(path) -> Project:
         zero_velocity_windows=s.windows("zero_velocity_windows"),
         zero_velocity_sd_mps=s.get("zero_velocity_sd_mps", float, 0.01, minimum=0.0, exclusive=True),
         nonholonomic=s.get("nonholonomic", bool, True),
-        nonholonomic_lever_arm_m=s.vector("nonholonomic_lever_arm_m", 3, (0.0, 0.0, 0.0)),
+        nonholonomic_lever_arm_m=_lever(s, "nonholonomic_lever_arm_m", (0.0, 0.0, 0.0)),
         nonholonomic_sd_mps=s.vector("nonholonomic_sd_mps", 2, (0.1, 0.1), nonnegative=True),
         vehicle_misalignment_sd_deg=s.get("vehicle_misalignment_sd_deg", float, 5.0, minimum=0.0),
         twin_antenna=s.get("twin_antenna", str, "alignment", choices=("alignment", "always")),

@@ -163,11 +163,10 @@ def read_trajectory(geo: GeorefProject, gps_week):
 def read_text_table(path, required, numeric=()):
     """Rows of a CSV with a header (strings), as dict column -> list; ``numeric`` columns as floats.
     Errors name file, line and column."""
+    from vanpos.io.table import read_lines
+
     path = Path(path)
-    if not path.is_file():
-        raise VanposInputError("no such file", path)
-    with path.open(newline="") as handle:
-        rows = [row for row in csv.reader(handle) if row and not row[0].lstrip().startswith("#")]
+    rows = [row for row in csv.reader(read_lines(path)) if row and not row[0].lstrip().startswith("#")]
     if not rows:
         raise VanposInputError("empty file", path)
     header = [h.strip() for h in rows[0]]

@@ -24,13 +24,11 @@ def read_numeric_csv(path, required, optional=()):
     :func:`vanpos.io.table.read_rows` without repairs: a bad cell, a short row or a NaN is an error
     naming its line and column.
     """
-    from vanpos.io.table import drop_bad_rows, read_rows
+    from vanpos.io.table import drop_bad_rows, read_lines, read_rows
 
     path = Path(path)
-    if not path.is_file():
-        raise VanposInputError("no such file", path)
-    with path.open() as handle:
-        header_line = handle.readline()
+    lines = read_lines(path)
+    header_line = lines[0] if lines else ""
     header = [name.strip() for name in header_line.strip().split(",")]
     missing = [name for name in required if name not in header]
     if missing:

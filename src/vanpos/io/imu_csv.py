@@ -22,6 +22,7 @@ import numpy as np
 
 from vanpos.containers import ImuData
 from vanpos.io.csv_table import check_increasing, read_numeric_csv, write_numeric_csv
+from vanpos.io.table import read_lines
 from vanpos.timescale import UNIX_TO_GPS_S, gps_seconds, utc_to_gps, week_tow
 
 COLUMNS = ("gps_week", "gps_tow_s", "dtheta_x_rad", "dtheta_y_rad", "dtheta_z_rad",
@@ -130,10 +131,8 @@ def read_imu_table(path, fmt: ImuTableFormat, repairs=None) -> ImuData:
             and fmt.time_tag is None:
         raise VanposInputError("seconds of week need the week: a 'week' column or 'gps_week'", field="imu.gps_week")
     if fmt.header:
-        if not path.is_file():
-            raise VanposInputError("no such file", path)
-        with path.open() as handle:
-            first = handle.readline()
+        lines = read_lines(path)
+        first = lines[0] if lines else ""
         header = [h.strip() for h in (first.split(fmt.delimiter) if fmt.delimiter else first.split())]
         index = {}
         for k in keys:

@@ -12,13 +12,12 @@ GGA is an error.
 """
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from vanpos.containers import GnssSolution
 from vanpos.errors import VanposInputError
-from vanpos.io.table import Repairs
+from vanpos.io.table import Repairs, require_file
 from vanpos.timescale import gps_seconds_from_calendar, utc_to_gps
 
 GGA_TO_Q = {4: 1, 5: 2, 2: 4, 1: 5, 3: 5, 9: 3}
@@ -66,9 +65,7 @@ def _seconds_of_day(text):
 
 def read_nmea(path, date=None, repairs: Repairs | None = None) -> NmeaLog:
     """Read an NMEA log; ``date`` ("yyyy-mm-dd", UTC) where the log has no RMC."""
-    path = Path(path)
-    if not path.is_file():
-        raise VanposInputError("no such file", path)
+    path = require_file(path)
     repairs = Repairs() if repairs is None else repairs
     day = None if date is None else _day_number(date, path)
     last_sod = None

@@ -12,14 +12,13 @@ order is RTKLIB's vn, ve, vu) or ``vx vy vz sdvx ...`` (xyz). The cross terms ar
 square roots* of the covariances: ``cov_ne = sign(sdne) * sdne**2``. Heights are ellipsoidal.
 """
 
-from pathlib import Path
-
 import numpy as np
 
 from vanpos import geodesy
 from vanpos.containers import GnssSolution
 from vanpos.errors import VanposInputError
 from vanpos.io.atomic import atomic_open
+from vanpos.io.table import read_lines, require_file
 from vanpos.timescale import calendar_strings, gps_seconds, gps_seconds_from_calendar, utc_to_gps
 
 
@@ -47,19 +46,16 @@ def _neu_cov_to_ned(cov_enu):
 
 def read_pos(path) -> GnssSolution:
     """Read an RTKLIB ``.pos`` file into a GnssSolution (velocity when the file has it)."""
-    path = Path(path)
-    if not path.is_file():
-        raise VanposInputError("no such file", path)
+    path = require_file(path)
     header, rows, lines = None, [], []
-    with path.open() as handle:
-        for number, line in enumerate(handle, start=1):
-            if line.startswith("%"):
-                if "lat" in line or "ecef" in line:
-                    header = line[1:].split()
-                continue
-            if line.strip():
-                rows.append(line.split())
-                lines.append(number)
+    for number, line in enumerate(read_lines(path), start=1):
+        if line.startswith("%"):
+            if "lat" in line or "ecef" in line:
+                header = line[1:].split()
+            continue
+        if line.strip():
+            rows.append(line.split())
+            lines.append(number)
     if header is None:
         raise VanposInputError("no column header line ('%  GPST  latitude(deg) ...'): not an RTKLIB .pos "
                                "file, or written with the header switched off", path, 1)

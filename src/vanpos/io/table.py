@@ -19,6 +19,29 @@ import numpy as np
 from vanpos.errors import VanposInputError
 
 
+def require_file(path):
+    """``path`` as a Path; a missing path or a folder is an error naming it."""
+    path = Path(path)
+    if path.is_dir():
+        raise VanposInputError("is a folder, not a file", path)
+    if not path.is_file():
+        raise VanposInputError("no such file", path)
+    return path
+
+
+def read_lines(path, newline=None):
+    """The text lines of the file at ``path`` (UTF-8); a byte that is not text is an error naming its line."""
+    path = require_file(path)
+    raw = path.read_bytes()
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        raise VanposInputError(f"not a text (UTF-8) file: byte 0x{raw[exc.start]:02x} at line {line}", path,
+                               line) from None
+    return text.splitlines(keepends=True) if newline is None else text.splitlines(keepends=True)
+
+
 @dataclass
 class Repairs:
     """The repairs made while reading, for the run log: dicts of file, line, count and what was done."""
@@ -43,14 +66,11 @@ def read_rows(path, names, delimiter=None, header_lines=0, comment="#", repairs:
     ``header_lines`` skipped at the top; lines starting with ``comment`` skipped; ``min_fields``:
     rows may have more fields than F (extra ones ignored) but at least this many (default F).
     """
-    path = Path(path)
-    if not path.is_file():
-        raise VanposInputError("no such file", path)
+    path = require_file(path)
     n = len(names)
     need = n if min_fields is None else min_fields
     values, numbers = [], []
-    with path.open() as handle:
-        lines = handle.readlines()
+    lines = read_lines(path)
     fast = _fast_rows(lines, n, delimiter, header_lines, comment)
     if fast is not None:
         return fast
