@@ -424,3 +424,30 @@ def test_bad_inputs_are_named_errors_not_tracebacks(sim_drive, tmp_path, case, m
     assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
     assert re.search(message, done.stderr), done.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_position_only_gnss_is_processed(sim_drive, tmp_path):
+    """A `.pos` without velocity columns (and `velocity = false`): stops and the course come from the
+    positions' differences; the result stays near the truth."""
+    from vanpos.containers import GnssSolution
+    from vanpos.io.rtklib_pos import read_pos, write_pos
+
+    folder, ds = sim_drive
+    g = read_pos(folder / "gnss_primary.pos")
+    write_pos(tmp_path / "primary.pos", GnssSolution(g.time, g.lla, g.cov_ned, quality=g.quality, n_sat=g.n_sat))
+    base = project_text(folder, odometer=False)
+    second = base.index("[[gnss]]", base.index("[[gnss]]") + 1)
+    text = (base[:second] + base[base.index("[aiding]"):]).replace(str(folder / "gnss_primary.pos"),
+                                                                   str(tmp_path / "primary.pos"))
+    text = text.replace("lever_arm_m = [0.0, 0.0, -1.6]", "lever_arm_m = [0.0, 0.0, -1.6]\nvelocity = false")
+    config = tmp_path / "posonly.toml"
+    config.write_text(text.replace('dir = "out"', f'dir = "{tmp_path / "o"}"'))
+    log = process_file(config, progress=lambda m: None)
+    smoothed = read_trajectory_csv(tmp_path / "o" / "smoothed.csv", int(ds.truth.time[0] // 604800))
+    t, err = _errors(smoothed, ds.truth)
+    print(f"position-only GNSS: {len(log.stops)} stops, heading from {log.alignment['heading_source']}, "
+          f"smoothed horizontal RMS {np.sqrt(np.mean(err ** 2)):.3f} m")
+    truth_static = [(259200.0, 259260.0), (259470.0, 259500.0)]  # the scenario's parked segments
+    assert all(any(a <= w["start_tow_s"] and w["end_tow_s"] <= b for a, b in truth_static) for w in log.stops)
+    assert {next(i for i, (a, b) in enumerate(truth_static) if a <= w["start_tow_s"] <= b) for w in log.stops} == {0, 1}
+    assert np.sqrt(np.mean(err ** 2)) < 0.35

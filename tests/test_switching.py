@@ -2,7 +2,6 @@
 processes to the same trajectory as from the original files."""
 
 import numpy as np
-import pytest
 
 from vanpos.io.kfgins import write_kfgins_imu
 from vanpos.io.rtklib_pos import read_pos
@@ -80,21 +79,26 @@ def test_drive_as_kfgins_and_nmea_files(drive_0708, tmp_path):
     text = text.replace('file = "../../shared/data/drive_0708/original/gnss_1934_sf.pos"\nformat = "rtklib"',
                         f'file = "gnss.txt"\nformat = "kfgins"\ngps_week = {week}')
     text = text.replace("velocity = false", "velocity = true")  # KF-GINS files have none: ignored
-    # no GNSS velocity: the stops come from the windows the example found
-    stops = ", ".join(f"[{w['start_tow_s']:.3f}, {w['end_tow_s']:.3f}]" for w in reference.stops)
-    text = text.replace('zero_velocity = "auto"', f'zero_velocity = "windows"\nzero_velocity_windows = [{stops}]')
+    # no GNSS velocity: the stops and the course come from the positions' differences
     config = tmp_path / "kfgins.toml"
     config.write_text(text)
     kf = load_project(config)
-    with pytest.raises(Exception, match="GNSS solution has no velocity"):
-        _run(kf, tmp_path / "kf")  # a single antenna without velocity has no course heading...
-    kf.aiding.heading_deg = reference.alignment["fine_deg"]["heading"]  # ...so the user gives one
-    kf.aiding.heading_sd_deg = 5.0
     log = _run(kf, tmp_path / "kf")
     rms_ref = reference.evaluation.smoothed.rms_not_withheld_m
     rms_kf = log.evaluation.smoothed.rms_not_withheld_m
-    print(f"smoothed RMS from the fixes: original files {rms_ref * 100:.2f} cm, KF-GINS files {rms_kf * 100:.2f} cm")
+    print(f"smoothed RMS from the fixes: original files {rms_ref * 100:.2f} cm, KF-GINS files {rms_kf * 100:.2f} cm; "
+          f"stops {len(log.stops)} (from the GNSS velocity {len(reference.stops)}); heading from "
+          f"{log.alignment['heading_source']}")
     assert rms_kf < rms_ref + 0.005
+    assert len(log.stops) >= len(reference.stops) - 1
+    # and with the stops and a heading given, as a user without either would
+    stops = ", ".join(f"[{w['start_tow_s']:.3f}, {w['end_tow_s']:.3f}]" for w in reference.stops)
+    config.write_text(text.replace('zero_velocity = "auto"', f'zero_velocity = "windows"\nzero_velocity_windows = [{stops}]'))
+    kf = load_project(config)
+    kf.aiding.heading_deg = reference.alignment["fine_deg"]["heading"]
+    kf.aiding.heading_sd_deg = 5.0
+    log = _run(kf, tmp_path / "kf2")
+    assert log.evaluation.smoothed.rms_not_withheld_m < rms_ref + 0.005
     # NMEA: GGA + RMC from the RTK solution (no covariance: HDOP 1 x 2 cm for a fix)
     write_nmea_from_pos(sol, tmp_path / "gnss.nmea")
     text = EXAMPLE.read_text().replace('file = "../../shared/data/drive_0708/original/gnss_1934_sf.pos"\n'

@@ -20,7 +20,7 @@ from vanpos.filter.noise import NoiseModel
 from vanpos.filter.layout import BLOCK, SENSOR_BLOCKS, estimate_slice
 from vanpos.filter.options import FilterOptions
 from vanpos.geodesy import lla_offset
-from vanpos.ins.alignment import coarse_level
+from vanpos.ins.alignment import coarse_level, gnss_velocity
 
 
 @dataclass
@@ -131,26 +131,6 @@ speed times this as its sigma."""
 REVERSING_CORRELATION = -0.5
 """Correlation of the longitudinal accelerometer with the along-track GNSS acceleration below which the
 vehicle is taken to be reversing (its heading is the course plus 180 degrees)."""
-
-
-def gnss_velocity(gnss: GnssSolution):
-    """(N, 3) NED velocity of the solution: its own, or central differences of the positions where it has
-    none (position-only GNSS), with their (N, 3, 3) covariance."""
-    if gnss.v_n is not None:
-        return gnss.v_n, gnss.cov_v_ned
-    from vanpos.geodesy import lla_difference_ned
-
-    if len(gnss) < 3:
-        raise VanposInputError("fewer than three GNSS epochs: no velocity for a moving start", field="gnss")
-    d = lla_difference_ned(gnss.lla[2:], gnss.lla[:-2])
-    span = (gnss.time[2:] - gnss.time[:-2])[:, None]
-    v = np.vstack([d[:1] / span[:1], d / span, d[-1:] / span[-1:]])
-    var = np.diagonal(gnss.cov_ned, axis1=1, axis2=2)
-    sd = np.sqrt(2.0 * var) / np.concatenate([span[:1], span, span[-1:]])
-    cov = np.zeros((len(gnss), 3, 3))
-    for i in range(3):
-        cov[:, i, i] = sd[:, i] ** 2
-    return v, cov
 
 
 def kinematic_start(imu: ImuData, gnss: GnssSolution, lever_arm_m, noise: NoiseModel, heading=None,

@@ -66,19 +66,36 @@ def mean_heading(heading):
     return float(mean), float(np.std(scatter) / np.sqrt(max(len(heading) - 1, 1)))
 
 
+def gnss_velocity(gnss: GnssSolution):
+    """(N, 3) NED velocity of the solution: its own, or central differences of the positions where it has
+    none (position-only GNSS), with their (N, 3, 3) covariance (the positions' sigmas as if independent)."""
+    if gnss.v_n is not None:
+        return gnss.v_n, gnss.cov_v_ned
+    if len(gnss) < 3:
+        raise VanposInputError("fewer than three GNSS epochs: no velocity for a moving start", field="gnss")
+    d = geodesy.lla_difference_ned(gnss.lla[2:], gnss.lla[:-2])
+    span = (gnss.time[2:] - gnss.time[:-2])[:, None]
+    v = np.vstack([d[:1] / span[:1], d / span, d[-1:] / span[-1:]])
+    var = np.diagonal(gnss.cov_ned, axis1=1, axis2=2)
+    sd = np.sqrt(2.0 * var) / np.concatenate([span[:1], span, span[-1:]])
+    cov = np.zeros((len(gnss), 3, 3))
+    for i in range(3):
+        cov[:, i, i] = sd[:, i] ** 2
+    return v, cov
+
+
 def course_heading(gnss: GnssSolution, min_speed_mps=3.0):
     """Heading [rad] from the GNSS course at the first epoch faster than ``min_speed_mps``.
 
     Holds for a vehicle that does not slip sideways; returns (time, heading, sd) with the sigma from
     the velocity's horizontal sigma over the speed.
     """
-    if gnss.v_n is None:
-        raise VanposInputError("the GNSS solution has no velocity: no course heading", field="gnss velocity")
-    speed = np.hypot(gnss.v_n[:, 0], gnss.v_n[:, 1])
+    v_n, cov_v = gnss_velocity(gnss)
+    speed = np.hypot(v_n[:, 0], v_n[:, 1])
     moving = np.flatnonzero(speed >= min_speed_mps)
     if len(moving) == 0:
         raise VanposInputError(f"the vehicle never moves faster than {min_speed_mps} m/s: no course heading",
                                field="gnss velocity")
     i = moving[0]
-    sd_v = np.sqrt(0.5 * (gnss.cov_v_ned[i, 0, 0] + gnss.cov_v_ned[i, 1, 1]))
-    return float(gnss.time[i]), float(np.arctan2(gnss.v_n[i, 1], gnss.v_n[i, 0])), float(sd_v / speed[i])
+    sd_v = np.sqrt(0.5 * (cov_v[i, 0, 0] + cov_v[i, 1, 1]))
+    return float(gnss.time[i]), float(np.arctan2(v_n[i, 1], v_n[i, 0])), float(sd_v / speed[i])
