@@ -95,6 +95,9 @@ def test_every_product_is_written_and_reads_back(sim_drive, tmp_path):
                  "track.geojson", "log.json", "report.html", "track.png", "innovations.png"):
         assert (out / name).is_file(), name
     assert not list(out.glob(".*part"))  # no temporary left behind
+    html = (out / "report.html").read_text()
+    verdict = "<b>Trustworthy</b>" if log.trustworthy else "<b>Not trustworthy</b>"
+    assert log.trustworthy is not None and html.index(verdict) < html.index("Every figure is in")  # first
     from vanpos.io.kfgins import read_kfgins_nav
 
     nav = read_kfgins_nav(out / "smoothed.nav")  # for tools built around KF-GINS
@@ -451,3 +454,17 @@ def test_position_only_gnss_is_processed(sim_drive, tmp_path):
     assert all(any(a <= w["start_tow_s"] and w["end_tow_s"] <= b for a, b in truth_static) for w in log.stops)
     assert {next(i for i, (a, b) in enumerate(truth_static) if a <= w["start_tow_s"] <= b) for w in log.stops} == {0, 1}
     assert np.sqrt(np.mean(err ** 2)) < 0.35
+
+
+def test_an_imu_gap_is_a_doubtful_period_in_the_log_and_the_report(sim_drive, tmp_path):
+    folder, _ = sim_drive
+    lines = (folder / "imu.csv").read_text().splitlines()
+    gappy = tmp_path / "imu.csv"
+    gappy.write_text("\n".join(lines[:6000] + lines[6250:]) + "\n")  # 5 s missing at 50 Hz, while driving
+    config = tmp_path / "gap.toml"
+    config.write_text(project_text(folder).replace(str(folder / "imu.csv"), str(gappy))
+                      .replace('dir = "out"', f'dir = "{tmp_path / "o"}"'))
+    log = RunLog.read(process_file(config, progress=lambda m: None).outputs_dir + "/log.json")
+    gaps = [d for d in log.doubtful if d.kind == "imu_gap"]
+    assert len(gaps) == 1 and abs(gaps[0].end_tow_s - gaps[0].start_tow_s - 5.0) < 0.05, log.doubtful
+    assert "gap in the IMU record" in (tmp_path / "o" / "report.html").read_text()
