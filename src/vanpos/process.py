@@ -87,6 +87,10 @@ def read_gnss(gnss_in, repairs: Repairs):
         from vanpos.io.kfgins import read_kfgins_gnss
 
         sol = read_kfgins_gnss(gnss_in.file, gnss_in.gps_week, repairs)
+    elif gnss_in.format == "table":
+        from vanpos.io.gnss_table import read_gnss_table
+
+        sol = read_gnss_table(gnss_in.file, gnss_in.table, repairs)
     else:
         from vanpos.io.nmea import read_nmea
 

@@ -54,6 +54,7 @@ class GnssInput:
     heading: bool
     heading_sd_deg: float
     heading_offset_deg: float
+    table: object | None = None  # GnssTableFormat for format = "table"
 
 
 @dataclass
@@ -233,8 +234,41 @@ def _imu(sec: TomlTable):
     return ImuInput(file, fmt, table, gps_week, offset, estimate, offset_sd, drift, drift_sd, noise)
 
 
+def _gnss_table(sec: TomlTable, gps_week):
+    """The GnssTableFormat of a ``format = "table"`` antenna."""
+    from vanpos.io.gnss_table import OPTIONAL, SPEED_UNITS, GnssTableFormat
+    from vanpos.io.table import TIME_REFERENCES, TIME_UNITS
+
+    cols = sec.table("columns", required=True)
+    columns = {}
+    for key in ("time", "lat", "lon", "height", "x", "y", "z", *OPTIONAL):
+        if cols.has(key):
+            value = cols.data[key]
+            cols.mark_used(key)
+            if not isinstance(value, (str, int)) or isinstance(value, bool):
+                raise cols.error(key, f"expected a column name or a 0-based number, got {value!r}")
+            columns[key] = value
+    cols.done()
+    if "time" not in columns:
+        raise cols.error("time", "missing required key")
+    if not (all(k in columns for k in ("lat", "lon", "height")) or all(k in columns for k in ("x", "y", "z"))):
+        raise cols.error("lat", "expected lat, lon, height (degrees, metres) or x, y, z (ECEF metres)")
+    delimiter = sec.get("delimiter", str, ",", choices=(",", ";", "tab", "whitespace"))
+    fmt = GnssTableFormat(
+        columns, header=sec.get("header", bool, True),
+        delimiter={"whitespace": None, "tab": "\t"}.get(delimiter, delimiter), gps_week=gps_week,
+        time_unit=sec.get("time_unit", str, "s", choices=tuple(TIME_UNITS)),
+        time_origin=sec.get("time_origin_s", float, 0.0),
+        time_reference=sec.get("time_reference", str, "gps_week_seconds", choices=TIME_REFERENCES),
+        speed_unit=sec.get("speed_unit", str, "m/s", choices=tuple(SPEED_UNITS)),
+        quality=sec.get("quality", int, 5, minimum=1), field_prefix=cols.name)
+    if fmt.time_reference == "gps_week_seconds" and "week" not in columns and gps_week is None:
+        raise sec.error("gps_week", "seconds of week need the week: a 'columns.week' column or 'gps_week'")
+    return fmt
+
+
 def _gnss(sec: TomlTable, index):
-    fmt = sec.get("format", str, "rtklib", choices=("rtklib", "nmea", "kfgins"))
+    fmt = sec.get("format", str, "rtklib", choices=("rtklib", "nmea", "kfgins", "table"))
     gnss = GnssInput(
         name=sec.get("name", str, f"gnss{index + 1}"),
         file=sec.file("file"),
@@ -252,6 +286,8 @@ def _gnss(sec: TomlTable, index):
         raise sec.error("accept_quality", f"expected RTKLIB Q flags 1..6, got {list(gnss.accept_quality)!r}")
     if fmt == "kfgins" and gnss.gps_week is None:
         raise sec.error("gps_week", "KF-GINS files count seconds of week: give the GPS week")
+    if fmt == "table":
+        gnss.table = _gnss_table(sec, gnss.gps_week)
     sec.done()
     return gnss
 

@@ -22,8 +22,8 @@ import numpy as np
 
 from vanpos.containers import ImuData
 from vanpos.io.csv_table import check_increasing, read_numeric_csv, write_numeric_csv
-from vanpos.io.table import read_lines
-from vanpos.timescale import UNIX_TO_GPS_S, gps_seconds, utc_to_gps, week_tow
+from vanpos.io.table import TIME_REFERENCES, TIME_UNITS
+from vanpos.timescale import gps_seconds, week_tow
 
 COLUMNS = ("gps_week", "gps_tow_s", "dtheta_x_rad", "dtheta_y_rad", "dtheta_z_rad",
            "dv_x_mps", "dv_y_mps", "dv_z_mps")
@@ -50,8 +50,6 @@ def read_imu_csv(path) -> ImuData:
 GYRO_UNITS = {"rad/s": (1.0, "rate"), "deg/s": (np.pi / 180.0, "rate"), "rad": (1.0, "increment"),
               "deg": (np.pi / 180.0, "increment")}
 ACCEL_UNITS = {"m/s^2": (1.0, "rate"), "g": (None, "rate"), "m/s": (1.0, "increment")}
-TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
-TIME_REFERENCES = ("gps_week_seconds", "gps_seconds", "unix_gpst", "unix_utc")
 SENSOR_KEYS = ("gx", "gy", "gz", "ax", "ay", "az")
 MAX_VEHICLE_RATE = 10.0
 """[rad/s] (573 deg/s): no road vehicle turns faster; a gyro beyond it has the wrong unit."""
@@ -105,7 +103,7 @@ def read_imu_table(path, fmt: ImuTableFormat, repairs=None) -> ImuData:
     """Read an IMU table per ``fmt`` into body-frame increments on GPS time; repairs (a truncated last
     line, NaN rows, repeated stamps) go into ``repairs`` (:class:`vanpos.io.table.Repairs`)."""
     from vanpos.errors import VanposInputError
-    from vanpos.io.table import drop_bad_rows, order_in_time, read_rows
+    from vanpos.io.table import mapped_columns, order_in_time, table_times
 
     path = Path(path)
     keys = ["time", *SENSOR_KEYS] + (["week"] if fmt.week is not None else [])
@@ -130,33 +128,7 @@ def read_imu_table(path, fmt: ImuTableFormat, repairs=None) -> ImuData:
     if fmt.time_reference == "gps_week_seconds" and fmt.week is None and fmt.gps_week is None \
             and fmt.time_tag is None:
         raise VanposInputError("seconds of week need the week: a 'week' column or 'gps_week'", field="imu.gps_week")
-    if fmt.header:
-        lines = read_lines(path)
-        first = lines[0] if lines else ""
-        header = [h.strip() for h in (first.split(fmt.delimiter) if fmt.delimiter else first.split())]
-        index = {}
-        for k in keys:
-            name = spec[k]
-            if isinstance(name, int):
-                index[k] = name
-            elif name in header:
-                index[k] = header.index(name)
-            else:
-                raise VanposInputError(f"no column '{name}' in the header row (it has: {', '.join(header)})",
-                                       path, 1, f"imu.columns.{k}")
-    else:
-        index = {}
-        for k in keys:
-            if not isinstance(spec[k], int) or spec[k] < 0:
-                raise VanposInputError(f"a file without a header row needs 0-based column numbers, got {spec[k]!r}",
-                                       field=f"imu.columns.{k}")
-            index[k] = spec[k]
-        header = None
-    width = max(index.values()) + 1
-    names = [header[i] if header and i < len(header) else f"column {i + 1}" for i in range(width)]
-    data, lines = read_rows(path, names, fmt.delimiter, 1 if fmt.header else 0, repairs=repairs)
-    data, lines = drop_bad_rows(path, data, lines, repairs, names, "IMU rows")
-    col = {k: data[:, index[k]] for k in keys}
+    col, lines = mapped_columns(path, spec, keys, fmt.header, fmt.delimiter, repairs, "IMU rows", "imu.columns")
     t = col["time"] * TIME_UNITS[fmt.time_unit] + fmt.time_origin
     if fmt.time_tag is not None:
         from vanpos.io.timetag import read_time_tag
@@ -164,13 +136,9 @@ def read_imu_table(path, fmt: ImuTableFormat, repairs=None) -> ImuData:
         tag = read_time_tag(fmt.time_tag)
         scale = tag.span_s / (t[-1] - t[0]) if fmt.time_tag_scale and t[-1] > t[0] and tag.span_s > 0 else 1.0
         t = tag.start + (t - t[0]) * scale
-    elif fmt.time_reference == "gps_week_seconds":
-        week = col["week"] if fmt.week is not None else float(fmt.gps_week)
-        t = gps_seconds(week, t)
-    elif fmt.time_reference in ("unix_gpst", "unix_utc"):
-        t = t - UNIX_TO_GPS_S
-        if fmt.time_reference == "unix_utc":
-            t = utc_to_gps(t)
+    else:
+        t = table_times(col["time"], fmt.time_unit, fmt.time_origin, fmt.time_reference, col.get("week"),
+                        fmt.gps_week, "imu")
     keep = order_in_time(path, t, lines, repairs, spec["time"] if isinstance(spec["time"], str) else "time")
     t, lines = t[keep], lines[keep]
     gyro = np.column_stack([col[k][keep] for k in ("gx", "gy", "gz")])

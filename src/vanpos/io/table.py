@@ -163,3 +163,72 @@ def order_in_time(path, time, lines, repairs: Repairs | None, field_name="time")
         keep[dup] = False
         repairs.add(path, lines[dup[0]], dup.size, f"repeated time stamp {time[dup[0]]:.6f}: later row dropped")
     return np.flatnonzero(keep)
+
+
+TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
+"""The time column's unit -> seconds."""
+TIME_REFERENCES = ("gps_week_seconds", "gps_seconds", "unix_gpst", "unix_utc")
+"""What a table's time column counts: seconds of the GPS week, GPS seconds since 1980-01-06, Unix seconds
+counted in GPST, or Unix UTC."""
+
+
+def mapped_columns(path, spec, keys, header, delimiter, repairs, what, field_prefix, optional=()):
+    """Read the numeric table at ``path`` and pick its columns: ``spec`` maps each of ``keys`` (and of
+    ``optional`` where given) to a header name, or to a 0-based index where the file has no ``header``.
+    Returns ({key: (N,) floats}, line numbers (N,)); a missing column is an error naming the key."""
+    present = [k for k in keys if k in spec] + [k for k in optional if k in spec]
+    missing = [k for k in keys if k not in spec]
+    if missing:
+        raise VanposInputError(f"no column given for '{missing[0]}'", field=f"{field_prefix}.{missing[0]}")
+    if header:
+        lines = read_lines(path)
+        first = lines[0] if lines else ""
+        names_in_file = [h.strip() for h in (first.split(delimiter) if delimiter else first.split())]
+        index = {}
+        for k in present:
+            name = spec[k]
+            if isinstance(name, int) and not isinstance(name, bool):
+                index[k] = name
+            elif name in names_in_file:
+                index[k] = names_in_file.index(name)
+            else:
+                raise VanposInputError(f"no column '{name}' in the header row (it has: {', '.join(names_in_file)})",
+                                       path, 1, f"{field_prefix}.{k}")
+    else:
+        index, names_in_file = {}, None
+        for k in present:
+            if not isinstance(spec[k], int) or isinstance(spec[k], bool) or spec[k] < 0:
+                raise VanposInputError(f"a file without a header row needs 0-based column numbers, got {spec[k]!r}",
+                                       field=f"{field_prefix}.{k}")
+            index[k] = spec[k]
+    width = max(index.values()) + 1
+    names = [names_in_file[i] if names_in_file and i < len(names_in_file) else f"column {i + 1}"
+             for i in range(width)]
+    data, lines = read_rows(path, names, delimiter, 1 if header else 0, repairs=repairs)
+    data, lines = drop_bad_rows(path, data, lines, repairs, names, what)
+    return {k: data[:, index[k]] for k in present}, lines
+
+
+def table_times(values, unit, origin, reference, week=None, gps_week=None, field_prefix="time"):
+    """GPS seconds since the epoch of a table's time column ``values`` in ``unit`` plus ``origin`` [s],
+    counting per ``reference`` (:data:`TIME_REFERENCES`); seconds of week take the ``week`` column (N,)
+    or the fixed ``gps_week``."""
+    from vanpos.timescale import UNIX_TO_GPS_S, gps_seconds, utc_to_gps
+
+    if unit not in TIME_UNITS:
+        raise VanposInputError(f"unknown unit {unit!r}; expected one of {', '.join(TIME_UNITS)}",
+                               field=f"{field_prefix}.time_unit")
+    if reference not in TIME_REFERENCES:
+        raise VanposInputError(f"unknown time reference {reference!r}; expected one of " + ", ".join(TIME_REFERENCES),
+                               field=f"{field_prefix}.time_reference")
+    t = values * TIME_UNITS[unit] + origin
+    if reference == "gps_week_seconds":
+        if week is None and gps_week is None:
+            raise VanposInputError("seconds of week need the week: a 'week' column or 'gps_week'",
+                                   field=f"{field_prefix}.gps_week")
+        return gps_seconds(week if week is not None else float(gps_week), t)
+    if reference in ("unix_gpst", "unix_utc"):
+        t = t - UNIX_TO_GPS_S
+        if reference == "unix_utc":
+            t = utc_to_gps(t)
+    return t

@@ -1,0 +1,121 @@
+"""The GNSS table reader: positions (llh or ECEF), sigmas stated or assumed, velocity as NED or speed and
+course, any time base; errors name the file, line and column; and `vanpos process` on such a file."""
+
+import numpy as np
+import pytest
+
+from vanpos import geodesy
+from vanpos.errors import VanposInputError
+from vanpos.io.gnss_table import GnssTableFormat, read_gnss_table
+from vanpos.io.nmea import SD_BY_QUALITY
+from vanpos.timescale import UNIX_TO_GPS_S, gps_to_utc
+
+GPS0 = 1_400_000_000.0  # 2024-05-19
+
+
+def _write(path, header, rows):
+    path.write_text(header + "\n" + "\n".join(",".join(str(x) for x in r) for r in rows) + "\n")
+    return path
+
+
+def test_llh_speed_course_unix_utc_ms_without_sigma(tmp_path):
+    t = GPS0 + np.arange(5) * 0.1
+    unix_ms = (gps_to_utc(t) + UNIX_TO_GPS_S) * 1e3
+    rows = [(f"{ms:.0f}", 40.0 + 1e-6 * k, -105.0, 1600.0 + k, 36.0, 90.0) for k, ms in enumerate(unix_ms)]
+    path = _write(tmp_path / "ublox.csv", "ms,lat,lon,alt,kmh,course", rows)
+    fmt = GnssTableFormat({"time": "ms", "lat": "lat", "lon": "lon", "height": "alt", "speed": "kmh",
+                           "course": "course"}, time_unit="ms", time_reference="unix_utc", speed_unit="km/h")
+    sol = read_gnss_table(path, fmt)
+    np.testing.assert_allclose(sol.time, t, atol=1e-3)
+    np.testing.assert_allclose(np.degrees(sol.lla[:, 0]), 40.0 + 1e-6 * np.arange(5))
+    np.testing.assert_allclose(sol.v_n[:, :2], np.tile([0.0, 10.0], (5, 1)), atol=1e-9)  # 36 km/h east
+    assert sol.sigma_source == "assumed" and np.all(sol.quality == 5)
+    np.testing.assert_allclose(np.sqrt(sol.cov_ned[:, 0, 0]), SD_BY_QUALITY[5])
+    assert np.all(np.sqrt(sol.cov_v_ned[:, 2, 2]) >= 100.0)  # speed and course say nothing of the vertical
+
+
+def test_ecef_ned_velocity_stated_sigmas_week_seconds(tmp_path):
+    lla = np.array([[np.radians(48.0), np.radians(11.0), 500.0]] * 3)
+    xyz = geodesy.lla2ecef(lla)
+    rows = [(2300, 300000.0 + k, *xyz[k], 0.02, 0.02, 0.04, 1, 1.0, 2.0, -0.1) for k in range(3)]
+    path = _write(tmp_path / "rtk.csv", "week,sow,x,y,z,sdn,sde,sdu,q,vn,ve,vd", rows)
+    fmt = GnssTableFormat({"week": "week", "time": "sow", "x": "x", "y": "y", "z": "z", "sd_n": "sdn",
+                           "sd_e": "sde", "sd_u": "sdu", "quality": "q", "vn": "vn", "ve": "ve", "vd": "vd"})
+    sol = read_gnss_table(path, fmt)
+    np.testing.assert_allclose(sol.lla, lla, atol=1e-9)
+    assert sol.sigma_source == "stated" and np.allclose(np.sqrt(sol.cov_ned[:, 2, 2]), 0.04)
+    np.testing.assert_allclose(sol.v_n[0], [1.0, 2.0, -0.1])
+    assert np.all(sol.quality == 1) and sol.time[0] == pytest.approx(2300 * 604800 + 300000.0)
+
+
+@pytest.mark.parametrize("change, field, message", [
+    ("lat", "gnss.columns.lat", "latitude within"),
+    ("sd", "gnss.columns.sd_n", "sigma > 0"),
+    ("column", "gnss.columns.height", "no column 'alt'"),
+])
+def test_bad_tables_name_file_line_and_column(tmp_path, change, field, message):
+    rows = [(300000.0 + k, 40.0, -105.0, 1600.0, 0.02) for k in range(4)]
+    header = "sow,lat,lon,alt,sd"
+    if change == "lat":
+        rows[2] = (300002.0, 140.0, -105.0, 1600.0, 0.02)
+    elif change == "sd":
+        rows[1] = (300001.0, 40.0, -105.0, 1600.0, 0.0)
+    else:
+        header = "sow,lat,lon,height,sd"
+    path = _write(tmp_path / "bad.csv", header, rows)
+    fmt = GnssTableFormat({"time": "sow", "lat": "lat", "lon": "lon", "height": "alt", "sd_h": "sd"}, gps_week=2300)
+    if change == "sd":
+        fmt.columns = {"time": "sow", "lat": "lat", "lon": "lon", "height": "alt", "sd_n": "sd", "sd_e": "sd"}
+    with pytest.raises(VanposInputError, match=message) as info:
+        read_gnss_table(path, fmt)
+    assert info.value.field == field and str(path) in str(info.value)
+    if change != "column":
+        assert info.value.line == {"lat": 4, "sd": 3}[change]
+
+
+def test_vanpos_process_on_a_ublox_style_table(tmp_path):
+    """The simulated van's primary antenna as a u-blox-style CSV (Unix UTC milliseconds, lat/lon/alt, speed
+    and course, no sigma), one antenna: `vanpos process` reads it and the result stays near the truth."""
+    from vanpos.io.trajectory_csv import read_trajectory_csv
+    from vanpos.process import process_file
+    from vanpos.sim import parse_scenario, simulate, write_dataset
+
+    from .conftest import SHORT_VAN_SCENARIO
+
+    scenario = parse_scenario(SHORT_VAN_SCENARIO)
+    ds = simulate(scenario, np.random.default_rng(3))
+    folder = write_dataset(ds, tmp_path / "data")
+    g = ds.gnss["primary"]
+    ms = (gps_to_utc(g.time) + UNIX_TO_GPS_S) * 1e3
+    speed, course = np.hypot(g.v_n[:, 0], g.v_n[:, 1]), np.degrees(np.arctan2(g.v_n[:, 1], g.v_n[:, 0]))
+    rows = [(f"{ms[k]:.0f}", f"{np.degrees(g.lla[k, 0]):.9f}", f"{np.degrees(g.lla[k, 1]):.9f}", f"{g.lla[k, 2]:.3f}",
+             f"{speed[k]:.3f}", f"{course[k]:.2f}", 4) for k in range(len(g))]
+    _write(tmp_path / "ublox.csv", "unix_ms,lat,lon,alt,speed,course,fix", rows)
+    config = tmp_path / "ublox.toml"
+    config.write_text(f"""
+[imu]
+file = "{folder / 'imu.csv'}"
+format = "vanpos"
+estimate_time_offset = false
+[imu.noise]
+preset = "vg600ca"
+[[gnss]]
+name = "ublox"
+file = "ublox.csv"
+format = "table"
+time_reference = "unix_utc"
+time_unit = "ms"
+columns = {{ time = "unix_ms", lat = "lat", lon = "lon", height = "alt", speed = "speed", course = "course", quality = "fix" }}
+lever_arm_m = [0.0, 0.0, -1.6]
+[output]
+dir = "out"
+report = false
+""")
+    log = process_file(config, progress=lambda m: None)
+    smoothed = read_trajectory_csv(tmp_path / "out" / "smoothed.csv", int(ds.truth.time[0] // 604800))
+    idx = np.searchsorted(ds.truth.time, smoothed.time)
+    d = geodesy.lla_difference_ned(smoothed.lla, ds.truth.lla[idx])
+    rms = float(np.sqrt(np.mean(d[:, 0] ** 2 + d[:, 1] ** 2)))
+    print(f"u-blox-style table: {log.measurements['ublox position']['used']} fixes used, model {log.gnss_model}, "
+          f"smoothed horizontal RMS {rms:.3f} m")
+    assert log.measurements["ublox position"]["used"] > 250 and rms < 1.0
