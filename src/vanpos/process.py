@@ -255,7 +255,11 @@ def run_project(project: Project, out_dir=None, outages=None, progress=print):
         gnss_all.append(sol)
         headings_all.append(hdt)
     odometer = None
-    if project.odometer is not None:
+    if project.odometer is not None and project.odometer.table is not None:
+        from vanpos.io.odometer_table import read_odometer_table
+
+        odometer = read_odometer_table(project.odometer.file, project.odometer.table, repairs)
+    elif project.odometer is not None:
         from vanpos.io.odometer_csv import read_odometer_csv
 
         odometer = read_odometer_csv(project.odometer.file)

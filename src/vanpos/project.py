@@ -66,6 +66,7 @@ class OdometerInput:
     sd_mps: float
     scale_sd: float
     min_interval_s: float
+    table: object | None = None  # OdometerTableFormat for format = "table"
 
 
 @dataclass
@@ -267,6 +268,39 @@ def _gnss_table(sec: TomlTable, gps_week):
     return fmt
 
 
+def _odometer_table(sec: TomlTable):
+    """The OdometerTableFormat of a ``format = "table"`` odometer."""
+    from vanpos.io.gnss_table import SPEED_UNITS
+    from vanpos.io.odometer_table import WHEELS, OdometerTableFormat
+    from vanpos.io.table import TIME_REFERENCES, TIME_UNITS
+
+    cols = sec.table("columns", required=True)
+    columns = {}
+    for key in ("time", "week", "distance", "speed", "fl", "fr", "rl", "rr"):
+        if cols.has(key):
+            value = cols.data[key]
+            cols.mark_used(key)
+            if not isinstance(value, (str, int)) or isinstance(value, bool):
+                raise cols.error(key, f"expected a column name or a 0-based number, got {value!r}")
+            columns[key] = value
+    cols.done()
+    if "time" not in columns:
+        raise cols.error("time", "missing required key")
+    delimiter = sec.get("delimiter", str, ",", choices=(",", ";", "tab", "whitespace"))
+    gps_week = sec.get("gps_week", int, None, minimum=0)
+    fmt = OdometerTableFormat(
+        columns, header=sec.get("header", bool, True),
+        delimiter={"whitespace": None, "tab": "\t"}.get(delimiter, delimiter), gps_week=gps_week,
+        time_unit=sec.get("time_unit", str, "s", choices=tuple(TIME_UNITS)),
+        time_origin=sec.get("time_origin_s", float, 0.0),
+        time_reference=sec.get("time_reference", str, "gps_week_seconds", choices=TIME_REFERENCES),
+        speed_unit=sec.get("speed_unit", str, "m/s", choices=tuple(SPEED_UNITS)),
+        wheels=sec.get("wheels", str, "rear", choices=tuple(WHEELS)), field_prefix=cols.name)
+    if fmt.time_reference == "gps_week_seconds" and "week" not in columns and gps_week is None:
+        raise sec.error("gps_week", "seconds of week need the week: a 'columns.week' column or 'gps_week'")
+    return fmt
+
+
 def _gnss(sec: TomlTable, index):
     fmt = sec.get("format", str, "rtklib", choices=("rtklib", "nmea", "kfgins", "table"))
     gnss = GnssInput(
@@ -308,10 +342,13 @@ def load_project(path) -> Project:
     odometer = None
     if root.has("odometer"):
         s = root.table("odometer")
+        odo_format = s.get("format", str, "vanpos", choices=("vanpos", "table"))
         odometer = OdometerInput(s.file("file"), _lever(s, "lever_arm_m", (0.0, 0.0, 0.0)),
                                  s.get("sd_mps", float, 0.05, minimum=0.0, exclusive=True),
                                  s.get("scale_sd", float, 0.01, minimum=0.0, exclusive=True),
                                  s.get("min_interval_s", float, 0.1, minimum=0.0))
+        if odo_format == "table":
+            odometer.table = _odometer_table(s)
         s.done()
     s = root.table("aiding")
     heading_deg = s.get("heading_deg", float, None)
