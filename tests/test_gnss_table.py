@@ -119,3 +119,79 @@ report = false
     print(f"u-blox-style table: {log.measurements['ublox position']['used']} fixes used, model {log.gnss_model}, "
           f"smoothed horizontal RMS {rms:.3f} m")
     assert log.measurements["ublox position"]["used"] > 250 and rms < 1.0
+
+
+def test_device_clock_fit_with_an_outlier():
+    from vanpos.io.table import fit_device_clock
+
+    t_gps = GPS0 + np.arange(100) * 0.1
+    t_dev = 5000.0 + (t_gps - GPS0) * (1 + 250e-6)
+    t_dev[40] += 0.3  # one row stamped late by a busy logger
+    clock = fit_device_clock(t_dev, t_gps)
+    assert clock.pairs == 99 and clock.drift == pytest.approx(1 / (1 + 250e-6) - 1, abs=1e-9)
+    np.testing.assert_allclose(clock.to_gps(t_dev[[0, 99]]), t_gps[[0, 99]], atol=1e-6)
+
+
+def test_imu_on_a_device_clock_mapped_through_the_gnss_rows(tmp_path):
+    """An IMU table stamped only with its logger's millisecond counter (running 300 ppm fast), and a GNSS table
+    stamped with both that counter and UTC: the clock is fitted and reported, and the run lands on GPS time."""
+    from vanpos.io.trajectory_csv import read_trajectory_csv
+    from vanpos.process import process_file
+    from vanpos.sim import parse_scenario, simulate
+
+    from .conftest import SHORT_VAN_SCENARIO
+
+    scenario = parse_scenario(SHORT_VAN_SCENARIO)
+    ds = simulate(scenario, np.random.default_rng(5))
+    imu, g = ds.imu, ds.gnss["primary"]
+    t0 = imu.time[0]
+
+    def device_ms(t):
+        return 1234.5 + (t - t0) * (1 + 300e-6) * 1e3
+
+    np.savetxt(tmp_path / "imu.csv", np.column_stack([device_ms(imu.time), np.degrees(imu.omega_ib_b), imu.f_b]),
+               delimiter=",", header="tick_ms,gx,gy,gz,ax,ay,az", comments="", fmt="%.6f")
+    ms_utc = (gps_to_utc(g.time) + UNIX_TO_GPS_S) * 1e3
+    rows = [(f"{ms_utc[k]:.0f}", f"{device_ms(g.time[k]):.3f}", f"{np.degrees(g.lla[k, 0]):.9f}",
+             f"{np.degrees(g.lla[k, 1]):.9f}", f"{g.lla[k, 2]:.3f}", *(f"{v:.3f}" for v in g.v_n[k]), 0.3, 0.5)
+            for k in range(len(g))]
+    _write(tmp_path / "gnss.csv", "utc_ms,tick_ms,lat,lon,h,vn,ve,vd,sdh,sdu", rows)
+    config = tmp_path / "device.toml"
+    config.write_text("""
+[imu]
+file = "imu.csv"
+format = "table"
+time_reference = "device"
+time_unit = "ms"
+gyro_unit = "deg/s"
+accel_unit = "m/s^2"
+columns = { time = "tick_ms", gx = "gx", gy = "gy", gz = "gz", ax = "ax", ay = "ay", az = "az" }
+estimate_time_offset = false
+[imu.noise]
+preset = "vg600ca"
+[[gnss]]
+name = "primary"
+file = "gnss.csv"
+format = "table"
+time_reference = "unix_utc"
+time_unit = "ms"
+device_time_unit = "ms"
+columns = { time = "utc_ms", device_time = "tick_ms", lat = "lat", lon = "lon", height = "h", vn = "vn", ve = "ve", vd = "vd", sd_h = "sdh", sd_u = "sdu" }
+quality = 4
+lever_arm_m = [0.0, 0.0, -1.6]
+[output]
+dir = "out"
+report = false
+""")
+    log = process_file(config, progress=lambda m: None)
+    clock = log.inputs["device_clock"]
+    print(f"device clock: {clock}")
+    assert clock["pairs"] == len(g) and clock["drift_ppm"] == pytest.approx(-300.0, abs=1.0)
+    assert clock["residual_rms_s"] < 2e-3
+    smoothed = read_trajectory_csv(tmp_path / "out" / "smoothed.csv", int(ds.truth.time[0] // 604800))
+    # the IMU's stamps came back onto GPS time: the trajectory's samples sit on the true IMU grid
+    near = np.searchsorted(ds.truth.time, smoothed.time[5:-5] - 0.005)
+    assert np.max(np.abs(ds.truth.time[near] - smoothed.time[5:-5])) < 1e-3
+    idx = np.searchsorted(ds.truth.time, smoothed.time[5:-5])
+    d = geodesy.lla_difference_ned(smoothed.lla[5:-5], ds.truth.lla[idx])
+    assert float(np.sqrt(np.mean(d[:, 0] ** 2 + d[:, 1] ** 2))) < 0.5

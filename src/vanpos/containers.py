@@ -112,6 +112,8 @@ class GnssSolution:
     quality: np.ndarray | None = None
     n_sat: np.ndarray | None = None
     sigma_source: str = "stated"
+    device_clock: object | None = None
+    """A :class:`vanpos.io.table.DeviceClock` where the file stamped its rows with a device's clock too."""
 
     def __post_init__(self):
         self.time = _as_column("time", self.time)

@@ -108,7 +108,7 @@ def withhold(gnss: GnssSolution, windows) -> GnssSolution:
     return GnssSolution(gnss.time[keep], gnss.lla[keep], gnss.cov_ned[keep],
                         None if gnss.v_n is None else gnss.v_n[keep],
                         None if gnss.cov_v_ned is None else gnss.cov_v_ned[keep],
-                        gnss.quality[keep], gnss.n_sat[keep], gnss.sigma_source)
+                        gnss.quality[keep], gnss.n_sat[keep], gnss.sigma_source, gnss.device_clock)
 
 
 def antenna_at(traj: Trajectory, time, lever_arm_m):

@@ -30,13 +30,13 @@ from vanpos.runlog import DoubtfulPeriod, OffsetEstimate, RunLog, Score, TimeOff
 from vanpos.timescale import week_tow
 
 
-def read_imu(project: Project, repairs: Repairs) -> ImuData:
+def read_imu(project: Project, repairs: Repairs, clock=None) -> ImuData:
     """The project's IMU file in whichever format it declares, its given time offset applied."""
     imu_in = project.imu
     if imu_in.format == "table":
         from vanpos.io.imu_csv import read_imu_table
 
-        imu = read_imu_table(imu_in.file, imu_in.table, repairs)
+        imu = read_imu_table(imu_in.file, imu_in.table, repairs, clock)
     elif imu_in.format == "kfgins":
         from vanpos.io.kfgins import read_kfgins_imu
 
@@ -106,7 +106,7 @@ def read_gnss(gnss_in, repairs: Repairs):
     sol = GnssSolution(sol.time[keep], sol.lla[keep], sol.cov_ned[keep] * scale2,
                        None if sol.v_n is None else sol.v_n[keep],
                        None if sol.cov_v_ned is None else sol.cov_v_ned[keep] * scale2,
-                       sol.quality[keep], sol.n_sat[keep], sol.sigma_source)
+                       sol.quality[keep], sol.n_sat[keep], sol.sigma_source, sol.device_clock)
     return sol, headings
 
 
@@ -248,17 +248,22 @@ def run_project(project: Project, out_dir=None, outages=None, progress=print):
     out = Path(out_dir) if out_dir is not None else project.output.dir
     repairs = Repairs()
     progress(f"1/6 reading {project.imu.file.name} and {len(project.gnss)} GNSS file(s)")
-    imu = read_imu(project, repairs)
     gnss_all, headings_all = [], []
     for g in project.gnss:
         sol, hdt = read_gnss(g, repairs)
         gnss_all.append(sol)
         headings_all.append(hdt)
+    # a device clock fitted on a GNSS table that stamps its rows with it maps the IMU's and odometer's
+    clock = next((s.device_clock for s in gnss_all if s.device_clock is not None), None)
+    if clock is not None:
+        progress(f"    device clock from the GNSS rows: drift {clock.drift * 1e6:.1f} ppm, residual "
+                 f"{clock.residual_rms_s * 1e3:.2f} ms RMS over {clock.pairs} pairs")
+    imu = read_imu(project, repairs, clock)
     odometer = None
     if project.odometer is not None and project.odometer.table is not None:
         from vanpos.io.odometer_table import read_odometer_table
 
-        odometer = read_odometer_table(project.odometer.file, project.odometer.table, repairs)
+        odometer = read_odometer_table(project.odometer.file, project.odometer.table, repairs, clock)
     elif project.odometer is not None:
         from vanpos.io.odometer_csv import read_odometer_csv
 
@@ -312,7 +317,8 @@ def run_project(project: Project, out_dir=None, outages=None, progress=print):
                           **_span(s.time)} for g, s, u in zip(project.gnss, gnss_all, gnss_used)],
                 "odometer": None if odometer is None else {"file": str(project.odometer.file),
                                                             "samples": len(odometer)},
-                "repairs": repairs.items},
+                "repairs": repairs.items,
+                "device_clock": None if clock is None else clock.as_dict()},
         outages=[{"start_tow_s": a, "end_tow_s": b} for a, b in windows],
         stops=[dict(zip(("start_tow_s", "end_tow_s"), seconds_of_week(np.array(w)).tolist())) for w in stops],
         state=forward.layout.description, alignment=result.alignment.as_dict(),

@@ -262,7 +262,8 @@ def _gnss_table(sec: TomlTable, gps_week):
         time_origin=sec.get("time_origin_s", float, 0.0),
         time_reference=sec.get("time_reference", str, "gps_week_seconds", choices=TIME_REFERENCES),
         speed_unit=sec.get("speed_unit", str, "m/s", choices=tuple(SPEED_UNITS)),
-        quality=sec.get("quality", int, 5, minimum=1), field_prefix=cols.name)
+        quality=sec.get("quality", int, 5, minimum=1), field_prefix=cols.name,
+        device_time_unit=sec.get("device_time_unit", str, "s", choices=tuple(TIME_UNITS)))
     if fmt.time_reference == "gps_week_seconds" and "week" not in columns and gps_week is None:
         raise sec.error("gps_week", "seconds of week need the week: a 'columns.week' column or 'gps_week'")
     return fmt

@@ -5,7 +5,9 @@
 (``sd_n``, ``sd_e``, ``sd_u`` [m], or one horizontal ``sd_h`` and a vertical ``sd_u``), a fix class
 (``quality``, RTKLIB's Q: 1 fix, 2 float, 4 DGPS, 5 single) and satellites (``n_sat``), an ``hdop``,
 velocity as ``vn``, ``ve`` (``vd`` or ``vu``) [m/s] or as ``speed`` (in ``speed_unit``) and ``course``
-[deg from north]; a ``week`` column for seconds of week. Times as :data:`vanpos.io.table.TIME_REFERENCES`
+[deg from north]; a ``week`` column for seconds of week; a ``device_time`` column (the logger's clock on the
+same rows, in ``device_time_unit``), from which the device clock is fitted (:func:`vanpos.io.table.fit_device_clock`)
+for the IMU and odometer tables stamped with it. Times as :data:`vanpos.io.table.TIME_REFERENCES`
 in any :data:`~vanpos.io.table.TIME_UNITS` plus an origin.
 
 Without sigma columns the reader assumes them the way the NMEA reader does (the fix class's figure
@@ -21,7 +23,7 @@ import numpy as np
 from vanpos import geodesy
 from vanpos.containers import GnssSolution
 from vanpos.errors import VanposInputError
-from vanpos.io.table import mapped_columns, order_in_time, require_file, table_times
+from vanpos.io.table import TIME_UNITS, fit_device_clock, mapped_columns, order_in_time, require_file, table_times
 
 SPEED_UNITS = {"m/s": 1.0, "km/h": 1.0 / 3.6, "knots": 1852.0 / 3600.0}
 ASSUMED_VELOCITY_SD = (0.1, 0.1, 0.2)
@@ -29,7 +31,7 @@ ASSUMED_VELOCITY_SD = (0.1, 0.1, 0.2)
 UNKNOWN_SD = 100.0
 """[m/s] sigma of a velocity component the file does not give (speed and course: the vertical)."""
 OPTIONAL = ("week", "sd_n", "sd_e", "sd_h", "sd_u", "quality", "n_sat", "hdop", "vn", "ve", "vd", "vu", "speed",
-            "course")
+            "course", "device_time")
 
 
 @dataclass
@@ -48,6 +50,8 @@ class GnssTableFormat:
     """The fix class of every row where the file has no quality column."""
     field_prefix: str = "gnss.columns"
     """How errors name the columns (the project file's key of this table)."""
+    device_time_unit: str = "s"
+    """Unit of the ``device_time`` column (the logger's own clock, stamped on the same rows)."""
 
 
 def read_gnss_table(path, fmt: GnssTableFormat, repairs=None) -> GnssSolution:
@@ -65,6 +69,9 @@ def read_gnss_table(path, fmt: GnssTableFormat, repairs=None) -> GnssSolution:
     if fmt.speed_unit not in SPEED_UNITS:
         raise VanposInputError(f"unknown speed unit {fmt.speed_unit!r}; expected one of {', '.join(SPEED_UNITS)}",
                                field="gnss.speed_unit")
+    if fmt.time_reference == "device":
+        raise VanposInputError("a GNSS table's time column must be GPS or UTC time (a device clock is fitted "
+                               "against it from a 'device_time' column)", field="gnss.time_reference")
     if ("speed" in spec) != ("course" in spec):
         raise VanposInputError("speed and course come together",
                                field=f"{field_prefix}.{'course' if 'speed' in spec else 'speed'}")
@@ -132,4 +139,10 @@ def read_gnss_table(path, fmt: GnssTableFormat, repairs=None) -> GnssSolution:
             v_n = np.column_stack([speed * np.cos(course), speed * np.sin(course), np.zeros(n)])
             sd_v = np.array([ASSUMED_VELOCITY_SD[0], ASSUMED_VELOCITY_SD[1], UNKNOWN_SD])
         cov_v = np.broadcast_to(np.diag(sd_v ** 2), (n, 3, 3)).copy()
-    return GnssSolution(t, lla, cov, v_n, cov_v, quality, n_sat, sigma_source=source)
+    clock = None
+    if "device_time" in col:
+        if fmt.device_time_unit not in TIME_UNITS:
+            raise VanposInputError(f"unknown unit {fmt.device_time_unit!r}; expected one of {', '.join(TIME_UNITS)}",
+                                   field="gnss.device_time_unit")
+        clock = fit_device_clock(col["device_time"] * TIME_UNITS[fmt.device_time_unit], t, path)
+    return GnssSolution(t, lla, cov, v_n, cov_v, quality, n_sat, sigma_source=source, device_clock=clock)

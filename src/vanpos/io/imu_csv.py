@@ -99,9 +99,10 @@ class ImuTableFormat:
         return C
 
 
-def read_imu_table(path, fmt: ImuTableFormat, repairs=None) -> ImuData:
+def read_imu_table(path, fmt: ImuTableFormat, repairs=None, clock=None) -> ImuData:
     """Read an IMU table per ``fmt`` into body-frame increments on GPS time; repairs (a truncated last
-    line, NaN rows, repeated stamps) go into ``repairs`` (:class:`vanpos.io.table.Repairs`)."""
+    line, NaN rows, repeated stamps) go into ``repairs`` (:class:`vanpos.io.table.Repairs`); ``clock``: the
+    :class:`vanpos.io.table.DeviceClock` for ``time_reference = "device"``."""
     from vanpos.errors import VanposInputError
     from vanpos.io.table import mapped_columns, order_in_time, table_times
 
@@ -138,7 +139,7 @@ def read_imu_table(path, fmt: ImuTableFormat, repairs=None) -> ImuData:
         t = tag.start + (t - t[0]) * scale
     else:
         t = table_times(col["time"], fmt.time_unit, fmt.time_origin, fmt.time_reference, col.get("week"),
-                        fmt.gps_week, "imu")
+                        fmt.gps_week, "imu", clock)
     keep = order_in_time(path, t, lines, repairs, spec["time"] if isinstance(spec["time"], str) else "time")
     t, lines = t[keep], lines[keep]
     gyro = np.column_stack([col[k][keep] for k in ("gx", "gy", "gz")])

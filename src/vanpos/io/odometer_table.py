@@ -36,8 +36,9 @@ class OdometerTableFormat:
     field_prefix: str = "odometer.columns"
 
 
-def read_odometer_table(path, fmt: OdometerTableFormat, repairs=None) -> OdometerData:
-    """Read an odometer table per ``fmt`` into distance increments on GPS time."""
+def read_odometer_table(path, fmt: OdometerTableFormat, repairs=None, clock=None) -> OdometerData:
+    """Read an odometer table per ``fmt`` into distance increments on GPS time (``clock``: the
+    :class:`vanpos.io.table.DeviceClock` for ``time_reference = "device"``)."""
     path = require_file(path)
     spec = dict(fmt.columns)
     if "distance" in spec:
@@ -59,7 +60,7 @@ def read_odometer_table(path, fmt: OdometerTableFormat, repairs=None) -> Odomete
     col, lines = mapped_columns(path, spec, ["time", *measured], fmt.header, fmt.delimiter, repairs,
                                 "odometer rows", fmt.field_prefix, ("week",))
     t = table_times(col["time"], fmt.time_unit, fmt.time_origin, fmt.time_reference, col.get("week"), fmt.gps_week,
-                    "odometer")
+                    "odometer", clock)
     keep = order_in_time(path, t, lines, repairs, spec["time"] if isinstance(spec["time"], str) else "time")
     t = t[keep]
     if len(t) < 2:

@@ -167,9 +167,50 @@ def order_in_time(path, time, lines, repairs: Repairs | None, field_name="time")
 
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 """The time column's unit -> seconds."""
-TIME_REFERENCES = ("gps_week_seconds", "gps_seconds", "unix_gpst", "unix_utc")
+TIME_REFERENCES = ("gps_week_seconds", "gps_seconds", "unix_gpst", "unix_utc", "device")
 """What a table's time column counts: seconds of the GPS week, GPS seconds since 1980-01-06, Unix seconds
-counted in GPST, or Unix UTC."""
+counted in GPST, Unix UTC, or a device's own clock (mapped to GPS time by a :class:`DeviceClock` fitted on
+a stream that carries both, e.g. a GNSS table's ``device_time`` column)."""
+
+
+@dataclass
+class DeviceClock:
+    """GPS time of a device's clock: ``t_gps = t_gps0 + (1 + drift) (t_device - t_device0)``, fitted by least
+    squares on ``pairs`` stamps that carry both, with the fit's residual RMS [s]."""
+
+    t_device0: float
+    t_gps0: float
+    drift: float
+    residual_rms_s: float
+    pairs: int
+
+    def to_gps(self, t_device):
+        """GPS seconds since the epoch of device-clock stamps ``t_device`` [s]."""
+        return self.t_gps0 + (1.0 + self.drift) * (np.asarray(t_device, dtype=float) - self.t_device0)
+
+    def as_dict(self):
+        """For the run log: the offset at the first pair, the drift [ppm], the residual RMS and the count."""
+        return {"t_device0_s": self.t_device0, "t_gps0_s": self.t_gps0, "drift_ppm": self.drift * 1e6,
+                "residual_rms_s": self.residual_rms_s, "pairs": self.pairs}
+
+
+def fit_device_clock(t_device, t_gps, path=None):
+    """The :class:`DeviceClock` of stamp pairs (device [s], GPS [s]); one pass drops pairs beyond five robust
+    sigmas (a GNSS row stamped late by a busy logger). Fewer than two pairs is an error."""
+    t_device, t_gps = np.asarray(t_device, dtype=float), np.asarray(t_gps, dtype=float)
+    if len(t_device) < 2:
+        raise VanposInputError("a device clock needs at least two rows with both stamps", path, field="device_time")
+    d0, g0 = t_device[0], t_gps[0]
+    x, y = t_device - d0, t_gps - g0
+    keep = np.ones(len(x), bool)
+    for _ in range(2):
+        A = np.column_stack([np.ones(np.count_nonzero(keep)), x[keep]])
+        (a, b), *_ = np.linalg.lstsq(A, y[keep], rcond=None)
+        r = y - (a + b * x)
+        mad = np.median(np.abs(r[keep] - np.median(r[keep]))) * 1.4826
+        keep = np.abs(r) <= max(5.0 * mad, 1e-6)
+    rms = float(np.sqrt(np.mean(r[keep] ** 2)))
+    return DeviceClock(float(d0), float(g0 + a), float(b - 1.0), rms, int(np.count_nonzero(keep)))
 
 
 def mapped_columns(path, spec, keys, header, delimiter, repairs, what, field_prefix, optional=()):
@@ -209,10 +250,10 @@ def mapped_columns(path, spec, keys, header, delimiter, repairs, what, field_pre
     return {k: data[:, index[k]] for k in present}, lines
 
 
-def table_times(values, unit, origin, reference, week=None, gps_week=None, field_prefix="time"):
+def table_times(values, unit, origin, reference, week=None, gps_week=None, field_prefix="time", clock=None):
     """GPS seconds since the epoch of a table's time column ``values`` in ``unit`` plus ``origin`` [s],
     counting per ``reference`` (:data:`TIME_REFERENCES`); seconds of week take the ``week`` column (N,)
-    or the fixed ``gps_week``."""
+    or the fixed ``gps_week``; a device clock takes ``clock`` (:class:`DeviceClock`)."""
     from vanpos.timescale import UNIX_TO_GPS_S, gps_seconds, utc_to_gps
 
     if unit not in TIME_UNITS:
@@ -222,6 +263,11 @@ def table_times(values, unit, origin, reference, week=None, gps_week=None, field
         raise VanposInputError(f"unknown time reference {reference!r}; expected one of " + ", ".join(TIME_REFERENCES),
                                field=f"{field_prefix}.time_reference")
     t = values * TIME_UNITS[unit] + origin
+    if reference == "device":
+        if clock is None:
+            raise VanposInputError("time_reference = \"device\" needs a GNSS table with a 'device_time' column to "
+                                   "map the device's clock to GPS time", field=f"{field_prefix}.time_reference")
+        return clock.to_gps(t)
     if reference == "gps_week_seconds":
         if week is None and gps_week is None:
             raise VanposInputError("seconds of week need the week: a 'week' column or 'gps_week'",
