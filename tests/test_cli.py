@@ -157,3 +157,13 @@ def test_simulate_refuses_an_impossible_imu_rate(tmp_path, capsys):
         main(["simulate", "4s-van", "--imu-rate", "0", "--out", str(tmp_path / "x")])
     assert info.value.code == 2 and "positive number" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_help_texts_have_no_raw_markup(capsys):
+    from vanpos.cli import build_parser
+
+    parser = build_parser()
+    commands = [a for a in parser._actions if isinstance(a, __import__("argparse")._SubParsersAction)][0].choices
+    for p in [parser, *commands.values()]:
+        text = p.format_help()
+        assert "``" not in text and ":class:" not in text and ":func:" not in text, text

@@ -180,7 +180,10 @@ def build_parser():
     """The ``vanpos`` argument parser with every subcommand."""
     from vanpos.grades import PRESETS
 
-    parser = argparse.ArgumentParser(prog="vanpos", description=__doc__.split(":")[0])
+    parser = argparse.ArgumentParser(
+        prog="vanpos", description="vanpos: a mobile-mapping van's trajectory from IMU, GNSS and odometer records, "
+        "with honest sigmas, and the exterior orientation of its images. The conventions (frames, units, time) and "
+        "every file format are in the docs folder; 'vanpos COMMAND --help' tells each command's options.")
     parser.add_argument("--version", action="version", version=f"vanpos {__import__('vanpos').__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
