@@ -110,6 +110,13 @@ def read_gnss(gnss_in, repairs: Repairs):
     return sol, headings
 
 
+def _week_seconds(entries):
+    """The forward filter's rejected / forced entries with their time as GPS seconds of week (``tow_s``), as
+    every time in the run log is."""
+    return [{"tow_s": float(seconds_of_week(e["time"])), **{k: v for k, v in e.items() if k != "time"}}
+            for e in entries]
+
+
 def _span(t):
     week, tow = week_tow(np.array([t[0], t[-1]]))
     return {"gps_week": int(week[0]), "start_tow_s": float(tow[0]), "end_tow_s": float(tow[1]),
@@ -323,7 +330,7 @@ def run_project(project: Project, out_dir=None, outages=None, progress=print):
         stops=[dict(zip(("start_tow_s", "end_tow_s"), seconds_of_week(np.array(w)).tolist())) for w in stops],
         state=forward.layout.description, alignment=result.alignment.as_dict(),
         measurements=forward.measurement_summary(), innovations=_innovation_statistics(forward),
-        rejected=forward.rejected()[:500], forced=forward.rejected(FORCED)[:500],
+        rejected=_week_seconds(forward.rejected()[:500]), forced=_week_seconds(forward.rejected(FORCED)[:500]),
         sensor_errors_forward_end=_sensor_summary(fwd_traj),
         sensor_errors_smoothed_end=None if smoothed is None else _sensor_summary(smoothed),
         doubtful=[DoubtfulPeriod(d.kind, float(seconds_of_week(d.start)), float(seconds_of_week(d.end)), d.message,

@@ -106,7 +106,9 @@ class RunLog:
     innovations: dict
     """Per source: RMS per row and NIS percentiles."""
     rejected: list
+    """Measurements the gate rejected (at most 500): tow_s, source, NIS."""
     forced: list
+    """Measurements forced in after consecutive rejections: tow_s, source, NIS."""
     sensor_errors_forward_end: dict
     sensor_errors_smoothed_end: dict | None = None
     time_offset: TimeOffset | None = None

@@ -47,7 +47,7 @@ class AlignmentResult:
         """Degrees and datasheet units, for reports (the paper's table 3 and the sensor errors)."""
         deg = np.degrees
         out = {
-            "time_gps_s": self.time, "duration_s": self.duration_s, "heading_source": self.heading_source,
+            "tow_s": float(self.time % 604800.0), "duration_s": self.duration_s, "heading_source": self.heading_source,
             "coarse_deg": dict(zip(("roll", "pitch", "heading"), deg(self.coarse_rph).tolist())),
             "fine_deg": dict(zip(("roll", "pitch", "heading"), deg(self.rph).tolist())),
             "sd_deg": dict(zip(("roll", "pitch", "heading"), deg(self.sd_rph).tolist())),
