@@ -82,19 +82,19 @@ def test_demo_writes_its_files_and_prints_the_table(tmp_path, capsys):
     assert main(["demo", "--out", str(out), "--seed", "2"]) == 0
     captured = capsys.readouterr()
     printed = captured.out
-    assert "paper table 2" in printed and "smoothed full21" in printed
+    assert "paper table 2" in printed and "smoothed 36 states" in printed
     assert "8/8" in captured.err  # progress
     summary = json.loads((out / "summary.json").read_text())
     runs = summary["runs"]
     # Every printed figure is in summary.json.
-    for label in ("pure INS", "forward paper19", "forward full21", "smoothed full21"):
+    for label in ("pure INS", "forward paper19", "forward 36 states", "smoothed 36 states"):
         assert f"{runs[label]['navigation_period']['yaw']['rms_deg']:.4f}" in printed, label
     # Pure INS diverges by degrees and kilometres; the integration stays at decimetres.
     assert runs["pure INS"]["navigation_period"]["yaw"]["rms_deg"] > 1.0
     assert runs["pure INS"]["navigation_period"]["position_rms_m"]["horizontal"] > 1000.0
-    assert runs["forward full21"]["navigation_period"]["position_rms_m"]["horizontal"] < 0.5
-    assert runs["smoothed full21"]["navigation_period"]["yaw"]["rms_deg"] < \
-        runs["forward full21"]["navigation_period"]["yaw"]["rms_deg"]
+    assert runs["forward 36 states"]["navigation_period"]["position_rms_m"]["horizontal"] < 0.5
+    assert runs["smoothed 36 states"]["navigation_period"]["yaw"]["rms_deg"] < \
+        runs["forward 36 states"]["navigation_period"]["yaw"]["rms_deg"]
     for name in ("truth.csv", "pure_ins.csv", "forward_paper19.csv", "forward_full21.csv", "smoothed_full21.csv",
                  "report.html", "track.png", "attitude.png", "errors_smoothed_full21.png", "sensor_errors.png",
                  "imu.csv", "dataset.json", "georef/metashape.csv", "georef/colmap/images.txt", "georef/images.gpkg",

@@ -109,10 +109,10 @@ def run_demo(out="vanpos-demo", seed=1, progress=print, twin_antenna="alignment"
 
     progress(f"6/{STEPS} statistics and trajectory files")
     runs = {"pure INS": pure, "forward paper19": paper.forward.trajectory,
-            "forward full21": full.forward.trajectory, "smoothed full21": smoothed,
-            "forward 21 only": plain.forward.trajectory}
+            "forward 36 states": full.forward.trajectory, "smoothed 36 states": smoothed,
+            "forward 21 states": plain.forward.trajectory}
     files = {"pure INS": "pure_ins.csv", "forward paper19": "forward_paper19.csv",
-             "forward full21": "forward_full21.csv", "smoothed full21": "smoothed_full21.csv"}
+             "forward 36 states": "forward_full21.csv", "smoothed 36 states": "smoothed_full21.csv"}
     for label, name in files.items():
         write_trajectory_csv(out / name, runs[label])
     summary = {
@@ -124,9 +124,9 @@ def run_demo(out="vanpos-demo", seed=1, progress=print, twin_antenna="alignment"
         "alignment": alignment_summary(alignment, smoothed, truth, ds.imu_errors),
         "runs": {}, "files": files,
         "states": {"forward paper19": paper.forward.layout.description,
-                   "forward full21": full.forward.layout.description,
-                   "smoothed full21": full.forward.layout.description,
-                   "forward 21 only": plain.forward.layout.description},
+                   "forward 36 states": full.forward.layout.description,
+                   "smoothed 36 states": full.forward.layout.description,
+                   "forward 21 states": plain.forward.layout.description},
     }
     for label, traj in runs.items():
         nav = traj.time >= nav_start
@@ -136,7 +136,7 @@ def run_demo(out="vanpos-demo", seed=1, progress=print, twin_antenna="alignment"
             entry["consistency_from_first_turn"] = consistency(traj, truth, traj.time >= turn)
             entry["consistency_navigation_period"] = consistency(traj, truth, nav)
         summary["runs"][label] = entry
-    for label, result in (("forward paper19", paper), ("forward full21", full), ("forward 21 only", plain)):
+    for label, result in (("forward paper19", paper), ("forward 36 states", full), ("forward 21 states", plain)):
         summary["runs"][label]["measurements"] = result.forward.measurement_summary()
         summary["runs"][label]["rejected"] = result.forward.rejected()
     summary["sensor_errors"] = sensor_error_table(smoothed, full.forward.trajectory, ds.imu_errors, truth)
@@ -174,6 +174,7 @@ def alignment_summary(alignment, smoothed, truth, imu_errors):
     smoothed_err = np.degrees(attitude_error(smoothed.rph[parked], truth.rph[idx]))
     return {**alignment.as_dict(),
             "error_deg": dict(zip(rph, np.degrees(attitude_error(alignment.rph, truth.rph[k])).tolist())),
+            "true_deg": dict(zip(rph, np.degrees(truth.rph[k]).tolist())),
             "smoothed_error_rms_deg": dict(zip(rph, np.sqrt(np.mean(smoothed_err ** 2, axis=0)).tolist())),
             "true_accel_bias_mg": (imu_errors.accel.bias_history[k] / units.MG).tolist(),
             "true_gyro_bias_deg_per_h": (imu_errors.gyro.bias_history[k] / units.DEG_PER_H).tolist()}
@@ -200,8 +201,9 @@ def format_table(summary):
     al = summary["alignment"]
     lines = [f"fine alignment over {al['duration_s']:.0f} s parked (heading: {al['heading_source']})",
              f"{'':<24}{'roll [deg]':>12}{'pitch [deg]':>13}{'heading [deg]':>15}"]
-    for label, key in (("coarse", "coarse_deg"), ("fine", "fine_deg"), ("fine sigma", "sd_deg"),
-                       ("fine error vs truth", "error_deg"), ("smoothed error RMS", "smoothed_error_rms_deg")):
+    for label, key in (("truth", "true_deg"), ("coarse", "coarse_deg"), ("fine", "fine_deg"),
+                       ("fine sigma", "sd_deg"), ("fine - truth", "error_deg"),
+                       ("smoothed error RMS", "smoothed_error_rms_deg")):
         v = al[key]
         lines.append(f"{label:<24}{v['roll']:>12.4f}{v['pitch']:>13.4f}{v['heading']:>15.4f}")
     for label, key, true_key in (("gyro bias [deg/h]", "gyro_bias_deg_per_h", "true_gyro_bias_deg_per_h"),
@@ -214,6 +216,8 @@ def format_table(summary):
                  f"   sigma {p3['sd']}")
     lines.append("")
     lines.append("attitude error [deg] and position RMS [m]; navigation period, then (rms) after the first turn")
+    lines.append("states: " + "; ".join(f"{label}: {desc}" for label, desc in summary["states"].items()
+                                        if not label.startswith("smoothed")))
     lines.append(f"{'run':<18}{'':>5}{'roll':>10}{'pitch':>10}{'yaw':>10}{'horiz. RMS':>12}{'down RMS':>10}")
     paper = summary["paper_table_2_integrated"]
     for stat in ("mean_deg", "sd_deg"):

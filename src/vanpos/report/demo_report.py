@@ -83,7 +83,7 @@ def plots(out, truth, runs, imu_errors, windows):
         ax = axes[i]
         ax.plot(truth.time - t0, angle(truth.rph, i), "k-", lw=2, label="truth")
         for label, traj in runs.items():
-            if label in ("pure INS", "forward full21", "smoothed full21"):
+            if label in ("pure INS", "forward 36 states", "smoothed 36 states"):
                 ax.plot(traj.time - t0, angle(traj.rph, i), lw=0.8, label=label)
         ax.set_ylabel(f"{name} [deg]" if i < 2 else "heading, unwrapped [deg]")
         ax.legend(fontsize=8, loc="upper right")
@@ -92,7 +92,7 @@ def plots(out, truth, runs, imu_errors, windows):
     _save(fig, out / "attitude.png", plt)
     names.append("attitude.png")
 
-    for label in ("forward paper19", "forward full21", "smoothed full21"):
+    for label in ("forward paper19", "forward 36 states", "smoothed 36 states"):
         traj = runs[label]
         errors = errors_against_truth(traj, truth)
         err = [errors["position"], errors["velocity"], np.degrees(errors["attitude"])]
@@ -118,7 +118,7 @@ def plots(out, truth, runs, imu_errors, windows):
         _save(fig, out / name, plt)
         names.append(name)
 
-    smoothed, forward = runs["smoothed full21"], runs["forward full21"]
+    smoothed, forward = runs["smoothed 36 states"], runs["forward 36 states"]
     n = len(smoothed)
     true = {"gyro bias [deg/h]": (bias_g[:n], 1 / units.DEG_PER_H, "bg"),
             "accel bias [mg]": (bias_a[:n], 1 / units.MG, "ba"),
@@ -140,7 +140,7 @@ def plots(out, truth, runs, imu_errors, windows):
     axes[0, 0].legend(fontsize=7)
     for ax in axes[-1]:
         ax.set_xlabel("time from start [s]")
-    fig.suptitle("estimated against true sensor errors (full21)")
+    fig.suptitle("estimated against true sensor errors (36 states)")
     _save(fig, out / "sensor_errors.png", plt)
     names.append("sensor_errors.png")
     return names
