@@ -96,7 +96,7 @@ def test_demo_writes_its_files_and_prints_the_table(tmp_path, capsys):
     assert runs["smoothed 36 states"]["navigation_period"]["yaw"]["rms_deg"] < \
         runs["forward 36 states"]["navigation_period"]["yaw"]["rms_deg"]
     for name in ("truth.csv", "pure_ins.csv", "forward_paper19.csv", "forward_full21.csv", "smoothed_full21.csv",
-                 "report.html", "track.png", "attitude.png", "errors_smoothed_full21.png", "sensor_errors.png",
+                 "report.html", "track.png", "attitude.png", "errors_smoothed_36_states.png", "sensor_errors.png",
                  "imu.csv", "dataset.json", "georef/metashape.csv", "georef/colmap/images.txt", "georef/images.gpkg",
                  "georef/scanner.las"):
         assert (out / name).stat().st_size > 0, name
