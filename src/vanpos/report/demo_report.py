@@ -57,36 +57,50 @@ def plots(out, truth, runs, imu_errors, windows):
     t0 = truth.time[0]
     origin = truth.lla[0]
     # Figures 4-5 (track, truth and runs) and 6-9 (attitude: truth, pure INS, integrated).
-    fig, axes = plt.subplots(1, 2, figsize=(13, 5.5))
+    fig, axes = plt.subplots(1, 2, figsize=(13, 6.2))
     ned = geodesy.lla2ned(truth.lla, origin)
+    colours = {label: f"C{i}" for i, label in enumerate(runs)}  # one colour per run in every panel
+    span = np.ptp(ned[:, :2], axis=0).max()
     for ax, zoom in zip(axes, (False, True)):
         ax.plot(ned[:, 1], ned[:, 0], "k-", lw=2.5, label="truth")
         for label, traj in runs.items():
             if zoom and label == "pure INS":
                 continue
             xy = geodesy.lla2ned(traj.lla, origin)
-            ax.plot(xy[:, 1], xy[:, 0], "-", lw=0.8, label=label)
+            ax.plot(xy[:, 1], xy[:, 0], "-", lw=0.8, color=colours[label], label=label)
         ax.set_xlabel("east [m]")
         ax.set_ylabel("north [m]")
         ax.set_aspect("equal", adjustable="datalim")
-        ax.legend(fontsize=8)
-    axes[0].set_title("track (paper figs. 4-5): truth, pure INS, integrated")
+    # the left panel keeps the drive in view: pure INS leaves it (its drift is in the table and sigma plots)
+    margin = 0.6 * span
+    axes[0].set_xlim(ned[:, 1].min() - margin, ned[:, 1].max() + margin)
+    axes[0].set_ylim(ned[:, 0].min() - margin, ned[:, 0].max() + margin)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", bbox_to_anchor=(0.5, 0.0), ncol=len(labels), fontsize=8, frameon=False)
+    axes[0].set_title("track (paper figs. 4-5): truth, pure INS (leaves the frame), integrated")
     axes[1].set_title("integrated only")
+    fig.subplots_adjust(bottom=0.2, wspace=0.25)
     _save(fig, out / "track.png", plt)
     names.append("track.png")
 
     fig, axes = plt.subplots(3, 1, figsize=(12, 9), sharex=True)
-    def angle(rph, i):  # heading unwrapped so that 359.9 -> 0.1 draws no vertical line
-        return np.degrees(np.unwrap(rph[:, i]) if i == 2 else rph[:, i])
+
+    def angle(rph, i):  # heading in [0, 360), broken where it wraps so that 359.9 -> 0.1 draws no line
+        if i < 2:
+            return np.degrees(rph[:, i])
+        h = np.degrees(np.mod(rph[:, i], 2.0 * np.pi))
+        h[1:][np.abs(np.diff(h)) > 180.0] = np.nan
+        return h
 
     for i, name in enumerate(("roll", "pitch", "heading")):
         ax = axes[i]
         ax.plot(truth.time - t0, angle(truth.rph, i), "k-", lw=2, label="truth")
         for label, traj in runs.items():
             if label in ("pure INS", "forward 36 states", "smoothed 36 states"):
-                ax.plot(traj.time - t0, angle(traj.rph, i), lw=0.8, label=label)
-        ax.set_ylabel(f"{name} [deg]" if i < 2 else "heading, unwrapped [deg]")
+                ax.plot(traj.time - t0, angle(traj.rph, i), lw=0.8, color=colours[label], label=label)
+        ax.set_ylabel(f"{name} [deg]")
         ax.legend(fontsize=8, loc="upper right")
+    axes[2].set_ylim(0.0, 360.0)
     axes[0].set_title("attitude (paper figs. 6-9): truth, pure INS, integrated")
     axes[-1].set_xlabel("time from start [s]")
     _save(fig, out / "attitude.png", plt)
