@@ -34,7 +34,7 @@ def read_numeric_csv(path, required, optional=()):
     if missing:
         raise VanposInputError(f"missing column '{missing[0]}' in the header row; expected columns: "
                                + ", ".join(required), path, 1, missing[0])
-    data, lines = read_rows(path, header, ",", header_lines=1)
+    data, lines = read_rows(path, header, ",", header_lines=1, lines=lines)
     data, lines = drop_bad_rows(path, data, lines, None, header)
     out = {name: data[:, header.index(name)] for name in list(required) + list(optional) if name in header}
     out["_first_line"] = int(lines[0])

@@ -59,18 +59,19 @@ class Repairs:
 
 
 def read_rows(path, names, delimiter=None, header_lines=0, comment="#", repairs: Repairs | None = None,
-              min_fields=None):
+              min_fields=None, lines=None):
     """Rows of a numeric table as (N, F) floats and their 1-based line numbers (N,).
 
     ``names``: the F column names (for messages); ``delimiter``: None for whitespace, "," for CSV;
     ``header_lines`` skipped at the top; lines starting with ``comment`` skipped; ``min_fields``:
-    rows may have more fields than F (extra ones ignored) but at least this many (default F).
+    rows may have more fields than F (extra ones ignored) but at least this many (default F); ``lines``: the
+    file's lines where the caller has read them already.
     """
     path = require_file(path)
     n = len(names)
     need = n if min_fields is None else min_fields
     values, numbers = [], []
-    lines = read_lines(path)
+    lines = read_lines(path) if lines is None else lines
     fast = _fast_rows(lines, n, delimiter, header_lines, comment)
     if fast is not None:
         return fast
@@ -221,9 +222,9 @@ def mapped_columns(path, spec, keys, header, delimiter, repairs, what, field_pre
     missing = [k for k in keys if k not in spec]
     if missing:
         raise VanposInputError(f"no column given for '{missing[0]}'", field=f"{field_prefix}.{missing[0]}")
+    text = read_lines(path)
     if header:
-        lines = read_lines(path)
-        first = lines[0] if lines else ""
+        first = text[0] if text else ""
         names_in_file = [h.strip() for h in (first.split(delimiter) if delimiter else first.split())]
         index = {}
         for k in present:
@@ -245,7 +246,7 @@ def mapped_columns(path, spec, keys, header, delimiter, repairs, what, field_pre
     width = max(index.values()) + 1
     names = [names_in_file[i] if names_in_file and i < len(names_in_file) else f"column {i + 1}"
              for i in range(width)]
-    data, lines = read_rows(path, names, delimiter, 1 if header else 0, repairs=repairs)
+    data, lines = read_rows(path, names, delimiter, 1 if header else 0, repairs=repairs, lines=text)
     data, lines = drop_bad_rows(path, data, lines, repairs, names, what)
     return {k: data[:, index[k]] for k in present}, lines
 
