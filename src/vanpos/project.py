@@ -235,14 +235,12 @@ def _imu(sec: TomlTable):
     return ImuInput(file, fmt, table, gps_week, offset, estimate, offset_sd, drift, drift_sd, noise)
 
 
-def _gnss_table(sec: TomlTable, gps_week):
-    """The GnssTableFormat of a ``format = "table"`` antenna."""
-    from vanpos.io.gnss_table import OPTIONAL, SPEED_UNITS, GnssTableFormat
-    from vanpos.io.table import TIME_REFERENCES, TIME_UNITS
-
+def _table_columns(sec: TomlTable, keys):
+    """The ``columns`` table of a ``format = "table"`` reader: each of ``keys`` given maps to a header name or a
+    0-based column number; ``time`` is required."""
     cols = sec.table("columns", required=True)
     columns = {}
-    for key in ("time", "lat", "lon", "height", "x", "y", "z", *OPTIONAL):
+    for key in keys:
         if cols.has(key):
             value = cols.data[key]
             cols.mark_used(key)
@@ -252,54 +250,50 @@ def _gnss_table(sec: TomlTable, gps_week):
     cols.done()
     if "time" not in columns:
         raise cols.error("time", "missing required key")
+    return cols, columns
+
+
+def _table_time(sec: TomlTable, columns, gps_week):
+    """The keys every table reader shares: header, delimiter, GPS week and the time base, as keywords of the
+    reader's format; seconds of week without a week are an error naming ``gps_week``."""
+    from vanpos.io.table import TIME_REFERENCES, TIME_UNITS
+
+    delimiter = sec.get("delimiter", str, ",", choices=(",", ";", "tab", "whitespace"))
+    out = dict(header=sec.get("header", bool, True),
+               delimiter={"whitespace": None, "tab": "\t"}.get(delimiter, delimiter), gps_week=gps_week,
+               time_unit=sec.get("time_unit", str, "s", choices=tuple(TIME_UNITS)),
+               time_origin=sec.get("time_origin_s", float, 0.0),
+               time_reference=sec.get("time_reference", str, "gps_week_seconds", choices=TIME_REFERENCES))
+    if out["time_reference"] == "gps_week_seconds" and "week" not in columns and gps_week is None:
+        raise sec.error("gps_week", "seconds of week need the week: a 'columns.week' column or 'gps_week'")
+    return out
+
+
+def _gnss_table(sec: TomlTable, gps_week):
+    """The GnssTableFormat of a ``format = "table"`` antenna."""
+    from vanpos.io.gnss_table import OPTIONAL, SPEED_UNITS, GnssTableFormat
+    from vanpos.io.table import TIME_UNITS
+
+    cols, columns = _table_columns(sec, ("time", "lat", "lon", "height", "x", "y", "z", *OPTIONAL))
     if not (all(k in columns for k in ("lat", "lon", "height")) or all(k in columns for k in ("x", "y", "z"))):
         raise cols.error("lat", "expected lat, lon, height (degrees, metres) or x, y, z (ECEF metres)")
-    delimiter = sec.get("delimiter", str, ",", choices=(",", ";", "tab", "whitespace"))
-    fmt = GnssTableFormat(
-        columns, header=sec.get("header", bool, True),
-        delimiter={"whitespace": None, "tab": "\t"}.get(delimiter, delimiter), gps_week=gps_week,
-        time_unit=sec.get("time_unit", str, "s", choices=tuple(TIME_UNITS)),
-        time_origin=sec.get("time_origin_s", float, 0.0),
-        time_reference=sec.get("time_reference", str, "gps_week_seconds", choices=TIME_REFERENCES),
+    return GnssTableFormat(
+        columns, **_table_time(sec, columns, gps_week),
         speed_unit=sec.get("speed_unit", str, "m/s", choices=tuple(SPEED_UNITS)),
         quality=sec.get("quality", int, 5, minimum=1), field_prefix=cols.name,
         device_time_unit=sec.get("device_time_unit", str, "s", choices=tuple(TIME_UNITS)))
-    if fmt.time_reference == "gps_week_seconds" and "week" not in columns and gps_week is None:
-        raise sec.error("gps_week", "seconds of week need the week: a 'columns.week' column or 'gps_week'")
-    return fmt
 
 
 def _odometer_table(sec: TomlTable):
     """The OdometerTableFormat of a ``format = "table"`` odometer."""
     from vanpos.io.gnss_table import SPEED_UNITS
     from vanpos.io.odometer_table import WHEELS, OdometerTableFormat
-    from vanpos.io.table import TIME_REFERENCES, TIME_UNITS
 
-    cols = sec.table("columns", required=True)
-    columns = {}
-    for key in ("time", "week", "distance", "speed", "fl", "fr", "rl", "rr"):
-        if cols.has(key):
-            value = cols.data[key]
-            cols.mark_used(key)
-            if not isinstance(value, (str, int)) or isinstance(value, bool):
-                raise cols.error(key, f"expected a column name or a 0-based number, got {value!r}")
-            columns[key] = value
-    cols.done()
-    if "time" not in columns:
-        raise cols.error("time", "missing required key")
-    delimiter = sec.get("delimiter", str, ",", choices=(",", ";", "tab", "whitespace"))
-    gps_week = sec.get("gps_week", int, None, minimum=0)
-    fmt = OdometerTableFormat(
-        columns, header=sec.get("header", bool, True),
-        delimiter={"whitespace": None, "tab": "\t"}.get(delimiter, delimiter), gps_week=gps_week,
-        time_unit=sec.get("time_unit", str, "s", choices=tuple(TIME_UNITS)),
-        time_origin=sec.get("time_origin_s", float, 0.0),
-        time_reference=sec.get("time_reference", str, "gps_week_seconds", choices=TIME_REFERENCES),
+    cols, columns = _table_columns(sec, ("time", "week", "distance", "speed", "fl", "fr", "rl", "rr"))
+    return OdometerTableFormat(
+        columns, **_table_time(sec, columns, sec.get("gps_week", int, None, minimum=0)),
         speed_unit=sec.get("speed_unit", str, "m/s", choices=tuple(SPEED_UNITS)),
         wheels=sec.get("wheels", str, "rear", choices=tuple(WHEELS)), field_prefix=cols.name)
-    if fmt.time_reference == "gps_week_seconds" and "week" not in columns and gps_week is None:
-        raise sec.error("gps_week", "seconds of week need the week: a 'columns.week' column or 'gps_week'")
-    return fmt
 
 
 def _gnss(sec: TomlTable, index):

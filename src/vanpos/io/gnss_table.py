@@ -23,7 +23,8 @@ import numpy as np
 from vanpos import geodesy
 from vanpos.containers import GnssSolution
 from vanpos.errors import VanposInputError
-from vanpos.io.table import TIME_UNITS, fit_device_clock, mapped_columns, order_in_time, require_file, table_times
+from vanpos.io.table import (TIME_UNITS, TableFormat, fit_device_clock, mapped_columns, order_in_time, require_file,
+                             table_times)
 
 SPEED_UNITS = {"m/s": 1.0, "km/h": 1.0 / 3.6, "knots": 1852.0 / 3600.0}
 ASSUMED_VELOCITY_SD = (0.1, 0.1, 0.2)
@@ -35,16 +36,9 @@ OPTIONAL = ("week", "sd_n", "sd_e", "sd_h", "sd_u", "quality", "n_sat", "hdop", 
 
 
 @dataclass
-class GnssTableFormat:
+class GnssTableFormat(TableFormat):
     """How to read a GNSS table; see the module docstring for the column keys."""
 
-    columns: dict
-    header: bool = True
-    delimiter: str | None = ","
-    gps_week: int | None = None
-    time_unit: str = "s"
-    time_origin: float = 0.0
-    time_reference: str = "gps_week_seconds"
     speed_unit: str = "m/s"
     quality: int = 5
     """The fix class of every row where the file has no quality column."""

@@ -15,22 +15,15 @@ import numpy as np
 from vanpos.containers import OdometerData
 from vanpos.errors import VanposInputError
 from vanpos.io.gnss_table import SPEED_UNITS
-from vanpos.io.table import mapped_columns, order_in_time, require_file, table_times
+from vanpos.io.table import TableFormat, mapped_columns, order_in_time, require_file, table_times
 
 WHEELS = {"rear": ("rl", "rr"), "front": ("fl", "fr"), "all": ("fl", "fr", "rl", "rr")}
 
 
 @dataclass
-class OdometerTableFormat:
+class OdometerTableFormat(TableFormat):
     """How to read an odometer table; see the module docstring."""
 
-    columns: dict
-    header: bool = True
-    delimiter: str | None = ","
-    gps_week: int | None = None
-    time_unit: str = "s"
-    time_origin: float = 0.0
-    time_reference: str = "gps_week_seconds"
     speed_unit: str = "m/s"
     wheels: str = "rear"
     field_prefix: str = "odometer.columns"

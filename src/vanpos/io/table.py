@@ -175,6 +175,20 @@ a stream that carries both, e.g. a GNSS table's ``device_time`` column)."""
 
 
 @dataclass
+class TableFormat:
+    """What every table reader is told: the column map (keys to header names, or 0-based numbers without a
+    ``header``), the ``delimiter`` ("," or None for whitespace), and the time base (:func:`table_times`)."""
+
+    columns: dict
+    header: bool = True
+    delimiter: str | None = ","
+    gps_week: int | None = None
+    time_unit: str = "s"
+    time_origin: float = 0.0
+    time_reference: str = "gps_week_seconds"
+
+
+@dataclass
 class DeviceClock:
     """GPS time of a device's clock: ``t_gps = t_gps0 + (1 + drift) (t_device - t_device0)``, fitted by least
     squares on ``pairs`` stamps that carry both, with the fit's residual RMS [s]."""
