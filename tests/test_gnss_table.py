@@ -195,3 +195,16 @@ report = false
     idx = np.searchsorted(ds.truth.time, smoothed.time[5:-5])
     d = geodesy.lla_difference_ned(smoothed.lla[5:-5], ds.truth.lla[idx])
     assert float(np.sqrt(np.mean(d[:, 0] ** 2 + d[:, 1] ** 2))) < 0.5
+
+
+def test_a_device_clock_that_is_not_one_is_an_error():
+    from vanpos.io.table import fit_device_clock
+
+    t_gps = GPS0 + np.arange(100) * 0.1
+    with pytest.raises(VanposInputError, match="wrong device_time_unit"):
+        fit_device_clock(5000.0 + (t_gps - GPS0) * 1e3, t_gps)  # milliseconds read as seconds
+    for at in (50, 80):  # the logger restarted its counter half-way, or near the end
+        reset = 5000.0 + (t_gps - GPS0)
+        reset[at:] -= 40.0
+        with pytest.raises(VanposInputError, match="reset or jump"):
+            fit_device_clock(reset, t_gps)

@@ -211,7 +211,9 @@ class DeviceClock:
 
 def fit_device_clock(t_device, t_gps, path=None):
     """The :class:`DeviceClock` of stamp pairs (device [s], GPS [s]); one pass drops pairs beyond five robust
-    sigmas (a GNSS row stamped late by a busy logger). Fewer than two pairs is an error."""
+    sigmas (a GNSS row stamped late by a busy logger). Fewer than two pairs, more than
+    :data:`MAX_CLOCK_OUTLIERS` set aside or a residual beyond :data:`MAX_CLOCK_RESIDUAL_S` (a reset or jump), or
+    a drift beyond :data:`MAX_CLOCK_DRIFT` (a unit mistake) is an error."""
     t_device, t_gps = np.asarray(t_device, dtype=float), np.asarray(t_gps, dtype=float)
     if len(t_device) < 2:
         raise VanposInputError("a device clock needs at least two rows with both stamps", path, field="device_time")
@@ -225,7 +227,25 @@ def fit_device_clock(t_device, t_gps, path=None):
         mad = np.median(np.abs(r[keep] - np.median(r[keep]))) * 1.4826
         keep = np.abs(r) <= max(5.0 * mad, 1e-6)
     rms = float(np.sqrt(np.mean(r[keep] ** 2)))
-    return DeviceClock(float(d0), float(g0 + a), float(b - 1.0), rms, int(np.count_nonzero(keep)))
+    drift = float(b - 1.0)
+    dropped = len(x) - int(np.count_nonzero(keep))
+    if dropped > MAX_CLOCK_OUTLIERS * len(x) or rms > MAX_CLOCK_RESIDUAL_S:
+        raise VanposInputError(f"the device clock does not follow GPS time linearly ({dropped} of {len(x)} rows off "
+                               f"the line, residual {rms:.3g} s RMS): a reset or jump in the device_time column?",
+                               path, field="device_time")
+    if abs(drift) > MAX_CLOCK_DRIFT:
+        raise VanposInputError(f"the device clock runs {drift * 1e6:.4g} ppm against GPS time, beyond any logger's "
+                               f"crystal ({MAX_CLOCK_DRIFT * 1e6:.0f} ppm): a wrong device_time_unit?", path,
+                               field="device_time_unit")
+    return DeviceClock(float(d0), float(g0 + a), drift, rms, int(np.count_nonzero(keep)))
+
+
+MAX_CLOCK_DRIFT = 1e-3
+"""A device clock more than 1000 ppm off GPS time is not a clock but a unit mistake (crystals: tens of ppm)."""
+MAX_CLOCK_OUTLIERS = 0.05
+"""Largest share of rows the robust fit may set aside (rows stamped late); more is not one clock."""
+MAX_CLOCK_RESIDUAL_S = 0.05
+"""[s] a device clock whose linear fit leaves more than this is not one clock (a reset, a jump)."""
 
 
 def mapped_columns(path, spec, keys, header, delimiter, repairs, what, field_prefix, optional=()):
