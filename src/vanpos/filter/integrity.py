@@ -60,40 +60,46 @@ def doubtful_periods(result, options, noise):
 
 
 def _measurement_runs(forward):
+    """Doubts from the measurements that did not simply enter: runs of rejections and what ended them. Only
+    those measurements are walked (a source's used ones are skipped in bulk)."""
     m = forward.measurements
     out = []
     for s, name in enumerate(m.sources):
         idx = np.flatnonzero(m.source == s)
         status = forward.status[idx]
-        k = 0
-        while k < len(idx):
+        notable = np.flatnonzero(np.isin(status, (REJECTED, FORCED, RESET, REALIGN)))
+        p = 0
+        while p < len(notable):
+            k = notable[p]
             if status[k] != REJECTED:
-                if status[k] == FORCED:
-                    out.append(Doubt("forced", m.time[idx[k]], m.time[idx[k]], "measurement forced in after "
-                                     "consecutive rejections (covariance inflated)", name))
-                elif status[k] == RESET:
-                    out.append(_jump(forward, idx[k], m.time[idx[k]], name))
-                elif status[k] == REALIGN:
-                    out.append(_realign(forward, idx[k], m.time[idx[k]], name))
-                k += 1
+                out.append(_event(forward, idx[k], status[k], m.time[idx[k]], name, 0))
+                p += 1
                 continue
-            first = k
-            while k < len(idx) and status[k] == REJECTED:
-                k += 1
-            t0, t1 = m.time[idx[first]], m.time[idx[k - 1]]
-            if k < len(idx) and status[k] == RESET:
-                out.append(_jump(forward, idx[k], t0, name))
-                k += 1
-            elif k < len(idx) and status[k] == REALIGN:
-                out.append(_realign(forward, idx[k], t0, name))
-                k += 1
-            elif k < len(idx) and status[k] == FORCED:
-                out.append(Doubt("forced", t0, m.time[idx[k]], f"{k - first} consecutive measurements rejected by "
-                                 "the gate, then one forced in with the covariance inflated", name))
-                k += 1
-            elif k - first >= MIN_REJECTED_RUN:
-                out.append(Doubt("rejected", t0, t1, f"{k - first} consecutive measurements rejected by the gate", name))
+            q = p  # the run of consecutive rejections notable[p..q]
+            while q + 1 < len(notable) and notable[q + 1] == notable[q] + 1 and status[notable[q + 1]] == REJECTED:
+                q += 1
+            count, t0, t1 = q - p + 1, m.time[idx[k]], m.time[idx[notable[q]]]
+            after = notable[q] + 1
+            if q + 1 < len(notable) and notable[q + 1] == after:  # ended by a forced, reset or re-aligned one
+                out.append(_event(forward, idx[after], status[after], t0, name, count))
+                p = q + 2
+                continue
+            if count >= MIN_REJECTED_RUN:
+                out.append(Doubt("rejected", t0, t1, f"{count} consecutive measurements rejected by the gate", name))
+            p = q + 1
     return out
+
+
+def _event(forward, j, status, t0, name, rejected):
+    """The doubt of measurement ``j`` forced in, re-initialising or re-aligning after ``rejected`` rejections
+    that began at ``t0``."""
+    if status == RESET:
+        return _jump(forward, j, t0, name)
+    if status == REALIGN:
+        return _realign(forward, j, t0, name)
+    what = f"{rejected} consecutive measurements rejected by the gate, then one" if rejected else "measurement"
+    return Doubt("forced", float(t0), float(forward.measurements.time[j]),
+                 f"{what} forced in with the covariance inflated", name)
 
 
 def _jump(forward, j, t0, name):
