@@ -125,7 +125,12 @@ def test_every_product_is_written_and_reads_back(sim_drive, tmp_path):
     written = RunLog.read(out / "log.json")
     assert written.measurements["odometer"]["used"] > 1000
     assert "twin antennas" in written.alignment["heading_source"]
-    assert log.outputs[-1] == "log.json" and written == RunLog.from_dict(log.as_dict())
+    assert written == RunLog.from_dict(log.as_dict())
+    # the manifest lists exactly what is in the folder (but itself), with sizes and checksums
+    from vanpos.io.outputset import file_entry
+
+    assert sorted(o["file"] for o in log.outputs) == sorted(p.name for p in out.iterdir() if p.name != "log.json")
+    assert all(file_entry(out, o["file"]) == o for o in log.outputs)
 
 
 def _coast(folder, ds, tmp_path, aids, odometer):

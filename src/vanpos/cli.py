@@ -138,7 +138,8 @@ def cmd_process(args):
     if log.trustworthy is not None:
         print("verdict: trustworthy (no severe doubt, innovations consistent with the sigmas)" if log.trustworthy
               else "verdict: NOT TRUSTWORTHY until checked: " + "; ".join(log.reasons))
-    print(f"wrote {log.outputs_dir}/: {', '.join(log.outputs)} in {log.wall_time_s['total']:.1f} s")
+    names = [o["file"] for o in log.outputs] + ["log.json"]
+    print(f"wrote {log.outputs_dir}/: {', '.join(names)} in {log.wall_time_s['total']:.1f} s")
     return 0
 
 
@@ -231,9 +232,23 @@ def build_parser():
     return parser
 
 
+class Terminated(BaseException):
+    """SIGTERM or SIGHUP arrived: unwinds like Ctrl-C, so no half-written output is left."""
+
+
+def _terminate(signum, frame):
+    raise Terminated(signum)
+
+
 def main(argv=None):
-    """Run the command line; a user's mistake (:class:`VanposInputError`) is one line on stderr and exit 2."""
+    """Run the command line; a user's mistake (:class:`VanposInputError`) is one line on stderr and exit 2.
+    SIGTERM and SIGHUP unwind as Ctrl-C does (exit 143 / 129): the output folder keeps its previous set."""
+    import signal
+
     args = build_parser().parse_args(argv)
+    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+        if sig is not None:
+            signal.signal(sig, _terminate)
     try:
         return args.func(args)
     except VanposInputError as exc:
@@ -244,8 +259,11 @@ def main(argv=None):
         print(f"vanpos {args.command}: error: cannot use{where}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("vanpos: interrupted", file=sys.stderr)
+        print("vanpos: interrupted; the output folder is as it was", file=sys.stderr)
         return 130
+    except Terminated as exc:
+        print("vanpos: terminated; the output folder is as it was", file=sys.stderr)
+        return 128 + int(exc.args[0])
 
 
 if __name__ == "__main__":

@@ -251,8 +251,16 @@ def run_project(project: Project, out_dir=None, outages=None, progress=print):
     """Process ``project`` (a :class:`vanpos.project.Project`) into ``out_dir`` (default: the project's
     output folder), withholding GNSS in the ``outages`` (start, end) windows [GPS s of week] besides
     the project's own; returns the :class:`~vanpos.runlog.RunLog` (also written as ``log.json``)."""
-    wall = _time.perf_counter()
     out = Path(out_dir) if out_dir is not None else project.output.dir
+    from vanpos.io.outputset import OutputSet
+
+    with OutputSet(out, field="--out" if out_dir is not None else "output.dir") as outputs:  # checked (and staged) before any work: see vanpos.io.outputset
+        return _run(project, outputs, outages, progress)
+
+
+def _run(project: Project, outputs, outages, progress):
+    wall = _time.perf_counter()
+    out = outputs.target
     repairs = Repairs()
     progress(f"1/6 reading {project.imu.file.name} and {len(project.gnss)} GNSS file(s)")
     gnss_all, headings_all = [], []
@@ -362,35 +370,54 @@ def run_project(project: Project, out_dir=None, outages=None, progress=print):
 
     progress(f"4/6 writing trajectories{' and the report' if project.output.report else ''} into {out}/")
     t0 = _time.perf_counter()
-    out.mkdir(parents=True, exist_ok=True)
+    stage = outputs.staging
     # the outputs are independent: the plots (slowest) and the forward CSV are written in forked
     # processes while this one writes the final trajectory's files
     waits = []
     if project.output.report:
         from vanpos.report.process_report import write_report
 
-        waits.append(_in_background(write_report, out, log, ref, gnss_used[0], fwd_traj, smoothed,
+        waits.append(_in_background(outputs, write_report, stage, log, ref, gnss_used[0], fwd_traj, smoothed,
                                     forward, windows))
     if project.output.forward_csv:
-        waits.append(_in_background(write_forward_csv, out, fwd_traj))
-    written = write_products(project, out, imu, forward, smoothed if smoothed is not None else fwd_traj,
+        waits.append(_in_background(outputs, write_forward_csv, stage, fwd_traj))
+    written = write_products(project, stage, imu, forward, smoothed if smoothed is not None else fwd_traj,
                              smoothed is not None)
     progress("5/6 waiting for the plots" if project.output.report else "5/6 waiting for the forward CSV")
     for wait in waits[::-1]:
         written = wait() + written
+    log.outputs, log.outputs_dir = outputs.entries(written), str(out)
     t_write = _time.perf_counter() - t0
-    log.outputs, log.outputs_dir = written + ["log.json"], str(out)
     log.wall_time_s = {"read": t_read, "filter_and_smoother": t_filter, "write": t_write,
                        "total": _time.perf_counter() - wall}
-    log.write(out / "log.json")
-    progress(f"6/6 done in {log.wall_time_s['total']:.1f} s")
+    log.write(outputs.path("log.json"))
+    outputs.commit()
+    progress(f"6/6 done in {_time.perf_counter() - wall:.1f} s")
     return log
 
 
-def _in_background(job, *args):
+def _die_with_parent(parent):
+    """Linux: this process is killed when its parent (pid ``parent``) dies, even by SIGKILL: no writer
+    outlives its run."""
+    import ctypes
+    import os
+    import signal
+    import sys
+
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # the parent died before that took hold
+        os._exit(1)
+
+
+def _in_background(outputs, job, *args):
     """Run ``job(*args)`` (which returns file names) in a forked process while the caller goes on;
-    returns a function that waits and gives the names, raising if the job failed. Where fork is not
-    available the job runs here and now."""
+    returns a function that waits and gives the names, raising if the job failed. The process is
+    adopted by ``outputs`` (:class:`vanpos.io.outputset.OutputSet`: stopped if the run is abandoned) and
+    dies with its parent. Where fork is not available the job runs here and now."""
     import multiprocessing
 
     if "fork" not in multiprocessing.get_all_start_methods():
@@ -398,8 +425,10 @@ def _in_background(job, *args):
         return lambda: names
     ctx = multiprocessing.get_context("fork")
     receiver, sender = ctx.Pipe(duplex=False)
+    parent = __import__("os").getpid()
 
     def child():
+        _die_with_parent(parent)
         try:
             sender.send(("ok", job(*args)))
         except BaseException as exc:  # noqa: BLE001 - everything goes back to the parent
@@ -407,6 +436,7 @@ def _in_background(job, *args):
 
     proc = ctx.Process(target=child, daemon=True)
     proc.start()
+    outputs.adopt(proc)
     sender.close()  # the child's copy stays open: if it dies, recv() sees the end of the pipe
 
     def wait():

@@ -3,7 +3,8 @@
 georef: for each camera, the exterior orientation of every exposure (eq. 8) and the exports chosen;
 the image catalogue (GeoPackage) of all cameras; object points from image measurements (``points``:
 ``image,point,u_px,v_px``) by intersection with their covariance (``points.csv``); each scanner's
-returns to LAS. calibrate: boresight and lever arm of one camera from surveyed targets.
+returns to LAS; ``georef.json`` lists the set (files, sizes, SHA-256), which replaces the folder's
+previous one as a whole (:mod:`vanpos.io.outputset`). calibrate: boresight and lever arm of one camera from surveyed targets.
 """
 
 import json
@@ -35,7 +36,22 @@ def run_georef(config, out=None, progress=print, only_points=False):
         if geo.points is None:
             raise VanposInputError("no image measurements to intersect (georef.points)", geo.path, field="georef.points")
         geo.exports, geo.scanners = (), []
-    out = Path(out) if out is not None else geo.out
+    from vanpos.io.outputset import OutputSet
+
+    target = Path(out) if out is not None else geo.out
+    with OutputSet(target, "georef.json", field="--out" if out is not None else "georef.out",
+                   keep=("calibration_*.json",)) as outputs:
+        summary = _georef(geo, outputs.staging, progress, export, exterior_orientation, intersect)
+        entries = outputs.entries(summary["outputs"])
+        summary["outputs"] = [e["file"] for e in entries]
+        manifest = {"summary": {k: v for k, v in summary.items() if k != "outputs"}, "outputs": entries}
+        with atomic_open(outputs.path("georef.json")) as handle:
+            json.dump(manifest, handle, indent=1)
+        outputs.commit()
+    return summary
+
+
+def _georef(geo, out, progress, export, exterior_orientation, intersect):
     exposures = {cam.name: read_exposures(cam.exposures) for cam in geo.cameras}
     returns = {sc.name: read_numeric_csv(sc.points, SCAN_COLUMNS, ("intensity",)) for sc in geo.scanners}
     # the trajectory's GPS week (its files count seconds of week): that of the first exposure or return

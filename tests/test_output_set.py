@@ -1,0 +1,182 @@
+"""The output folder is a set: after a rerun with fewer products, a failure while writing, SIGTERM, SIGINT
+or SIGKILL mid-write, the folder holds the previous complete set or the new one (its manifest's files,
+checksums matching), and no staging folder or temporary file is left; writers die with their run."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vanpos.errors import VanposInputError
+from vanpos.io.outputset import OutputSet, file_entry
+from vanpos.process import process_file
+from vanpos.sim import parse_scenario, simulate, write_dataset
+
+from .conftest import SHORT_VAN_SCENARIO
+from .test_process import project_text
+
+
+def assert_complete_set(folder: Path, manifest="log.json"):
+    """``folder`` holds exactly its manifest's files with their sizes and checksums, and nothing is
+    staged beside it; returns the manifest."""
+    listed = json.loads((folder / manifest).read_text())["outputs"]
+    present = sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*") if p.is_file())
+    assert present == sorted([o["file"] for o in listed] + [manifest])
+    for entry in listed:
+        assert file_entry(folder, entry["file"]) == entry, entry["file"]
+    assert not [p.name for p in folder.parent.iterdir() if ".staging-" in p.name]
+    return listed
+
+
+# --- the set on its own (no filter) ---
+
+def _write_set(target, names, text="new"):
+    with OutputSet(target) as outputs:
+        for name in names:
+            outputs.path(name).write_text(f"{text} {name}")
+        entries = outputs.entries(names)
+        outputs.path("log.json").write_text(json.dumps({"outputs": entries}))
+        outputs.commit()
+
+
+def test_a_rerun_replaces_the_set_as_a_whole(tmp_path):
+    target = tmp_path / "out"
+    _write_set(target, ["a.csv", "b.sbet"], "old")
+    _write_set(target, ["a.csv"])  # fewer products: b.sbet goes with the old set
+    assert_complete_set(target)
+    assert (target / "a.csv").read_text() == "new a.csv"
+
+
+def test_a_failed_run_leaves_the_previous_set(tmp_path):
+    target = tmp_path / "out"
+    _write_set(target, ["a.csv", "b.sbet"], "old")
+    with pytest.raises(RuntimeError):
+        with OutputSet(target) as outputs:
+            outputs.path("a.csv").write_text("half")
+            raise RuntimeError("writer failed")
+    assert (target / "a.csv").read_text() == "old a.csv"
+    assert_complete_set(target)
+
+
+def test_a_folder_with_the_users_files_is_refused_before_any_work(tmp_path):
+    target = tmp_path / "mine"
+    target.mkdir()
+    (target / "notes.txt").write_text("mine")
+    with pytest.raises(VanposInputError, match="did not write .*notes.txt"):
+        OutputSet(target).open()
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(VanposInputError, match="is a file, not a folder"):
+        OutputSet(tmp_path / "file").open()
+    assert (target / "notes.txt").read_text() == "mine" and not list(tmp_path.glob(".*staging*"))
+
+
+def test_kept_files_survive_and_a_dead_runs_staging_is_removed(tmp_path):
+    target = tmp_path / "georef"
+    target.mkdir()
+    (target / "calibration_front.json").write_text("{}")  # written by `vanpos calibrate`
+    stale = tmp_path / ".georef.staging-999999999-abc"
+    stale.mkdir()
+    (stale / ".x.part").write_text("left by kill -9")
+    with OutputSet(target, "georef.json", keep=("calibration_*.json",)) as outputs:
+        outputs.path("exterior.csv").write_text("eo")
+        outputs.path("georef.json").write_text(json.dumps({"outputs": outputs.entries(["exterior.csv"])}))
+        outputs.commit()
+    assert (target / "calibration_front.json").is_file() and (target / "exterior.csv").is_file()
+    assert not stale.exists()
+
+
+def test_the_set_gets_the_umasks_modes(tmp_path):
+    old = os.umask(0o027)
+    try:
+        _write_set(tmp_path / "out", ["a.csv"])
+    finally:
+        os.umask(old)
+    assert (tmp_path / "out").stat().st_mode & 0o777 == 0o750
+
+
+# --- vanpos process ---
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory):
+    scenario = parse_scenario(SHORT_VAN_SCENARIO, path="short-van.toml")
+    return write_dataset(simulate(scenario, np.random.default_rng(3), seed=3), tmp_path_factory.mktemp("sim"))
+
+
+def _config(tmp_path, drive, extra=""):
+    config = tmp_path / "sim.toml"
+    config.write_text(project_text(drive, odometer=False).replace('dir = "out"', 'dir = "out"' + extra))
+    return config
+
+
+def test_process_rerun_with_fewer_products_and_a_failure_while_writing(drive, tmp_path, monkeypatch):
+    config = _config(tmp_path, drive)
+    process_file(config, progress=lambda m: None)
+    first = assert_complete_set(tmp_path / "out")
+    assert "smoothed.sbet" in [o["file"] for o in first]
+    config.write_text(config.read_text().replace('dir = "out"', 'dir = "out"\nsbet = false\nreport = false'))
+    process_file(config, progress=lambda m: None)
+    second = assert_complete_set(tmp_path / "out")
+    assert not {"smoothed.sbet", "report.html", "track.png"} & {o["file"] for o in second}
+
+    import vanpos.io.track
+
+    def broken(*args, **kwargs):
+        raise OSError(28, "No space left on device", "track.kml")
+
+    monkeypatch.setattr(vanpos.io.track, "write_kml", broken)
+    with pytest.raises(OSError):
+        process_file(config, progress=lambda m: None)
+    assert assert_complete_set(tmp_path / "out") == second
+
+
+def _children_of_run(marker):
+    """Processes whose command line names ``marker`` (a forked writer carries its parent's)."""
+    found = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                cmd = Path(f"/proc/{entry}/cmdline").read_bytes()
+            except OSError:
+                continue
+            if marker.encode() in cmd:
+                found.append(int(entry))
+    return found
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="signals and /proc as on Linux")
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGKILL])
+def test_a_signal_mid_write_leaves_the_previous_set(drive, tmp_path, sig):
+    config = _config(tmp_path, drive)
+    out = tmp_path / "out"
+    process_file(config, progress=lambda m: None)
+    before = assert_complete_set(out)
+    proc = subprocess.Popen([sys.executable, "-m", "vanpos.cli", "process", str(config)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        staged = [p for s in tmp_path.glob(".out.staging-*") for p in s.iterdir()]
+        if staged:  # the writers have begun
+            break
+        time.sleep(0.005)
+    assert proc.poll() is None, "the run ended before it wrote: " + proc.stderr.read()
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    if sig == signal.SIGKILL:
+        # no handler runs: the writers die with their parent, the next run removes the staging folder
+        time.sleep(0.5)
+        assert not _children_of_run(str(config))
+        assert list(tmp_path.glob(".out.staging-*"))
+        assert [o["file"] for o in before] == [o["file"] for o in json.loads((out / "log.json").read_text())["outputs"]]
+        process_file(config, progress=lambda m: None)
+    else:
+        assert proc.returncode == (130 if sig == signal.SIGINT else 143), err
+        assert "the output folder is as it was" in err and "Traceback" not in err
+        assert assert_complete_set(out) == before
+        assert not _children_of_run(str(config))
+    assert_complete_set(out)
