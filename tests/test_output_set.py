@@ -156,8 +156,11 @@ def test_a_signal_mid_write_leaves_the_previous_set(drive, tmp_path, sig):
     out = tmp_path / "out"
     process_file(config, progress=lambda m: None)
     before = assert_complete_set(out)
+    # as from a terminal: SIGINT at its default (a process started with it ignored, as by a background
+    # shell job or an earlier test's library, keeps ignoring it, and Python then installs no Ctrl-C)
     proc = subprocess.Popen([sys.executable, "-m", "vanpos.cli", "process", str(config)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
         staged = [p for s in tmp_path.glob(".out.staging-*") for p in s.iterdir()]

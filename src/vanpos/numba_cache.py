@@ -16,7 +16,7 @@ import tempfile
 from pathlib import Path
 
 COMPILED_SOURCES = ("earth.py", "ins/strapdown.py", "filter/kalman.py", "filter/layout.py", "filter/measurements.py",
-                    "filter/kernel.py", "filter/smoother.py")
+                    "filter/kernel.py", "filter/smoother.py", "io/fixed_text.py")
 """The package's files (relative to the package folder) that compiled code is built from or reads."""
 
 

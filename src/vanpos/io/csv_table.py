@@ -1,5 +1,6 @@
 """Numeric CSV tables with a header row: fast parse, and on failure an error naming line and field."""
 
+import io
 from pathlib import Path
 
 import numpy as np
@@ -50,8 +51,19 @@ def check_increasing(path, time, first_line=2, field="time"):
 
 def write_numeric_csv(path, columns, formats):
     """Write ``columns`` (dict name -> (N,) array) with per-column printf ``formats``, atomically."""
+    from vanpos.io.fixed_text import fixed_decimals, write_fixed
+
     names = list(columns)
-    table = np.column_stack([np.asarray(columns[name], dtype=float) for name in names])
-    with atomic_open(path) as handle:
-        handle.write(",".join(names) + "\n")
-        np.savetxt(handle, table, fmt=formats, delimiter=",")
+    values = [np.asarray(columns[name], dtype=float) for name in names]
+    decimals = fixed_decimals(formats)
+    with atomic_open(path, "wb") as handle:
+        handle.write((",".join(names) + "\n").encode())
+        if decimals is not None and write_fixed(handle, values, decimals):  # savetxt's text, compiled
+            return
+        handle.seek(0)
+        handle.truncate()
+        text = io.TextIOWrapper(handle, encoding="utf-8", newline="")
+        text.write(",".join(names) + "\n")
+        table = np.column_stack(values)
+        np.savetxt(text, table, fmt=formats, delimiter=",")
+        text.detach()  # the handle stays open for atomic_open to close

@@ -62,12 +62,13 @@ def write_kfgins_nav(path, traj: Trajectory):
     week, tow = week_tow(traj.time)
     rph = np.degrees(traj.rph)
     rph[:, 2] = np.mod(rph[:, 2], 360.0)
-    with atomic_open(path) as handle:
-        for k in range(len(traj)):
-            lat, lon = np.degrees(traj.lla[k, :2])
-            handle.write(f"{week[k]:d} {tow[k]:.6f} {lat:.10f} {lon:.10f} {traj.lla[k, 2]:.4f} "
-                         + " ".join(f"{x:.5f}" for x in traj.v_n[k]) + " "
-                         + " ".join(f"{x:.6f}" for x in rph[k]) + "\n")
+    from vanpos.io.fixed_text import write_fixed
+
+    lat_lon = np.degrees(traj.lla[:, :2])
+    table = np.column_stack([week, tow, lat_lon, traj.lla[:, 2], traj.v_n, rph])
+    with atomic_open(path, "wb") as handle:  # "%d %.6f %.10f %.10f %.4f" + 3 x "%.5f" + 3 x "%.6f"
+        if not write_fixed(handle, table, np.array([0, 6, 10, 10, 4, 5, 5, 5, 6, 6, 6]), delimiter=" "):
+            raise ValueError("a navigation value of 1e15 or more: not a trajectory")
 
 
 def write_kfgins_imu(path, imu: ImuData):

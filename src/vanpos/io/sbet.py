@@ -31,23 +31,33 @@ _SBET = np.dtype([(name, "<f8") for name in SBET_FIELDS])
 _SMRMSG = np.dtype([(name, "<f8") for name in SMRMSG_FIELDS])
 
 
+def _write_records(path, columns):
+    """Write float64 records whose fields are ``columns`` (each (N,) or (N, k)) in blocks, little-endian."""
+    n = len(columns[0])
+    width = sum(1 if np.ndim(c) == 1 else np.shape(c)[1] for c in columns)
+    block = 65536
+    rec = np.empty((min(block, max(n, 1)), width), "<f8")
+    with atomic_open(path, "wb") as handle:
+        for start in range(0, n, block):
+            rows = min(block, n - start)
+            col = 0
+            for c in columns:
+                part = np.asarray(c[start:start + rows], dtype=float)
+                k = 1 if part.ndim == 1 else part.shape[1]
+                rec[:rows, col:col + k] = part.reshape(rows, k)
+                col += k
+            handle.write(memoryview(rec[:rows]).cast("B"))
+
+
 def write_sbet(path, traj: Trajectory, accel_b=None, rate_b=None):
     """Write ``traj`` (IMU point) as an SBET; ``accel_b`` / ``rate_b`` (N, 3) or zeros."""
     n = len(traj)
-    rec = np.zeros(n, _SBET)
-    _, tow = week_tow(traj.time)
     week0 = week_tow(traj.time[0])[0]
-    rec["time"] = traj.time - week0 * SECONDS_PER_WEEK  # one week's count, increasing across a rollover
-    rec["lat"], rec["lon"], rec["height"] = traj.lla.T
-    rec["vx"], rec["vy"], rec["vz"] = traj.v_n.T
-    rec["roll"], rec["pitch"] = traj.rph[:, 0], traj.rph[:, 1]
-    rec["platform_heading"] = np.mod(traj.rph[:, 2], 2 * np.pi)
-    if accel_b is not None:
-        rec["ax"], rec["ay"], rec["az"] = np.asarray(accel_b).T
-    if rate_b is not None:
-        rec["wx"], rec["wy"], rec["wz"] = np.asarray(rate_b).T
-    with atomic_open(path, "wb") as handle:
-        handle.write(rec.tobytes())
+    zeros = np.zeros((n, 3)) if accel_b is None or rate_b is None else None
+    # time counts one week's seconds, increasing across a rollover; wander angle 0
+    _write_records(path, [traj.time - week0 * SECONDS_PER_WEEK, traj.lla, traj.v_n, traj.rph[:, :2],
+                          np.mod(traj.rph[:, 2], 2 * np.pi), np.zeros(n),
+                          zeros if accel_b is None else accel_b, zeros if rate_b is None else rate_b])
     return int(week0)
 
 
@@ -55,15 +65,8 @@ def write_smrmsg(path, traj: Trajectory):
     """Write the trajectory's sigmas as an smrmsg file (the same records' times)."""
     if traj.sd_ned is None or traj.sd_v_n is None or traj.sd_rph is None:
         raise ValueError("the trajectory has no sigmas")
-    rec = np.zeros(len(traj), _SMRMSG)
     week0 = week_tow(traj.time[0])[0]
-    rec["time"] = traj.time - week0 * SECONDS_PER_WEEK
-    rec["sd_north"], rec["sd_east"], rec["sd_down"] = traj.sd_ned.T
-    rec["sd_vn"], rec["sd_ve"], rec["sd_vd"] = traj.sd_v_n.T
-    sd = traj.sd_rph / ARCMIN
-    rec["sd_roll"], rec["sd_pitch"], rec["sd_heading"] = sd.T
-    with atomic_open(path, "wb") as handle:
-        handle.write(rec.tobytes())
+    _write_records(path, [traj.time - week0 * SECONDS_PER_WEEK, traj.sd_ned, traj.sd_v_n, traj.sd_rph / ARCMIN])
 
 
 def _records(path, dtype, what):
