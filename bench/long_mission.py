@@ -153,24 +153,23 @@ def _tree_rss(root):
             try:
                 with open(f"/proc/{entry}/stat") as handle:
                     fields = handle.read().rsplit(")", 1)[1].split()
-                parents[int(entry)] = (int(fields[1]), int(fields[21]))  # ppid, rss in pages
+                parents[int(entry)] = int(fields[1])  # ppid
             except (OSError, IndexError, ValueError):
                 continue
     tree, frontier = {root}, [root]
     while frontier:
         pid = frontier.pop()
-        for child, (ppid, _) in parents.items():
+        for child, ppid in parents.items():
             if ppid == pid and child not in tree:
                 tree.add(child)
                 frontier.append(child)
-    page = os.sysconf("SC_PAGE_SIZE")
     total = 0
     for pid in tree:
         try:  # proportional set size: pages a forked writer shares with its parent are counted once
             with open(f"/proc/{pid}/smaps_rollup") as handle:
                 total += next(int(line.split()[1]) for line in handle if line.startswith("Pss:")) * 1024
         except (OSError, StopIteration, ValueError):
-            total += parents.get(pid, (0, 0))[1] * page
+            pass  # a process ending as it is read: its RSS would count the pages it shares twice
     return total
 
 

@@ -21,6 +21,8 @@ from vanpos.sim import parse_scenario, simulate, write_dataset
 from .conftest import SHORT_VAN_SCENARIO
 from .test_process import project_text
 
+WEEK = 1170
+
 
 def assert_complete_set(folder: Path, manifest="log.json"):
     """``folder`` holds exactly its manifest's files with their sizes and checksums, and nothing is
@@ -183,3 +185,29 @@ def test_a_signal_mid_write_leaves_the_previous_set(drive, tmp_path, sig):
         assert assert_complete_set(out) == before
         assert not _children_of_run(str(config))
     assert_complete_set(out)
+
+
+def test_output_rate(drive, tmp_path):
+    """``[output] rate_hz``: the trajectory files at that rate (samples of the full-rate run, on the ticks of
+    GPS time), the scores from every sample; beyond the IMU rate an error before any work."""
+    from vanpos.io.sbet import read_sbet
+    from vanpos.io.trajectory_csv import read_trajectory_csv
+
+    full = process_file(_config(tmp_path, drive), progress=lambda m: None)
+    everything = read_trajectory_csv(tmp_path / "out" / "smoothed.csv", WEEK)
+    config = _config(tmp_path, drive, "\nrate_hz = 10.0")
+    config.rename(tmp_path / "ten.toml")
+    ten = tmp_path / "ten.toml"
+    ten.write_text(ten.read_text().replace('dir = "out"', 'dir = "out10"'))
+    log = process_file(ten, progress=lambda m: None)
+    smoothed = read_trajectory_csv(tmp_path / "out10" / "smoothed.csv", WEEK)
+    assert abs(len(smoothed) - (everything.time[-1] - everything.time[0]) * 10) <= 2
+    np.testing.assert_allclose(np.diff(smoothed.time), 0.1, atol=0.021)  # the 50 Hz samples nearest the ticks
+    k = np.searchsorted(everything.time, smoothed.time)
+    np.testing.assert_array_equal(everything.lla[k], smoothed.lla)  # samples of the same run, not interpolated
+    assert len(read_sbet(tmp_path / "out10" / "smoothed.sbet", WEEK)) == len(smoothed)
+    assert log.evaluation.smoothed.rms_not_withheld_m == full.evaluation.smoothed.rms_not_withheld_m
+    ten.write_text(ten.read_text().replace("rate_hz = 10.0", "rate_hz = 500.0").replace('"out10"', '"out500"'))
+    with pytest.raises(VanposInputError, match="at most the IMU rate") as info:
+        process_file(ten, progress=lambda m: None)
+    assert info.value.field == "output.rate_hz" and not (tmp_path / "out500").exists()

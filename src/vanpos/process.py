@@ -274,6 +274,9 @@ def _run(project: Project, outputs, outages, progress):
         progress(f"    device clock from the GNSS rows: drift {clock.drift * 1e6:.1f} ppm, residual "
                  f"{clock.residual_rms_s * 1e3:.2f} ms RMS over {clock.pairs} pairs")
     imu = read_imu(project, repairs, clock)
+    if project.output.rate_hz is not None and project.output.rate_hz > imu.rate_hz * 1.01:
+        raise VanposInputError(f"expected at most the IMU rate ({imu.rate_hz:.1f} Hz), got {project.output.rate_hz:g}",
+                               project.path, field="output.rate_hz")
     odometer = None
     if project.odometer is not None and project.odometer.table is not None:
         from vanpos.io.odometer_table import read_odometer_table
@@ -379,8 +382,9 @@ def _run(project: Project, outputs, outages, progress):
 
         waits.append(_in_background(outputs, write_report, stage, log, ref, gnss_used[0], fwd_traj, smoothed,
                                     forward, windows))
+    rate = project.output.rate_hz
     if project.output.forward_csv:
-        waits.append(_in_background(outputs, write_forward_csv, stage, fwd_traj))
+        waits.append(_in_background(outputs, write_forward_csv, stage, fwd_traj.at_rate(rate)[0]))
     written = write_products(project, stage, imu, forward, smoothed if smoothed is not None else fwd_traj,
                              smoothed is not None)
     progress("5/6 waiting for the plots" if project.output.report else "5/6 waiting for the forward CSV")
@@ -469,20 +473,24 @@ def write_products(project: Project, out: Path, imu, forward, final, is_smoothed
     o = project.output
     written = []
     stem = "smoothed" if is_smoothed else "forward"
+    full = final
+    final, index = full.at_rate(o.rate_hz)  # the trajectory files' samples; the tracks pick their own
     if o.smoothed_csv and is_smoothed:
         write_trajectory_csv(out / "smoothed.csv", final)
         written.append("smoothed.csv")
     if o.sbet:
-        accel, rate = body_motion(final, imu, forward.start)
+        accel, rate = body_motion(full, imu, forward.start)
+        if index is not None:
+            accel, rate = accel[index], rate[index]
         write_sbet(out / f"{stem}.sbet", final, accel, rate)
         write_smrmsg(out / f"{stem}_smrmsg.out", final)
         written += [f"{stem}.sbet", f"{stem}_smrmsg.out"]
     if o.kml:
-        write_kml(out / "track.kml", final, project.name, o.track_interval_s)
+        write_kml(out / "track.kml", full, project.name, o.track_interval_s)
         written.append("track.kml")
     if o.geojson:
-        write_geojson(out / "track.geojson", final, project.name, o.track_interval_s,
-                      seconds_of_week(final.time[[0, -1]]))
+        write_geojson(out / "track.geojson", full, project.name, o.track_interval_s,
+                      seconds_of_week(full.time[[0, -1]]))
         written.append("track.geojson")
     if o.kfgins_nav:
         from vanpos.io.kfgins import write_kfgins_nav

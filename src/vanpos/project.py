@@ -115,6 +115,8 @@ class Outputs:
     kfgins_nav: bool = False
     report: bool = True
     track_interval_s: float = 1.0
+    rate_hz: float | None = None
+    """Rate of the trajectory files (CSV, SBET, smrmsg, KF-GINS nav); None: the IMU's."""
 
 
 @dataclass
@@ -387,7 +389,8 @@ def load_project(path) -> Project:
         forward_csv=s.get("forward_csv", bool, True), smoothed_csv=s.get("smoothed_csv", bool, True),
         sbet=s.get("sbet", bool, True), kml=s.get("kml", bool, True), geojson=s.get("geojson", bool, True),
         kfgins_nav=s.get("kfgins_nav", bool, False), report=s.get("report", bool, True),
-        track_interval_s=s.get("track_interval_s", float, 1.0, minimum=0.0))
+        track_interval_s=s.get("track_interval_s", float, 1.0, minimum=0.0),
+        rate_hz=s.get("rate_hz", float, None, minimum=0.0, exclusive=True))
     s.done()
     s = root.table("evaluation")
     outages = sorted(s.windows("outages"))

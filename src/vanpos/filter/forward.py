@@ -287,12 +287,13 @@ def physical_covariance_parts(P, state_layout):
     return np.ascontiguousarray(var[:, :6]), np.ascontiguousarray(P[:, att[:, None], att[None, :]])
 
 
-def estimate_series(result, P, estimates, time):
+def estimate_series(result, diag, estimates, time):
     """Per block the filter holds (the sensor blocks always, the extension blocks its layout carries):
     an :class:`EstimateSeries` of the estimate and its sigma per epoch. ``estimates`` (E, N_ESTIMATES),
-    ``P`` (E, n, n); ``time`` is the trajectory's (N,), so the series is on the same time scale."""
-    var = np.full((P.shape[0], N_PHYSICAL), np.nan)
-    var[:, list(result.layout.active)] = np.diagonal(P, axis1=1, axis2=2)
+    ``diag`` (E, n) the diagonal of the covariance per epoch; ``time`` is the trajectory's (N,), so the
+    series is on the same time scale."""
+    var = np.full((diag.shape[0], N_PHYSICAL), np.nan)
+    var[:, list(result.layout.active)] = diag
     sd = np.sqrt(np.maximum(var, 0.0))
     t = time[result.epoch_k]
     out = {}
@@ -372,5 +373,5 @@ def _forward_trajectory(result: ForwardResult, lla, v_n, q_nb) -> Trajectory:
                             _vertical_sd(result, time))
     # The estimates in effect at a sample are those after the last epoch at or before it: kept per
     # epoch, as are their sigmas.
-    traj.estimates = estimate_series(result, result.P_plus, result.estimates, traj.time)
+    traj.estimates = estimate_series(result, np.diagonal(result.P_plus, axis1=1, axis2=2), result.estimates, traj.time)
     return traj

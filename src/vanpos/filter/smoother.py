@@ -17,7 +17,7 @@ from numba import njit
 
 from vanpos.containers import Trajectory
 from vanpos.filter.forward import ForwardResult, build_trajectory, epoch_interpolation, estimate_series, \
-    physical_covariance_parts, resample_states, time_offset_at
+    resample_states, time_offset_at
 from vanpos.filter.kernel import block_offsets, smoothed_states
 from vanpos.filter.layout import FIRST_ESTIMATE, N_PHYSICAL, SENSOR_BLOCKS, SIZES
 
@@ -25,34 +25,60 @@ from vanpos.filter.layout import FIRST_ESTIMATE, N_PHYSICAL, SENSOR_BLOCKS, SIZE
 def smooth_epochs(result: ForwardResult):
     """Smoothed error (E, n) relative to the corrected forward state at each epoch, and covariance (E, n, n)."""
     dx = np.ascontiguousarray(result.dx[:, list(result.layout.active)])
-    return _backward(result.P_minus, result.P_plus, result.Phi_top, result.Phi_diag, dx)
+    n = dx.shape[1]
+    Ps = np.empty((len(dx), n, n))
+    e, _, _ = _backward(result.P_minus, result.P_plus, result.Phi_top, result.Phi_diag, dx, np.zeros(3, np.int64), Ps)
+    return e, Ps
+
+
+def smooth_epoch_parts(result: ForwardResult):
+    """What the smoothed trajectory needs of :func:`smooth_epochs`, without its (E, n, n) covariances: the
+    error (E, n), the covariance's diagonal (E, n) and its attitude block (E, 3, 3)."""
+    dx = np.ascontiguousarray(result.dx[:, list(result.layout.active)])
+    att = np.asarray(result.layout.block("att"), np.int64)
+    return _backward(result.P_minus, result.P_plus, result.Phi_top, result.Phi_diag, dx, att,
+                     np.empty((0, dx.shape[1], dx.shape[1])))
 
 
 @njit(cache=True)
-def _backward(P_minus, P_plus, Phi_top, Phi_diag, dx):
+def _backward(P_minus, P_plus, Phi_top, Phi_diag, dx, att, Ps_out):
+    """The RTS recursion; returns the smoothed error (E, n), the diagonal of its covariance (E, n) and the
+    covariance's rows and columns ``att`` (E, 3, 3); fills ``Ps_out`` (E, n, n) with every covariance where
+    it is that large (else only the current one is kept)."""
     count, n = dx.shape
     m = Phi_top.shape[1]
     e = np.zeros((count, n))
-    Ps = np.empty((count, n, n))
-    Ps[-1] = P_plus[-1]
+    diag = np.empty((count, n))
+    att_block = np.empty((count, 3, 3))
+    full = Ps_out.shape[0] == count
+    P_next = P_plus[-1].copy()
     Phi = np.zeros((n, n))
-    for k in range(count - 2, -1, -1):
-        Phi[:m] = Phi_top[k + 1]
-        for i in range(m, n):
-            Phi[i, i] = Phi_diag[k + 1, i]
-        P_pred = P_minus[k + 1]
-        C = np.ascontiguousarray(np.linalg.solve(P_pred, Phi @ P_plus[k]).T)
-        e[k] = C @ (e[k + 1] + dx[k + 1])
-        P = P_plus[k] + C @ (Ps[k + 1] - P_pred) @ C.T
-        Ps[k] = 0.5 * (P + P.T)
-    return e, Ps
+    for k in range(count - 1, -1, -1):
+        if k < count - 1:
+            Phi[:m] = Phi_top[k + 1]
+            for i in range(m, n):
+                Phi[i, i] = Phi_diag[k + 1, i]
+            P_pred = P_minus[k + 1]
+            C = np.ascontiguousarray(np.linalg.solve(P_pred, Phi @ P_plus[k]).T)
+            e[k] = C @ (e[k + 1] + dx[k + 1])
+            P = P_plus[k] + C @ (P_next - P_pred) @ C.T
+            P_next = 0.5 * (P + P.T)
+        if full:
+            Ps_out[k] = P_next
+        for i in range(n):
+            diag[k, i] = P_next[i, i]
+        if att[0] != att[1]:
+            for i in range(3):
+                for j in range(3):
+                    att_block[k, i, j] = P_next[att[i], att[j]]
+    return e, diag, att_block
 
 
 def smooth(result: ForwardResult) -> Trajectory:
     """The smoothed trajectory at the IMU rate, with sigmas; ``extra["sensor"]`` (N, 12) the smoothed
     sensor errors bg, ba, sg, sa at the IMU rate; every block's smoothed estimate and sigma per epoch in
     ``estimates``."""
-    e, Ps = smooth_epochs(result)
+    e, diag_s, att_s = smooth_epoch_parts(result)
     lay = result.layout
     active = list(lay.active)
     count = len(result.epoch_k)
@@ -70,7 +96,9 @@ def smooth(result: ForwardResult) -> Trajectory:
     smoothed_states(*states, result.estimates, e0, e1, w,
                     np.ascontiguousarray(err[:, :used]), np.ascontiguousarray(before[:, :used]), block_offsets(),
                     N_PHYSICAL, lla, v_n, q_nb, sensor)
-    var_s, att_s = physical_covariance_parts(Ps, lay)
+    var_s = np.full((count, N_PHYSICAL), np.nan)
+    var_s[:, active] = diag_s
+    var_s = np.ascontiguousarray(var_s[:, :6])
     vertical = (fwd.sd_ned[:, 2], fwd.sd_v_n[:, 2]) if lay.vertical_reset else None
     time = result.imu.time[result.start:result.start + n_samples]
     if lay.has("dt"):
@@ -86,5 +114,5 @@ def smooth(result: ForwardResult) -> Trajectory:
         lla, v_n, q_nb = resample_states(held, lla, v_n, q_nb, time)
     traj = build_trajectory(time, lla, v_n, q_nb, var_s, var_s, att_s, att_s, e0, e1, w, lay, vertical)
     traj.extra["sensor"] = sensor
-    traj.estimates = estimate_series(result, Ps, result.estimates + err[:, FIRST_ESTIMATE:], traj.time)
+    traj.estimates = estimate_series(result, diag_s, result.estimates + err[:, FIRST_ESTIMATE:], traj.time)
     return traj
