@@ -143,6 +143,19 @@ def cmd_process(args):
     return 0
 
 
+def cmd_init(args):
+    """``vanpos init IMU GNSS...``: a project file written from the files (:func:`vanpos.init.write_init`)."""
+    from vanpos.init import write_init
+
+    notes, check = write_init(args.imu, args.gnss, args.out, args.odometer, args.force, progress=_progress)
+    for note in notes:
+        print(f"  guessed: {note}")
+    for item in check:
+        print(f"  CHECK: {item}")
+    print(f"wrote {args.out}; run: vanpos process {args.out}")
+    return 0
+
+
 def cmd_georef(args):
     """``vanpos georef CONFIG`` (and ``intersect``): exterior orientations, point clouds and exports."""
     from vanpos.georef.run import run_georef
@@ -195,6 +208,14 @@ def build_parser():
                    help="use the antenna baseline in the alignment only, as the paper (default), or "
                         "throughout for the 21-state filter")
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("init", help="inspect a drive's files and write a project file that runs as it is")
+    p.add_argument("imu", help="the IMU file (a CSV with a header, our IMU CSV or KF-GINS increments)")
+    p.add_argument("gnss", nargs="+", help="the GNSS solution(s): RTKLIB .pos or NMEA, the primary antenna first")
+    p.add_argument("--odometer", help="an odometer CSV (gps_week, gps_tow_s, distance_m)")
+    p.add_argument("--out", default="vanpos.toml", help="the project file to write (default ./vanpos.toml)")
+    p.add_argument("--force", action="store_true", help="replace the project file if it exists")
+    p.set_defaults(func=cmd_init)
 
     p = sub.add_parser("process", help="process a drive described by a project file (TOML)")
     p.add_argument("config", help="the project file, e.g. examples/drive_0708.toml")
