@@ -341,7 +341,7 @@ def _noise(t, rate, force, sol, rest):
     bias_rest = float(np.linalg.norm(rate[rest].mean(axis=0))) if np.any(rest) else 0.0
     gyro_bias = max(nearest.gyro.bias / DEG_PER_H, 3.0 * bias_rest / DEG_PER_H)
     lines = [f"arw_deg_per_sqrt_h = {arw_h:.3g}                # scatter while driving: {np.degrees(arw):.3g} deg/sqrt(s)",
-             f"vrw_mps_per_sqrt_h = {vrw * 60.0:.3g}                # scatter while driving: {vrw:.3g} m/s/sqrt(s)",
+             f"vrw_mps_per_sqrt_h = {vrw / MPS_PER_SQRT_H:.3g}                # scatter while driving: {vrw:.3g} m/s/sqrt(s)",
              f"gyro_bias_deg_per_h = {gyro_bias:.4g}          # {nearest.name}'s, or 3 x the mean rate at rest "
              f"({bias_rest / DEG_PER_H:.0f} deg/h)",
              f"accel_bias_mg = {nearest.accel.bias / MG:.3g}                  # {nearest.name}'s",
@@ -350,7 +350,7 @@ def _noise(t, rate, force, sol, rest):
              f"bias_correlation_time_s = {nearest.gyro.bias_correlation_time:.4g}",
              f"gyro_scale_factor_ppm = {nearest.gyro.scale_factor / PPM:.4g}",
              f"accel_scale_factor_ppm = {nearest.accel.scale_factor / PPM:.4g}"]
-    note = (f"noise: ARW {arw_h:.3g} deg/sqrt(h), VRW {vrw * 60:.3g} m/s/sqrt(h) from the driving scatter; priors of "
+    note = (f"noise: ARW {arw_h:.3g} deg/sqrt(h), VRW {vrw / MPS_PER_SQRT_H:.3g} m/s/sqrt(h) from the driving scatter; priors of "
             f"the nearest grade, {nearest.name}")
     return lines, note
 
