@@ -22,7 +22,7 @@ LEVELS = [
                 "vanpos.georef.exterior"]),
     ("algorithms", ["vanpos.filter", "vanpos.sim", "vanpos.georef.calibrate", "vanpos.georef.intersect",
                     "vanpos.georef.products", "vanpos.georef.export", "vanpos.evaluation"]),
-    ("pipelines", ["vanpos.project", "vanpos.runlog", "vanpos.process", "vanpos.simulated", "vanpos.georef.project",
+    ("pipelines", ["vanpos.project", "vanpos.runlog", "vanpos.process", "vanpos.init", "vanpos.simulated", "vanpos.georef.project",
                    "vanpos.georef.run", "vanpos.georef", "vanpos.report"]),
     ("front", ["vanpos.cli", "vanpos.demo", "vanpos.georef.demo"]),
 ]

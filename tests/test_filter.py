@@ -58,7 +58,7 @@ def test_nees_over_seeds_inside_the_chi2_band(short_van_scenario):
         k = fwd.epoch_k[e]
         tr = fwd.trajectory
         err = _nav_error(tr.lla[k], tr.v_n[k], tr.extra["q_nb"][k], ds.truth, k)
-        forward_nees.append(err @ np.linalg.solve(fwd.P_plus[e][np.ix_(nav, nav)], err))
+        forward_nees.append(err @ np.linalg.solve(fwd.covariance(e)[np.ix_(nav, nav)], err))
         _, Ps = smooth_epochs(fwd)
         e = int(np.searchsorted(fwd.imu.time[fwd.epoch_k], windows[0][1] + 100.0))  # mid-drive
         k = fwd.epoch_k[e]

@@ -8,6 +8,7 @@ from scipy.linalg import expm
 
 from vanpos.filter.kalman import chi2_gate, innovation_statistics, joseph_update, predict, rts_step, \
     transition_from_rate
+from vanpos.filter.kalman import pack_stack
 from vanpos.filter.smoother import smooth_epochs
 
 
@@ -102,7 +103,7 @@ def test_closed_loop_smoother_equals_the_textbook_rts(rng):
         P_plus.append(P.copy())
         dxs.append(dx)
     result = SimpleNamespace(layout=SimpleNamespace(active=(0, 1, 2), n=3), dx=np.array(dxs),
-                             epoch_k=np.arange(steps), P_minus=np.array(P_minus), P_plus=np.array(P_plus),
+                             epoch_k=np.arange(steps), P_minus=pack_stack(P_minus), P_plus=pack_stack(P_plus),
                              Phi_top=np.ascontiguousarray(np.broadcast_to(Phi, (steps, 3, 3))),
                              Phi_diag=np.ones((steps, 3)))
     err, P_s = smooth_epochs(result)

@@ -102,7 +102,8 @@ class ForwardResult:
 
     ``trajectory``: at the IMU rate with sigmas, and the estimate of every block the filter holds per
     epoch (``trajectory.estimates``, by block name). Per epoch (E,): ``epoch_k`` sample index;
-    ``P_minus`` / ``P_plus`` (E, n, n) before / after the update; the transition from the previous epoch
+    ``P_minus`` / ``P_plus`` (E, n (n + 1) / 2) before / after the update, packed upper triangles
+    (:meth:`covariance` unpacks one); the transition from the previous epoch
     as its navigation rows ``Phi_top`` (E, n_nav, n) and its diagonal ``Phi_diag`` (E, n) (its other
     rows are diagonal); ``dx`` (E, N_PHYSICAL) the correction applied; ``estimates`` (E, N_ESTIMATES) the
     estimates after it (the physical order from ``bg`` on). ``measurements``: the packed measurements
@@ -130,6 +131,14 @@ class ForwardResult:
     states: tuple | None = None
     """(lla, v_n, q_nb) at each IMU sample of the run, as the filter held them (the smoother corrects
     these); ``trajectory`` is the same on GPS time."""
+
+    def covariance(self, epoch, after=True):
+        """The full (n, n) covariance of ``epoch`` after (or before) its update."""
+        from vanpos.filter.kalman import unpack_symmetric
+
+        out = np.empty((self.layout.n, self.layout.n))
+        unpack_symmetric((self.P_plus if after else self.P_minus)[epoch], out)
+        return out
 
     def rejected(self, status=REJECTED):
         """Rejected (or, with ``status=FORCED``, forced) measurements: dicts of time, source, NIS."""
@@ -217,7 +226,8 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
         e_max += len(np.unique(meas.time))
     lla, v_n, q_nb = np.empty((n_samples, 3)), np.empty((n_samples, 3)), np.empty((n_samples, 4))
     n_nav = state_layout.n_navigation
-    epoch_out = (np.empty(e_max, np.int64), np.empty((e_max, n, n)), np.empty((e_max, n, n)),
+    packed = n * (n + 1) // 2  # the covariances' upper triangles: half the memory, exactly
+    epoch_out = (np.empty(e_max, np.int64), np.empty((e_max, packed)), np.empty((e_max, packed)),
                  np.empty((e_max, n_nav, n)), np.empty((e_max, n)), np.empty((e_max, N_PHYSICAL)),
                  np.empty((e_max, N_ESTIMATES)))
     innovation = np.zeros(len(meas.value))
@@ -278,13 +288,20 @@ def epoch_interpolation(epoch_k, n_samples):
     return e0, e1, weight
 
 
+def packed_diagonal(P, n):
+    """The diagonals (E, n) of packed covariances (E, n (n + 1) / 2)."""
+    return P[:, [i * n - i * (i - 1) // 2 for i in range(n)]]
+
+
 def physical_covariance_parts(P, state_layout):
-    """From (E, n, n): variances (E, 6) of position and velocity (NaN where absent) and the attitude
-    block (E, 3, 3)."""
+    """From packed covariances (E, n (n + 1) / 2): variances (E, 6) of position and velocity (NaN where
+    absent) and the attitude block (E, 3, 3)."""
+    n = state_layout.n
     var = np.full((P.shape[0], N_PHYSICAL), np.nan)
-    var[:, list(state_layout.active)] = np.diagonal(P, axis1=1, axis2=2)
+    var[:, list(state_layout.active)] = packed_diagonal(P, n)
     att = state_layout.block("att")
-    return np.ascontiguousarray(var[:, :6]), np.ascontiguousarray(P[:, att[:, None], att[None, :]])
+    index = [[min(a, b) * n - min(a, b) * (min(a, b) - 1) // 2 + abs(a - b) for b in att] for a in att]
+    return np.ascontiguousarray(var[:, :6]), np.ascontiguousarray(P[:, np.array(index)])
 
 
 def estimate_series(result, diag, estimates, time):
@@ -373,5 +390,6 @@ def _forward_trajectory(result: ForwardResult, lla, v_n, q_nb) -> Trajectory:
                             _vertical_sd(result, time))
     # The estimates in effect at a sample are those after the last epoch at or before it: kept per
     # epoch, as are their sigmas.
-    traj.estimates = estimate_series(result, np.diagonal(result.P_plus, axis1=1, axis2=2), result.estimates, traj.time)
+    traj.estimates = estimate_series(result, packed_diagonal(result.P_plus, result.layout.n), result.estimates,
+                                     traj.time)
     return traj

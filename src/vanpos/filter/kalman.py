@@ -276,3 +276,52 @@ def rts_step(P_filtered, P_predicted_next, Phi_next, x_filtered, x_smoothed_next
     x = x_filtered + C @ (x_smoothed_next - x_predicted_next)
     P = P_filtered + C @ (P_smoothed_next - P_predicted_next) @ C.T
     return x, 0.5 * (P + P.T)
+
+
+@njit(cache=True)
+def packed_index(i, j, n):
+    """Index of element (i, j) of a symmetric (n, n) matrix in its packed upper triangle (row by row)."""
+    if i > j:
+        i, j = j, i
+    return i * n - i * (i - 1) // 2 + (j - i)
+
+
+@njit(cache=True)
+def pack_symmetric(P, out):
+    """The upper triangle of the symmetric ``P`` (n, n), row by row, into ``out`` (n (n + 1) / 2,): a
+    covariance stored in half the memory, exactly (the filter keeps its covariances exactly symmetric)."""
+    n = P.shape[0]
+    k = 0
+    for i in range(n):
+        for j in range(i, n):
+            out[k] = P[i, j]
+            k += 1
+
+
+@njit(cache=True)
+def unpack_symmetric(packed, out):
+    """The symmetric (n, n) ``out`` from its packed upper triangle (:func:`pack_symmetric`)."""
+    n = out.shape[0]
+    k = 0
+    for i in range(n):
+        for j in range(i, n):
+            out[i, j] = packed[k]
+            out[j, i] = packed[k]
+            k += 1
+
+
+def pack_stack(P):
+    """(E, n, n) symmetric matrices -> (E, n (n + 1) / 2) packed upper triangles (numpy)."""
+    P = np.asarray(P)
+    iu = np.triu_indices(P.shape[-1])
+    return np.ascontiguousarray(P[..., iu[0], iu[1]])
+
+
+def unpack_stack(packed, n):
+    """(E, n (n + 1) / 2) packed upper triangles -> (E, n, n) symmetric matrices (numpy)."""
+    packed = np.asarray(packed)
+    out = np.empty(packed.shape[:-1] + (n, n))
+    iu = np.triu_indices(n)
+    out[..., iu[0], iu[1]] = packed
+    out[..., iu[1], iu[0]] = packed
+    return out

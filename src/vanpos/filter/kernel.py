@@ -29,7 +29,8 @@ import numpy as np
 from numba import njit
 
 from vanpos import earth
-from vanpos.filter.kalman import chi2_gate, innovation_into, joseph_update_into, predict_into, transition_into
+from vanpos.filter.kalman import chi2_gate, innovation_into, joseph_update_into, pack_symmetric, packed_index, \
+    predict_into, transition_into
 from vanpos.filter.layout import BLOCKS, MISALIGNMENT_PAIRS
 from vanpos.ins.strapdown import dcm_from_quat, gravity, radii, step
 
@@ -512,7 +513,7 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
     for a kind that re-aligns the heading while moving after its innovations grew).
 
     Outputs: ``nav_out`` = (lla, v_n (N, 3), q_nb (N, 4)); ``epoch_out`` = per epoch (E,) the sample index,
-    P before / after the update, Phi from the previous epoch (its navigation rows (E, n_nav, n) and
+    P before / after the update (packed upper triangles, :func:`vanpos.filter.kalman.pack_symmetric`), Phi from the previous epoch (its navigation rows (E, n_nav, n) and
     its diagonal (E, n): the other rows are diagonal), the physical correction (E, N_PHYSICAL) and the
     estimates after the update; ``meas_out`` = (innovation (R,), NIS (M,), status (M,): USED, REJECTED,
     FORCED, NOT_REACHED).
@@ -590,8 +591,8 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
         m_nis[j] = np.nan
     _store(state, out_lla, out_v, out_q, 0)
     ep_k[0] = 0
-    ep_Pm[0] = P
-    ep_Pp[0] = P
+    pack_symmetric(P, ep_Pm[0])
+    pack_symmetric(P, ep_Pp[0])
     ep_Phi[0] = eye[:n_nav]
     ep_Phi_diag[0, :] = 1.0
     ep_dx[0, :] = 0.0
@@ -703,7 +704,7 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
             for i in range(first, n_physical):
                 if math.isfinite(tau[i]):  # a Gauss-Markov estimate decays with its process
                     sensor[i - first] *= math.exp(-acc_dt / tau[i])
-            ep_Pm[e] = P
+            pack_symmetric(P, ep_Pm[e])
             dx_total[:] = 0.0
             while j < n_meas and m_time[j] + _offset(sensor, m_time[j], t_ref, off) <= time[k]:
                 alpha = (m_time[j] + _offset(sensor, m_time[j], t_ref, off) - time[k - 1]) / dt
@@ -794,7 +795,7 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
                             # gyro biases learnt under the lost heading (the Earth rate's share): their prior again
                             grow = P0[r, r]
                         P[r, r] += grow
-                        ep_Pm[e, r, r] += grow
+                        ep_Pm[e, packed_index(r, r, n)] += grow
                     apply_correction(state, sensor, dxp, off)
                     correct_navigation(prev, dxp, off)
                     for i in range(n_physical):
@@ -815,7 +816,7 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
                         if 0 <= i < 3 and i < nr:  # the block's rows are the measurement's, in order
                             grow = zj[i] * zj[i] + m_cov[c0 + i * nr + i]
                             P[r, r] += grow
-                            ep_Pm[e, r, r] += grow
+                            ep_Pm[e, packed_index(r, r, n)] += grow
                     nis = innovation_into(P, Hm, Rm, zm, PHm, Sm, Lm, y1[:m])
                     forced = math.isfinite(nis)
                 elif forced:
@@ -826,7 +827,8 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
                     for r in range(n_nav):
                         for c in range(n_nav):
                             P[r, c] *= inflation
-                            ep_Pm[e, r, c] *= inflation
+                            if c >= r:
+                                ep_Pm[e, packed_index(r, c, n)] *= inflation
                     nis = innovation_into(P, Hm, Rm, zm, PHm, Sm, Lm, y1[:m])
                     forced = math.isfinite(nis)
                 if passed or forced:
@@ -855,7 +857,7 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
                     m_status[j] = _REJECTED
                 j += 1
             ep_k[e] = k
-            ep_Pp[e] = P
+            pack_symmetric(P, ep_Pp[e])
             ep_Phi[e] = Phi[:n_nav]
             for i in range(n):
                 ep_Phi_diag[e, i] = Phi[i, i]

@@ -18,6 +18,7 @@ from numba import njit
 from vanpos.containers import Trajectory
 from vanpos.filter.forward import ForwardResult, build_trajectory, epoch_interpolation, estimate_series, \
     resample_states, time_offset_at
+from vanpos.filter.kalman import unpack_symmetric
 from vanpos.filter.kernel import block_offsets, smoothed_states
 from vanpos.filter.layout import FIRST_ESTIMATE, N_PHYSICAL, SENSOR_BLOCKS, SIZES
 
@@ -42,26 +43,30 @@ def smooth_epoch_parts(result: ForwardResult):
 
 @njit(cache=True)
 def _backward(P_minus, P_plus, Phi_top, Phi_diag, dx, att, Ps_out):
-    """The RTS recursion; returns the smoothed error (E, n), the diagonal of its covariance (E, n) and the
+    """The RTS recursion over packed covariances (:func:`vanpos.filter.kalman.pack_symmetric`); returns the smoothed error (E, n), the diagonal of its covariance (E, n) and the
     covariance's rows and columns ``att`` (E, 3, 3); fills ``Ps_out`` (E, n, n) with every covariance where
     it is that large (else only the current one is kept)."""
     count, n = dx.shape
     m = Phi_top.shape[1]
     e = np.zeros((count, n))
+    P_pred = np.empty((n, n))
+    P_filt = np.empty((n, n))
     diag = np.empty((count, n))
     att_block = np.empty((count, 3, 3))
     full = Ps_out.shape[0] == count
-    P_next = P_plus[-1].copy()
+    P_next = np.empty((n, n))
+    unpack_symmetric(P_plus[count - 1], P_next)
     Phi = np.zeros((n, n))
     for k in range(count - 1, -1, -1):
         if k < count - 1:
             Phi[:m] = Phi_top[k + 1]
             for i in range(m, n):
                 Phi[i, i] = Phi_diag[k + 1, i]
-            P_pred = P_minus[k + 1]
-            C = np.ascontiguousarray(np.linalg.solve(P_pred, Phi @ P_plus[k]).T)
+            unpack_symmetric(P_minus[k + 1], P_pred)
+            unpack_symmetric(P_plus[k], P_filt)
+            C = np.ascontiguousarray(np.linalg.solve(P_pred, Phi @ P_filt).T)
             e[k] = C @ (e[k + 1] + dx[k + 1])
-            P = P_plus[k] + C @ (P_next - P_pred) @ C.T
+            P = P_filt + C @ (P_next - P_pred) @ C.T
             P_next = 0.5 * (P + P.T)
         if full:
             Ps_out[k] = P_next
