@@ -13,7 +13,7 @@ from vanpos.evaluation import consistency
 from vanpos.filter import NoiseModel
 from vanpos.filter.alignment import fine_align
 from vanpos.filter.integration import AidingOptions, Antenna, HeadingSeries, HeightSeries, IntegrationOptions, \
-    alignment_heading, integrate
+    NonholonomicAid, alignment_heading, integrate
 from vanpos.filter.options import FilterOptions
 from vanpos.simulated import dataset_inputs, static_windows
 from vanpos.filter.layout import estimate_slice, layout
@@ -381,3 +381,36 @@ def test_rejections_are_counted_per_source(short_van_scenario):
     assert summary["broken compass"]["rejected"] >= 5 and summary["broken compass"]["forced"] > 0, summary
     first_forced = min(r["time"] for r in result.forward.rejected(FORCED) if r["source"] == "broken compass")
     assert not [r for r in result.forward.rejected() if r["source"] == "compass" and r["time"] < first_forced]
+
+
+def test_the_forward_pass_in_chunks_is_the_pass_in_one(short_van_scenario, monkeypatch):
+    """The compiled forward pass resumes from its carried state: run in chunks of 997 samples and 61 epochs
+    (stopping early where the epoch buffer fills, mid-outage, mid-stop), its records on disk, the smoother
+    reading them back in blocks of 53 epochs and the trajectories made in blocks of 1009 samples (their
+    time-offset resampling across block ends), it gives the one pass's numbers bit for bit."""
+    import vanpos.filter.forward as forward
+    import vanpos.filter.records as records
+    import vanpos.filter.smoother as smoother
+
+    ds, noise, gnss_error, antennas, windows = _setup(short_van_scenario, 4)
+    aiding = AidingOptions(nonholonomic=NonholonomicAid())
+    one = integrate(ds.imu, antennas, windows, noise, _options(gnss_error, aiding=aiding, time_offset_sd_s=0.05))
+    assert not one.forward.records.on_disk
+    monkeypatch.setattr(forward, "CHUNK_SAMPLES", 997)
+    monkeypatch.setattr(forward, "CHUNK_EPOCHS", 61)
+    monkeypatch.setattr(forward, "BLOCK_SAMPLES", 1009)  # trajectories made in blocks of samples
+    monkeypatch.setattr(smoother, "EPOCH_BLOCK", 53)  # the backward pass in blocks of epochs
+    monkeypatch.setattr(records, "MEMORY_BUDGET", 10000)  # the records on disk
+    many = integrate(ds.imu, antennas, windows, noise, _options(gnss_error, aiding=aiding, time_offset_sd_s=0.05))
+    assert many.forward.records.on_disk and many.forward.nav.on_disk
+    a, b = one.forward, many.forward
+    assert len(a.epoch_k) > 10 * 61 and len(a.imu) > 10 * 997  # many chunks, both ways
+    for name in ("epoch_k", "P_minus", "P_plus", "Phi_top", "Phi_diag", "dx", "estimates", "status", "nis", "innovation"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    for x, y in zip(a.states, b.states):
+        np.testing.assert_array_equal(x, y)
+    for name in ("time", "lla", "v_n", "rph", "sd_ned", "sd_rph"):
+        np.testing.assert_array_equal(getattr(one.smoothed, name), getattr(many.smoothed, name), err_msg=name)
+        np.testing.assert_array_equal(getattr(a.trajectory, name), getattr(b.trajectory, name), err_msg=name)
+    np.testing.assert_array_equal(one.smoothed.extra["sensor"], many.smoothed.extra["sensor"])
+    np.testing.assert_array_equal(one.smoothed.estimates["bg"].sd, many.smoothed.estimates["bg"].sd)

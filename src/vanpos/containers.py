@@ -194,24 +194,6 @@ class Trajectory:
     def __len__(self):
         return self.time.shape[0]
 
-    def take(self, index):
-        """The samples ``index`` (indices or a mask) of this trajectory; per-sample ``extra`` arrays with them,
-        ``estimates`` (per filter epoch) as they are."""
-        n = len(self)
-
-        def pick(a):
-            return None if a is None else a[index]
-
-        extra = {k: (v[index] if isinstance(v, np.ndarray) and v.shape[:1] == (n,) else v) for k, v in self.extra.items()}
-        return Trajectory(self.time[index], self.lla[index], self.v_n[index], self.rph[index], pick(self.sd_ned),
-                          pick(self.sd_v_n), pick(self.sd_rph), self.estimates, extra)
-
-    def at_rate(self, rate_hz):
-        """The samples at or first after each tick of a ``rate_hz`` grid of GPS time (every sample where
-        ``rate_hz`` is None or reaches the sampling rate); returns (trajectory, indices)."""
-        index = sample_ticks(self.time, rate_hz)
-        return (self if index is None else self.take(index)), index
-
 
 def sample_ticks(time, rate_hz):
     """Indices of the samples at or first after each tick of a ``rate_hz`` [Hz] grid of ``time`` [s]; None

@@ -19,6 +19,7 @@ from vanpos.evaluation import horizontal_errors, in_windows, outage_score, parse
 from vanpos.filter.integration import PARKED_START_S, AidingOptions, Antenna, HeadingSeries, IntegrationOptions, NonholonomicAid, \
     OdometerAid, integrate
 from vanpos.filter.layout import BLOCK, estimate_slice
+from vanpos.filter.forward import ForwardSource, bracketing
 from vanpos.filter.integrity import doubtful_periods, gyro_scale_against_course, verdict
 from vanpos.filter.measurements import FORCED
 from vanpos.filter.noise import GnssErrorModel
@@ -148,15 +149,16 @@ def _sensor_summary(traj):
     return out
 
 
-def body_motion(traj, imu: ImuData, start):
+def body_motion(traj, imu: ImuData, rows):
     """Body acceleration (specific force with gravity removed) and compensated rate at the trajectory's
-    samples, from the IMU rows ``start:`` and the smoothed sensor errors."""
+    samples, from the IMU rows ``rows`` (one per sample) and the smoothed sensor errors."""
     from vanpos.earth import gravity_n
     from vanpos.rotation import mat_from_rph
 
-    n = len(traj)
-    rate = imu.omega_ib_b[start:start + n].copy()
-    force = imu.f_b[start:start + n].copy()
+    dt = imu.time[rows] - imu.time[np.maximum(rows - 1, 0)]
+    dt[rows == 0] = imu.time[1] - imu.time[0]
+    rate = imu.dtheta_b[rows] / dt[:, None]
+    force = imu.dv_b[rows] / dt[:, None]
     sensor = traj.extra.get("sensor")
     if sensor is not None:
         rate -= sensor[:, estimate_slice("bg")]
@@ -321,7 +323,9 @@ def _run(project: Project, outputs, outages, progress):
     t_filter = _time.perf_counter() - t0
     forward = result.forward
     imu = forward.imu  # with any gap bridged
-    fwd_traj, smoothed = forward.trajectory, result.smoothed
+    # the trajectories are made from the filter's records for the samples each use asks (a long run's
+    # are never whole in memory): the scores at the reference epochs, the writers block by block
+    fwd_traj, smoothed = ForwardSource(forward), result.smoothing
     final = smoothed if smoothed is not None else fwd_traj
     doubts = doubtful_periods(result, options.filter, project.imu.noise_model(imu.rate_hz))
     if doubts:
@@ -361,9 +365,10 @@ def _run(project: Project, outputs, outages, progress):
 
     log.evaluation.reference = {"antenna": project.gnss[0].name, "quality_flags": list(reference_qualities(ref)),
                                 "lever_arm_m": lever.tolist()}
-    for label, traj in (("forward", fwd_traj), ("smoothed", smoothed)):
-        if traj is None:
+    for label, source in (("forward", fwd_traj), ("smoothed", smoothed)):
+        if source is None:
             continue
+        traj = source.samples(bracketing(source.times, ref.time))  # the samples the interpolation uses
         score = Score(**outage_score(traj, ref, lever, windows)) if windows else Score()
         t_e, err = horizontal_errors(traj, ref, lever)
         kept = ~in_windows(seconds_of_week(t_e), windows)
@@ -380,13 +385,12 @@ def _run(project: Project, outputs, outages, progress):
     if project.output.report:
         from vanpos.report.process_report import write_report
 
-        waits.append(_in_background(outputs, write_report, stage, log, ref, gnss_used[0], fwd_traj, smoothed,
-                                    forward, windows))
-    rate = project.output.rate_hz
+        index = report_samples(len(final))
+        waits.append(_in_background(outputs, write_report, stage, log, ref, gnss_used[0], _with_estimates(fwd_traj, index),
+                                    None if smoothed is None else _with_estimates(smoothed, index), forward, windows))
     if project.output.forward_csv:
-        waits.append(_in_background(outputs, write_forward_csv, stage, fwd_traj.at_rate(rate)[0]))
-    written = write_products(project, stage, imu, forward, smoothed if smoothed is not None else fwd_traj,
-                             smoothed is not None)
+        waits.append(_in_background(outputs, write_forward_csv, stage, fwd_traj, project.output.rate_hz))
+    written = write_products(project, stage, imu, forward, final, smoothed is not None)
     progress("5/6 waiting for the plots" if project.output.report else "5/6 waiting for the forward CSV")
     for wait in waits[::-1]:
         written = wait() + written
@@ -456,47 +460,79 @@ def _in_background(outputs, job, *args):
     return wait
 
 
-def write_forward_csv(out: Path, fwd_traj):
-    """``forward.csv`` in ``out``; returns the file names written."""
-    from vanpos.io.trajectory_csv import write_trajectory_csv
+REPORT_SAMPLES = 200_000
+"""Most samples of a trajectory the report plots (a longer one is thinned to every k-th sample)."""
 
-    write_trajectory_csv(out / "forward.csv", fwd_traj)
+
+def report_samples(n):
+    """Indices of the samples the report plots of a trajectory of ``n``: all, or every k-th and the last."""
+    step = max(1, -(-n // REPORT_SAMPLES))
+    return np.union1d(np.arange(0, n, step), [n - 1])
+
+
+def _with_estimates(source, index):
+    traj = source.samples(index)
+    traj.estimates = source.estimates
+    return traj
+
+
+def write_forward_csv(out: Path, source, rate_hz=None):
+    """``forward.csv`` in ``out`` from the forward trajectory ``source``, block by block, at ``rate_hz``
+    (None: every sample); returns the file names written."""
+    from vanpos.containers import sample_ticks
+    from vanpos.filter.forward import blocks
+    from vanpos.io.trajectory_csv import TrajectoryCsvWriter
+
+    with TrajectoryCsvWriter(out / "forward.csv") as writer:
+        for block in blocks(source, index=sample_ticks(source.times, rate_hz)):
+            writer.write(block)
     return ["forward.csv"]
 
 
 def write_products(project: Project, out: Path, imu, forward, final, is_smoothed):
-    """The final trajectory's files: ``smoothed.csv``, the SBET and smrmsg, the tracks."""
-    from vanpos.io.sbet import write_sbet, write_smrmsg
-    from vanpos.io.track import write_geojson, write_kml
-    from vanpos.io.trajectory_csv import write_trajectory_csv
+    """The final trajectory's files from its source ``final``, block by block (one pass for the CSV, the SBET
+    and smrmsg, the KF-GINS nav): ``smoothed.csv``, the SBET and smrmsg, the tracks."""
+    from contextlib import ExitStack
+
+    from vanpos.containers import sample_ticks
+    from vanpos.filter.forward import blocks
+    from vanpos.io.kfgins import NavWriter
+    from vanpos.io.sbet import SbetWriter, SmrmsgWriter
+    from vanpos.io.track import thin_index, write_geojson, write_kml
+    from vanpos.io.trajectory_csv import TrajectoryCsvWriter
 
     o = project.output
     written = []
     stem = "smoothed" if is_smoothed else "forward"
-    full = final
-    final, index = full.at_rate(o.rate_hz)  # the trajectory files' samples; the tracks pick their own
-    if o.smoothed_csv and is_smoothed:
-        write_trajectory_csv(out / "smoothed.csv", final)
-        written.append("smoothed.csv")
-    if o.sbet:
-        accel, rate = body_motion(full, imu, forward.start)
-        if index is not None:
-            accel, rate = accel[index], rate[index]
-        write_sbet(out / f"{stem}.sbet", final, accel, rate)
-        write_smrmsg(out / f"{stem}_smrmsg.out", final)
-        written += [f"{stem}.sbet", f"{stem}_smrmsg.out"]
-    if o.kml:
-        write_kml(out / "track.kml", full, project.name, o.track_interval_s)
-        written.append("track.kml")
-    if o.geojson:
-        write_geojson(out / "track.geojson", full, project.name, o.track_interval_s,
-                      seconds_of_week(full.time[[0, -1]]))
-        written.append("track.geojson")
-    if o.kfgins_nav:
-        from vanpos.io.kfgins import write_kfgins_nav
-
-        write_kfgins_nav(out / f"{stem}.nav", final)
-        written.append(f"{stem}.nav")
+    index = sample_ticks(final.times, o.rate_hz)  # the trajectory files' samples; the tracks pick their own
+    with ExitStack() as files:
+        csv = files.enter_context(TrajectoryCsvWriter(out / "smoothed.csv")) if o.smoothed_csv and is_smoothed else None
+        sbet = files.enter_context(SbetWriter(out / f"{stem}.sbet")) if o.sbet else None
+        smrmsg = files.enter_context(SmrmsgWriter(out / f"{stem}_smrmsg.out")) if o.sbet else None
+        nav = files.enter_context(NavWriter(out / f"{stem}.nav")) if o.kfgins_nav else None
+        rows = np.arange(len(final)) if index is None else index
+        done = 0
+        for block in blocks(final, index=index):
+            at = rows[done:done + len(block)]
+            done += len(block)
+            if csv is not None:
+                csv.write(block)
+            if sbet is not None:
+                accel, rate = body_motion(block, imu, forward.start + at)
+                sbet.write(block, accel, rate)
+                smrmsg.write(block)
+            if nav is not None:
+                nav.write(block)
+    written += (["smoothed.csv"] if csv is not None else []) + ([f"{stem}.sbet", f"{stem}_smrmsg.out"] if sbet else []) \
+        + ([f"{stem}.nav"] if nav is not None else [])
+    if o.kml or o.geojson:
+        track = final.samples(thin_index(final.times, o.track_interval_s))
+        if o.kml:
+            write_kml(out / "track.kml", track, project.name, 0.0)
+            written.append("track.kml")
+        if o.geojson:
+            write_geojson(out / "track.geojson", track, project.name, 0.0, seconds_of_week(final.times[[0, -1]]))
+            written.append("track.geojson")
     return written
 
 

@@ -24,6 +24,7 @@ from vanpos.filter.measurements import FORCED, KIND, KIND_TABLE, NOT_REACHED, RE
     Measurements, PackedMeasurements, kind_arrays
 from vanpos.filter.noise import NoiseModel
 from vanpos.filter.options import FilterOptions
+from vanpos.filter.records import RecordStore
 from vanpos.ins.strapdown import initial_state
 
 __all__ = ["ForwardResult", "InitialConditions", "Measurements", "run_forward"]
@@ -117,9 +118,6 @@ class ForwardResult:
     imu: ImuData
     start: int
     epoch_k: np.ndarray
-    P_minus: np.ndarray
-    P_plus: np.ndarray
-    Phi_top: np.ndarray
     Phi_diag: np.ndarray
     dx: np.ndarray
     estimates: np.ndarray
@@ -127,10 +125,42 @@ class ForwardResult:
     status: np.ndarray
     nis: np.ndarray
     innovation: np.ndarray
-    trajectory: Trajectory | None = None
-    states: tuple | None = None
-    """(lla, v_n, q_nb) at each IMU sample of the run, as the filter held them (the smoother corrects
-    these); ``trajectory`` is the same on GPS time."""
+    records: RecordStore
+    """Per epoch: ``P_minus``, ``P_plus`` (packed) and ``Phi_top``, in memory or on disk (:mod:`.records`)."""
+    nav: RecordStore
+    """Per IMU sample of the run: ``lla``, ``v_n``, ``q_nb`` as the filter held them (the smoother corrects these)."""
+    parts: tuple
+    """Per epoch, what the forward sigmas need: position / velocity variances (E, 6) and attitude block
+    (E, 3, 3) after and before the update, and the diagonal of the covariance after it (E, n)."""
+    _trajectory: Trajectory | None = None
+
+    @property
+    def P_minus(self):
+        """(E, n (n + 1) / 2) packed covariances before each update (a map of the file for long runs)."""
+        return self.records.array("P_minus")
+
+    @property
+    def P_plus(self):
+        """(E, n (n + 1) / 2) packed covariances after each update."""
+        return self.records.array("P_plus")
+
+    @property
+    def Phi_top(self):
+        """(E, n_nav, n) navigation rows of the transition from the previous epoch."""
+        return self.records.array("Phi_top")
+
+    @property
+    def states(self):
+        """(lla, v_n, q_nb) at each IMU sample of the run, as the filter held them."""
+        return tuple(self.nav.array(name) for name in ("lla", "v_n", "q_nb"))
+
+    @property
+    def trajectory(self) -> Trajectory:
+        """The forward trajectory at the IMU rate on GPS time, with sigmas and the estimates (made whole on
+        first use: a long run's writers take it block by block, :func:`forward_blocks`)."""
+        if self._trajectory is None:
+            self._trajectory = whole_trajectory(ForwardSource(self))
+        return self._trajectory
 
     def covariance(self, epoch, after=True):
         """The full (n, n) covariance of ``epoch`` after (or before) its update."""
@@ -204,6 +234,25 @@ def gate_thresholds(dof, probability):
     return chdtri(np.maximum(dof, 1), 1.0 - probability)  # the chi-square quantile (scipy.stats is slow to import)
 
 
+CHUNK_SAMPLES = 1 << 16
+"""IMU samples the compiled forward pass runs per call (it resumes from its carried state)."""
+CHUNK_EPOCHS = 4096
+"""Epoch records the compiled forward pass fills per call."""
+
+
+def new_carry(start_in, n, n_sources):
+    """The state the compiled forward pass carries from one call to the next (:func:`kernel.run_forward`),
+    at its start: navigation state, previous state, estimates, covariance, the increments' sums since the
+    last epoch, the previous increments, the rejection runs per source, the parked linearisation, and the
+    scalars (time, bridge noise since the last epoch, the parked latitude and height; measurement index,
+    parked flag)."""
+    state0, estimates0, P0 = start_in
+    return (state0.copy(), state0.copy(), estimates0.copy(), P0.copy(), np.zeros((3, 3)), np.zeros((3, 3, 3)),
+            np.zeros((3, 3, 3)), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(n_sources, np.int64),
+            np.zeros((n_sources, 3)), np.zeros(n_sources), np.zeros(n_sources), np.zeros((3, 3)),
+            np.zeros((3, 3, 3)), np.zeros((3, 3, 3)), np.zeros(3), np.zeros(5), np.zeros(2, np.int64))
+
+
 def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurements, noise: NoiseModel,
                 options: FilterOptions = FilterOptions(), start=0, stop=None) -> ForwardResult:
     """Run the forward filter over ``imu`` rows ``start:stop`` (the initial state is at ``start``).
@@ -221,15 +270,6 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
     n_meas = len(meas)
     n_samples = len(time)
     n = state_layout.n
-    e_max = _epoch_count(time, meas.time, options.max_interval_s)
-    if state_layout.has("dt"):  # the offset moves measurements between samples: room for each alone
-        e_max += len(np.unique(meas.time))
-    lla, v_n, q_nb = np.empty((n_samples, 3)), np.empty((n_samples, 3)), np.empty((n_samples, 4))
-    n_nav = state_layout.n_navigation
-    packed = n * (n + 1) // 2  # the covariances' upper triangles: half the memory, exactly
-    epoch_out = (np.empty(e_max, np.int64), np.empty((e_max, packed)), np.empty((e_max, packed)),
-                 np.empty((e_max, n_nav, n)), np.empty((e_max, n)), np.empty((e_max, N_PHYSICAL)),
-                 np.empty((e_max, N_ESTIMATES)))
     innovation = np.zeros(len(meas.value))
     nis = np.full(n_meas, np.nan)
     status = np.full(n_meas, NOT_REACHED, np.int64)
@@ -256,20 +296,44 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
              int(options.max_rejections))
     meas_in = (meas.time, meas.kind, meas.source, meas.lever_arm_m, meas.row_start, meas.value, meas.use, meas.cov_start,
                meas.cov, gate_thresholds(dof, options.gate_probability))
-    count = kernel.run_forward(imu_in, start_in, model, kind_arrays(), meas_in, (lla, v_n, q_nb), epoch_out,
-                               (innovation, nis, status))
-    finite = np.isfinite(lla).all(axis=1) & np.isfinite(v_n).all(axis=1) & np.isfinite(q_nb).all(axis=1)
-    if not finite.all():
-        k = int(np.argmin(finite))
-        raise VanposInputError(f"the filter diverged at GPS {time[k]:.3f} s (week second {time[k] % 604800.0:.3f}): "
-                               "the state is no longer finite; check the IMU's units and axes, the lever arms and "
-                               "the GNSS sigmas", field="filter")
-    ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_est = (x[:count] for x in epoch_out)
-    result = ForwardResult(state_layout, noise, imu, start, ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_est,
-                           meas, status, nis, innovation)
-    result.states = (lla, v_n, q_nb)
-    result.trajectory = _forward_trajectory(result, lla, v_n, q_nb)
-    return result
+    n_nav = state_layout.n_navigation
+    packed = n * (n + 1) // 2  # the covariances' upper triangles: half the memory, exactly
+    carry = new_carry(start_in, n, max(1, int(meas.source.max()) + 1) if n_meas else 1)
+    records = RecordStore({"P_minus": (float, (packed,)), "P_plus": (float, (packed,)), "Phi_top": (float, (n_nav, n))})
+    nav = RecordStore({"lla": (float, (3,)), "v_n": (float, (3,)), "q_nb": (float, (4,))})
+    size = min(CHUNK_SAMPLES, n_samples)
+    nav_out = (np.empty((size, 3)), np.empty((size, 3)), np.empty((size, 4)))
+    capacity = min(CHUNK_EPOCHS, n_samples + 1)
+    epoch_out = (np.empty(capacity, np.int64), np.empty((capacity, packed)), np.empty((capacity, packed)),
+                 np.empty((capacity, n_nav, n)), np.empty((capacity, n)), np.empty((capacity, N_PHYSICAL)),
+                 np.empty((capacity, N_ESTIMATES)))
+    small = []
+    k0 = 0
+    while k0 < n_samples:  # in chunks: the kernel resumes from its carry, the result is that of one pass
+        k1 = min(n_samples, k0 + size)
+        count, k_next = kernel.run_forward(imu_in, start_in, model, kind_arrays(), meas_in, nav_out, epoch_out,
+                                           (innovation, nis, status), carry, (k0, k1))
+        rows = k_next - k0
+        block = [x[:rows] for x in nav_out]
+        finite = np.isfinite(block[0]).all(axis=1) & np.isfinite(block[1]).all(axis=1) & np.isfinite(block[2]).all(axis=1)
+        if not finite.all():
+            k = k0 + int(np.argmin(finite))
+            raise VanposInputError(f"the filter diverged at GPS {time[k]:.3f} s (week second {time[k] % 604800.0:.3f}): "
+                                   "the state is no longer finite; check the IMU's units and axes, the lever arms and "
+                                   "the GNSS sigmas", field="filter")
+        nav.append(lla=block[0], v_n=block[1], q_nb=block[2])
+        ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_est = (x[:count] for x in epoch_out)
+        records.append(P_minus=ep_Pm, P_plus=ep_Pp, Phi_top=ep_Phi)
+        var_p, att_p = physical_covariance_parts(ep_Pp, state_layout)
+        var_m, att_m = physical_covariance_parts(ep_Pm, state_layout)
+        small.append((ep_k.copy(), ep_Phi_diag.copy(), ep_dx.copy(), ep_est.copy(), var_p, att_p, var_m, att_m,
+                      packed_diagonal(ep_Pp, n)))
+        if rows <= 0 and k0 < n_samples - 1:
+            raise RuntimeError(f"the forward pass made no progress at sample {k0}")
+        k0 = k_next
+    ep_k, ep_Phi_diag, ep_dx, ep_est, *parts = (np.concatenate(x) for x in zip(*small))
+    return ForwardResult(state_layout, noise, imu, start, ep_k, ep_Phi_diag, ep_dx, ep_est, meas, status, nis,
+                         innovation, records, nav, tuple(parts))
 
 
 def epoch_interpolation(epoch_k, n_samples):
@@ -372,24 +436,152 @@ def _vertical_sd(result: ForwardResult, time):
     return out
 
 
-def _forward_trajectory(result: ForwardResult, lla, v_n, q_nb) -> Trajectory:
-    n_samples = len(lla)
-    e0, e1, w = epoch_interpolation(result.epoch_k, n_samples)
-    var_p, att_p = physical_covariance_parts(result.P_plus, result.layout)
-    var_m, att_m = physical_covariance_parts(result.P_minus, result.layout)
-    # Between epochs the variance grows from P+ (after the last update) to P- (before the next).
-    time = result.imu.time[result.start:result.start + n_samples]
-    if result.layout.has("dt"):
-        # Trajectories are on GPS time. The IMU stamps run late by the delay, and the state the
-        # filter held at stamp t_k is that of GPS time t_k - tau_k, tau_k its estimate then; the
-        # trajectory is those states read at t_k - tau_final (one shift, times stay increasing).
-        held = np.maximum.accumulate(time - time_offset_at(result.estimates[e0], time, time[0]))
-        time = time - time_offset_at(result.estimates[-1], time, time[0])
-        lla, v_n, q_nb = resample_states(held, lla, v_n, q_nb, time)
-    traj = build_trajectory(time, lla, v_n, q_nb, var_p, var_m, att_p, att_m, e0, e1, w, result.layout,
-                            _vertical_sd(result, time))
-    # The estimates in effect at a sample are those after the last epoch at or before it: kept per
-    # epoch, as are their sigmas.
-    traj.estimates = estimate_series(result, packed_diagonal(result.P_plus, result.layout.n), result.estimates,
-                                     traj.time)
+BLOCK_SAMPLES = 1 << 16
+"""IMU-rate samples of a trajectory made at a time for the writers."""
+
+
+class TrajectorySource:
+    """A run's trajectory at the IMU rate, made from the filter's records for the samples asked
+    (:meth:`samples`; :func:`blocks` for all of them in order, :func:`whole_trajectory` at once). ``times``
+    (N,) its GPS times; ``estimates`` its block series (per epoch).
+
+    On GPS time: the IMU stamps run late by the delay, and the state at stamp t_k is that of GPS time
+    t_k - tau_k; the trajectory is those states (held at ``held``) read at its ``times`` (one shift, times
+    stay increasing), linearly between the two held states around each (:func:`resample_states`).
+    """
+
+    def __init__(self, result: ForwardResult):
+        self.result = result
+        self.n = len(result.nav)
+        self.stamps = result.imu.time[result.start:result.start + self.n]  # the IMU's (a view)
+        self.shifted = result.layout.has("dt")
+        self.times = self.stamps
+        self.held = None
+
+    def __len__(self):
+        return self.n
+
+    def states(self, rows):
+        """(lla, v_n, q_nb) held at the sorted sample indices ``rows``, and what else the samples carry
+        (``extra`` arrays), before the time shift."""
+        raise NotImplementedError
+
+    def sigmas(self, index):
+        """The epoch arrays :func:`build_trajectory` interpolates: (var_after, var_before, att_after, att_before)."""
+        raise NotImplementedError
+
+    def samples(self, index) -> Trajectory:
+        """The trajectory at the sorted, unique sample indices ``index`` (with sigmas, without estimates)."""
+        r = self.result
+        index = np.asarray(index, np.int64)
+        time = self.times[index]
+        if self.shifted:
+            idx = np.clip(np.searchsorted(self.held, time, side="right") - 1, 0, self.n - 2)
+            rows = np.union1d(np.union1d(idx, idx + 1), index)  # the held pairs, and the stamps' own rows
+            lla, v_n, q_nb, extra = self.states(rows)
+            at0, at1 = np.searchsorted(rows, idx), np.searchsorted(rows, idx + 1)
+            lla, v_n, q_nb = resample_pairs(self.held[idx], self.held[idx + 1], time, (lla[at0], lla[at1]),
+                                            (v_n[at0], v_n[at1]), (q_nb[at0], q_nb[at1]))
+            extra = {k: v[np.searchsorted(rows, index)] for k, v in extra.items()}  # at the stamps' own rows
+        else:
+            lla, v_n, q_nb, extra = self.states(index)
+        e0, e1, w = _interpolation(r.epoch_k, index)
+        var_a, var_b, att_a, att_b = self.sigmas(index)
+        traj = build_trajectory(time, lla, v_n, q_nb, var_a, var_b, att_a, att_b, e0, e1, w, r.layout,
+                                self.vertical_sd(index, time) if r.layout.vertical_reset else None)
+        traj.extra.update(extra)
+        return traj
+
+    def vertical_sd(self, index, time):
+        """The vertical sigmas of a vertical-reset layout at the samples ``index`` (times ``time``)."""
+        return _vertical_sd(self.result, time)
+
+
+def _interpolation(epoch_k, index):
+    """:func:`epoch_interpolation` at the sample indices ``index`` only."""
+    k = np.asarray(index)
+    e0 = np.searchsorted(epoch_k, k, side="right") - 1
+    e1 = np.minimum(e0 + 1, len(epoch_k) - 1)
+    exact = epoch_k[e0] == k
+    e1[exact] = e0[exact]
+    span = np.maximum(epoch_k[e1] - epoch_k[e0], 1)
+    return e0, e1, np.where(exact, 0.0, (k - epoch_k[e0]) / span)
+
+
+def resample_pairs(held0, held1, time, lla, v_n, q_nb):
+    """:func:`resample_states` from the held states' pairs around each time: ``lla``, ``v_n``, ``q_nb`` as
+    (at held0, at held1) pairs; the same arithmetic, so the same numbers."""
+    span = held1 - held0
+    w = np.clip(np.divide(time - held0, span, out=np.zeros_like(span), where=span > 0), 0.0, 1.0)[:, None]
+    lla_r = lla[0] * (1 - w) + lla[1] * w
+    v_r = v_n[0] * (1 - w) + v_n[1] * w
+    q0, q1 = q_nb
+    q1 = np.where(np.sum(q0 * q1, axis=1, keepdims=True) < 0, -q1, q1)
+    q_r = q0 * (1 - w) + q1 * w
+    return lla_r, v_r, q_r / np.linalg.norm(q_r, axis=1, keepdims=True)
+
+
+class ForwardSource(TrajectorySource):
+    """The forward trajectory of a :class:`ForwardResult`: between epochs the variance grows from P+ (after
+    the last update) to P- (before the next); the state held at stamp t_k is that of the offset estimated then."""
+
+    def __init__(self, result: ForwardResult):
+        super().__init__(result)
+        r = result
+        if self.shifted:
+            e0, _, _ = _interpolation(r.epoch_k, np.arange(self.n))
+            self.held = np.maximum.accumulate(self.stamps - time_offset_at(r.estimates[e0], self.stamps, self.stamps[0]))
+            del e0
+            self.times = self.stamps - time_offset_at(r.estimates[-1], self.stamps, self.stamps[0])
+        self.estimates = estimate_series(r, r.parts[4], r.estimates, self.times)
+
+    def states(self, rows):
+        """The filter's states at ``rows``."""
+        nav = self.result.nav
+        return nav.take("lla", rows), nav.take("v_n", rows), nav.take("q_nb", rows), {}
+
+    def sigmas(self, index):
+        """P+ after the last epoch, P- before the next."""
+        var_p, att_p, var_m, att_m, _ = self.result.parts
+        return var_p, var_m, att_p, att_m
+
+
+def blocks(source: TrajectorySource, size=None, index=None):
+    """The trajectory of ``source`` at the sample indices ``index`` (default: all), in consecutive blocks
+    of ``size`` samples (:data:`BLOCK_SAMPLES`)."""
+    size = BLOCK_SAMPLES if size is None else size
+    if index is None:
+        for a in range(0, len(source), size):
+            yield source.samples(np.arange(a, min(len(source), a + size)))
+    else:
+        for a in range(0, len(index), size):
+            yield source.samples(index[a:a + size])
+
+
+def whole_trajectory(source: TrajectorySource) -> Trajectory:
+    """The whole trajectory of ``source``, with its estimates (for runs that fit in memory)."""
+    traj = concatenate(list(blocks(source)))
+    traj.estimates = source.estimates
+    return traj
+
+
+def bracketing(times, at):
+    """Sample indices of ``times`` (N,) around each of the times ``at`` (the pair linear interpolation
+    uses, :func:`vanpos.evaluation.antenna_at`) and the first and last: a sparse trajectory of these gives the
+    whole one's interpolation."""
+    i0 = np.clip(np.searchsorted(times, at, side="right") - 1, 0, len(times) - 2)
+    return np.union1d(np.union1d(i0, i0 + 1), [0, len(times) - 1])
+
+
+def concatenate(parts) -> Trajectory:
+    """One trajectory of consecutive blocks (their per-sample ``extra`` arrays too)."""
+    if len(parts) == 1:
+        return parts[0]
+
+    def cat(name):
+        values = [getattr(p, name) for p in parts]
+        return None if values[0] is None else np.concatenate(values)
+
+    traj = Trajectory(cat("time"), cat("lla"), cat("v_n"), cat("rph"), cat("sd_ned"), cat("sd_v_n"), cat("sd_rph"))
+    traj.extra = {k: np.concatenate([p.extra[k] for p in parts]) for k in parts[0].extra}
     return traj

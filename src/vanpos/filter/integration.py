@@ -15,11 +15,11 @@ import numpy as np
 from vanpos.containers import GnssSolution, ImuData, Trajectory
 from vanpos.errors import VanposInputError
 from vanpos.filter.alignment import AlignmentResult, fine_align, initial_conditions, kinematic_start
-from vanpos.filter.forward import ForwardResult, run_forward
+from vanpos.filter.forward import ForwardResult, ForwardSource, run_forward, whole_trajectory
 from vanpos.filter.measurements import USED, Measurements
 from vanpos.filter.noise import GnssErrorModel, NoiseModel
 from vanpos.filter.options import FilterOptions
-from vanpos.filter.smoother import smooth
+from vanpos.filter.smoother import SmoothedSource
 from vanpos.ins.alignment import baseline_angles, baseline_headings, coarse_level, course_heading, mean_heading
 from vanpos.ins.gaps import bridge_gaps
 from vanpos.rotation import wrap_pi
@@ -134,17 +134,31 @@ class IntegrationOptions:
 
 @dataclass
 class IntegrationResult:
-    """The alignment, the forward run and the smoothed trajectory (None without the smoother)."""
+    """The alignment, the forward run and the smoothed trajectory (None without the smoother): ``smoothing``
+    makes it block by block (:class:`vanpos.filter.smoother.SmoothedSource`), ``smoothed`` is it whole."""
 
     alignment: AlignmentResult
     forward: ForwardResult
-    smoothed: Trajectory | None
+    smoothing: SmoothedSource | None
     imu_gaps: list = field(default_factory=list)
     """:class:`vanpos.ins.gaps.ImuGap` found in the IMU data and bridged (``forward.imu`` is the bridged data)."""
     gnss_error: GnssErrorModel | None = None
     """The correlated GNSS error model the run carried (the default one derived from the solution, where asked)."""
     gnss_scale: dict = field(default_factory=dict)
     """Source name -> {quality flag: factor} applied to the stated covariances (only those above 1)."""
+    _smoothed: Trajectory | None = None
+
+    @property
+    def smoothed(self) -> Trajectory | None:
+        """The whole smoothed trajectory (made on first use; a long run's writers take it block by block)."""
+        if self._smoothed is None and self.smoothing is not None:
+            self._smoothed = whole_trajectory(self.smoothing)
+        return self._smoothed
+
+    @property
+    def final(self):
+        """The source of the run's final trajectory: the smoothed one, or the forward one without the smoother."""
+        return self.smoothing if self.smoothing is not None else ForwardSource(self.forward)
 
 
 @dataclass
@@ -273,18 +287,18 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
         for name, per_quality in found.items():
             for q, f in per_quality.items():
                 factors.setdefault(name, {})[q] = factors.get(name, {}).get(q, 1.0) * f
-    smoothed = smooth(forward) if options.smoother else None
-    if not parked_start and smoothed is not None:
+    smoothing = SmoothedSource(forward) if options.smoother else None
+    if not parked_start and smoothing is not None:
         # A moving start is linearised again: the forward filter reruns from the first pass's smoothed
         # attitude, velocity and sensor errors at the start, the priors' sigmas unchanged (one Gauss-Newton
         # step). Started several degrees and tens of mg off, the first pass can settle on a wrong vertical
         # channel (pitch, accelerometer bias, vehicle pitch) with small sigmas.
-        init = replace(init, rph=smoothed.rph[0].copy(), v_n=smoothed.v_n[0].copy(),
-                       sensor=smoothed.extra["sensor"][0].copy())
-        forward = smoothed = None
+        first = smoothing.samples([0])
+        init = replace(init, rph=first.rph[0].copy(), v_n=first.v_n[0].copy(), sensor=first.extra["sensor"][0].copy())
+        forward = smoothing = None
         forward = run_forward(imu, init, meas, noise, filter_options, start=start)
-        smoothed = smooth(forward)
-    return IntegrationResult(alignment, forward, smoothed, gaps, filter_options.gnss_error, factors)
+        smoothing = SmoothedSource(forward)
+    return IntegrationResult(alignment, forward, smoothing, gaps, filter_options.gnss_error, factors)
 
 
 PARKED_START_S = 60.0

@@ -131,10 +131,10 @@ def prior_sigmas(options, noise, span_s):
 
 def _estimates_outside_priors(result, options, noise):
     out = []
-    traj = result.smoothed if result.smoothed is not None else result.forward.trajectory
-    span = float(traj.time[-1] - traj.time[0])
+    final = result.final  # its times and estimates: the trajectory itself is not made
+    span = float(final.times[-1] - final.times[0])
     for name, (start, sd) in prior_sigmas(options, noise, span).items():
-        series = traj.estimates.get(name)
+        series = final.estimates.get(name)
         if series is None or not np.all(sd > 0):
             continue
         value = series.value

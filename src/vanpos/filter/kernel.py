@@ -497,8 +497,14 @@ def _store(state, out_lla, out_v, out_q, k):
 
 
 @njit(cache=True)
-def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
-    """The forward pass over all IMU samples; fills the output arrays and returns the epoch count.
+def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, carry, k_range):
+    """The forward pass over the IMU samples ``k_range`` = (k0, k1), resumable: fills the output arrays and
+    returns (epochs written, the next sample to process).
+
+    ``carry``: the state carried from one call to the next (:func:`vanpos.filter.forward.new_carry`), changed
+    in place; the first call (k0 = 0) initialises the statuses and records epoch 0. A call stops early,
+    before a sample, when ``epoch_out`` is full: the caller stores what it got and calls again from the
+    sample returned. Sample k is written at row k - k0 of ``nav_out``; epochs from row 0 of ``epoch_out``.
 
     ``imu`` = (time (N,), raw dtheta (N, 3), raw dv (N, 3), parked (N,) true where the vehicle is known to
     stand still, bridge_psd (N, 2): extra velocity [m^2/s^3] and attitude [rad^2/s] noise density over each
@@ -544,15 +550,10 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
     for j in range(n_meas):
         n_sources = max(n_sources, m_source[j] + 1)
         max_rows = max(max_rows, m_row_start[j + 1] - m_row_start[j])
-    state = state0.copy()
-    prev = state0.copy()
-    sensor = sensor0.copy()
-    P = P0.copy()
+    state, prev, sensor, P, sum_C, sum_Gdv, sum_Gdth, sum_dvn, dth_p, dv_p, rejections, run_first, run_spread, \
+        run_t0, fr_C, fr_Gdv, fr_Gdth, fr_dvn, scal_f, scal_i = carry
+    k0, k1 = k_range
     C = np.empty((3, 3))
-    sum_C = np.zeros((3, 3))
-    sum_Gdv = np.zeros((3, 3, 3))
-    sum_Gdth = np.zeros((3, 3, 3))
-    sum_dvn = np.zeros(3)
     A = np.zeros((n_physical, n_physical))
     Ar = np.zeros((n, n))
     Phi = np.zeros((n, n))
@@ -560,8 +561,6 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
     W1, W2, W3 = np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
     dth_c = np.empty(3)
     dv_c = np.empty(3)
-    dth_p = np.empty(3)
-    dv_p = np.empty(3)
     # measurement workspace, sized once for the largest measurement
     z = np.empty(max_rows)
     H = np.zeros((max_rows, n_physical))
@@ -586,40 +585,38 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
     omega = np.empty(3)
     interp = np.empty(10)
     eye = np.eye(n)
-    for j in range(n_meas):
-        m_status[j] = _NOT_REACHED
-        m_nis[j] = np.nan
-    _store(state, out_lla, out_v, out_q, 0)
-    ep_k[0] = 0
-    pack_symmetric(P, ep_Pm[0])
-    pack_symmetric(P, ep_Pp[0])
-    ep_Phi[0] = eye[:n_nav]
-    ep_Phi_diag[0, :] = 1.0
-    ep_dx[0, :] = 0.0
-    ep_sensor[0, :] = sensor
-    e = 1
-    j = 0
+    capacity = ep_k.shape[0]
+    e = 0
     t_ref = time[0]
-    while j < n_meas and m_time[j] + _offset(sensor, m_time[j], t_ref, off) <= time[0]:
-        j += 1
-    acc_dt = 0.0
-    acc_bridge_v, acc_bridge_a = 0.0, 0.0
-    rejections = np.zeros(n_sources, np.int64)  # consecutive, per measurement source
-    run_first = np.zeros((n_sources, 3))  # the first rejected innovation of the current run, per source
-    run_spread = np.zeros(n_sources)  # and how far the run's others were from it
-    run_t0 = np.zeros(n_sources)  # and when it began
+    if k0 == 0:
+        for j in range(n_meas):
+            m_status[j] = _NOT_REACHED
+            m_nis[j] = np.nan
+        _store(state, out_lla, out_v, out_q, 0)
+        ep_k[0] = 0
+        pack_symmetric(P, ep_Pm[0])
+        pack_symmetric(P, ep_Pp[0])
+        ep_Phi[0] = eye[:n_nav]
+        ep_Phi_diag[0, :] = 1.0
+        ep_dx[0, :] = 0.0
+        ep_sensor[0, :] = sensor
+        e = 1
+        j = 0
+        while j < n_meas and m_time[j] + _offset(sensor, m_time[j], t_ref, off) <= time[0]:
+            j += 1
+        scal_i[0] = j
+    j = scal_i[0]
     # First-estimate Jacobian while parked: the error model keeps the linearisation of the first
     # epoch of each parked stretch. Relinearising at the corrected states there would rotate the
     # unobservable tilt / accelerometer-bias direction and invent information the data do not hold.
-    fr_C = np.zeros((3, 3))
-    fr_Gdv = np.zeros((3, 3, 3))
-    fr_Gdth = np.zeros((3, 3, 3))
-    fr_dvn = np.zeros(3)
+    frozen = scal_i[1] != 0
+    acc_dt, acc_bridge_v, acc_bridge_a, fr_lat, fr_h = scal_f[0], scal_f[1], scal_f[2], scal_f[3], scal_f[4]
     f_b = np.zeros(3)
     w_b = np.zeros(3)
-    fr_lat, fr_h = 0.0, 0.0
-    frozen = False
-    for k in range(1, n_samples):
+    # rejections (per measurement source): consecutive; run_first: the first rejected innovation of the
+    # current run; run_spread: how far the run's others were from it; run_t0: when it began
+    k = max(k0, 1)
+    while k < k1 and e < capacity:  # room for this sample's epoch, if it has one
         dt = time[k] - time[k - 1]
         _compensate(dtheta[k], sensor, gb, gs, gm, dt, dth_c)
         _compensate(dv[k], sensor, ab, as_, am, dt, dv_c)
@@ -870,8 +867,12 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out):
             sum_dvn[:] = 0.0
             acc_dt = 0.0
             acc_bridge_v, acc_bridge_a = 0.0, 0.0
-        _store(state, out_lla, out_v, out_q, k)
-    return e
+        _store(state, out_lla, out_v, out_q, k - k0)
+        k += 1
+    scal_i[0] = j
+    scal_i[1] = 1 if frozen else 0
+    scal_f[0], scal_f[1], scal_f[2], scal_f[3], scal_f[4] = acc_dt, acc_bridge_v, acc_bridge_a, fr_lat, fr_h
+    return e, k
 
 
 @njit(cache=True)

@@ -16,49 +16,77 @@ import numpy as np
 from numba import njit
 
 from vanpos.containers import Trajectory
-from vanpos.filter.forward import ForwardResult, build_trajectory, epoch_interpolation, estimate_series, \
-    resample_states, time_offset_at
+from vanpos.filter.forward import ForwardResult, ForwardSource, TrajectorySource, _interpolation, _vertical_sd, \
+    estimate_series, time_offset_at, whole_trajectory
 from vanpos.filter.kalman import unpack_symmetric
 from vanpos.filter.kernel import block_offsets, smoothed_states
 from vanpos.filter.layout import FIRST_ESTIMATE, N_PHYSICAL, SENSOR_BLOCKS, SIZES
 
 
+EPOCH_BLOCK = 4096
+"""Epochs the backward pass reads from the records at a time."""
+
+
 def smooth_epochs(result: ForwardResult):
     """Smoothed error (E, n) relative to the corrected forward state at each epoch, and covariance (E, n, n)."""
-    dx = np.ascontiguousarray(result.dx[:, list(result.layout.active)])
-    n = dx.shape[1]
-    Ps = np.empty((len(dx), n, n))
-    e, _, _ = _backward(result.P_minus, result.P_plus, result.Phi_top, result.Phi_diag, dx, np.zeros(3, np.int64), Ps)
+    n = result.layout.n
+    Ps = np.empty((len(result.epoch_k), n, n))
+    e, _, _ = _smooth(result, np.zeros(3, np.int64), Ps)
     return e, Ps
 
 
 def smooth_epoch_parts(result: ForwardResult):
     """What the smoothed trajectory needs of :func:`smooth_epochs`, without its (E, n, n) covariances: the
     error (E, n), the covariance's diagonal (E, n) and its attitude block (E, 3, 3)."""
+    return _smooth(result, np.asarray(result.layout.block("att"), np.int64), None)
+
+
+def _smooth(result, att, Ps_out):
+    """The backward pass over the records, last block first (:func:`_backward`)."""
     dx = np.ascontiguousarray(result.dx[:, list(result.layout.active)])
-    att = np.asarray(result.layout.block("att"), np.int64)
-    return _backward(result.P_minus, result.P_plus, result.Phi_top, result.Phi_diag, dx, att,
-                     np.empty((0, dx.shape[1], dx.shape[1])))
+    count, n = dx.shape
+    records = getattr(result, "records", None)
+    e = np.zeros((count, n))
+    diag = np.empty((count, n))
+    att_block = np.empty((count, 3, 3))
+    P_next = np.empty((n, n))
+    for start in range((count - 1) // EPOCH_BLOCK * EPOCH_BLOCK, -1, -EPOCH_BLOCK):
+        stop = min(count, start + EPOCH_BLOCK)
+        upper = min(count, stop + 1)  # and the next block's first epoch, whose prediction this block's last needs
+
+        def rows(name):
+            if records is not None:
+                return records.read(name, start, upper)
+            return np.ascontiguousarray(getattr(result, name)[start:upper])
+
+        _backward(rows("P_minus"), rows("P_plus"), rows("Phi_top"), np.ascontiguousarray(result.Phi_diag[start:upper]),
+                  dx[start:upper], att, e[start:upper], diag[start:stop], att_block[start:stop], P_next,
+                  stop == count, Ps_out[start:stop] if Ps_out is not None else np.empty((0, n, n)))
+    return e, diag, att_block
 
 
 @njit(cache=True)
-def _backward(P_minus, P_plus, Phi_top, Phi_diag, dx, att, Ps_out):
-    """The RTS recursion over packed covariances (:func:`vanpos.filter.kalman.pack_symmetric`); returns the smoothed error (E, n), the diagonal of its covariance (E, n) and the
-    covariance's rows and columns ``att`` (E, 3, 3); fills ``Ps_out`` (E, n, n) with every covariance where
-    it is that large (else only the current one is kept)."""
-    count, n = dx.shape
+def _backward(P_minus, P_plus, Phi_top, Phi_diag, dx, att, e, diag, att_block, P_next, last, Ps_out):
+    """The RTS recursion over one block of epochs, packed covariances (:func:`vanpos.filter.kalman.pack_symmetric`).
+
+    The arrays hold the block's epochs and, unless ``last`` (the run's final block), one epoch more: the
+    next block's first, whose error ``e`` and covariance ``P_next`` (its smoothed one, in and out) the
+    recursion starts from. Fills the smoothed error ``e``, the diagonal of its covariance ``diag`` and the
+    covariance's rows and columns ``att`` (``att_block``); ``Ps_out`` the covariances where it has a row per
+    epoch of the block.
+    """
+    count = diag.shape[0]
+    n = dx.shape[1]
     m = Phi_top.shape[1]
-    e = np.zeros((count, n))
     P_pred = np.empty((n, n))
     P_filt = np.empty((n, n))
-    diag = np.empty((count, n))
-    att_block = np.empty((count, 3, 3))
     full = Ps_out.shape[0] == count
-    P_next = np.empty((n, n))
-    unpack_symmetric(P_plus[count - 1], P_next)
     Phi = np.zeros((n, n))
     for k in range(count - 1, -1, -1):
-        if k < count - 1:
+        if last and k == count - 1:
+            unpack_symmetric(P_plus[k], P_next)
+            e[k, :] = 0.0
+        else:
             Phi[:m] = Phi_top[k + 1]
             for i in range(m, n):
                 Phi[i, i] = Phi_diag[k + 1, i]
@@ -67,7 +95,7 @@ def _backward(P_minus, P_plus, Phi_top, Phi_diag, dx, att, Ps_out):
             C = np.ascontiguousarray(np.linalg.solve(P_pred, Phi @ P_filt).T)
             e[k] = C @ (e[k + 1] + dx[k + 1])
             P = P_filt + C @ (P_next - P_pred) @ C.T
-            P_next = 0.5 * (P + P.T)
+            P_next[:, :] = 0.5 * (P + P.T)
         if full:
             Ps_out[k] = P_next
         for i in range(n):
@@ -76,48 +104,65 @@ def _backward(P_minus, P_plus, Phi_top, Phi_diag, dx, att, Ps_out):
             for i in range(3):
                 for j in range(3):
                     att_block[k, i, j] = P_next[att[i], att[j]]
-    return e, diag, att_block
+
+
+class SmoothedSource(TrajectorySource):
+    """The smoothed trajectory of a :class:`ForwardResult`: between epochs the smoothed error and its
+    covariance are interpolated linearly, relative to the forward states (which carry the full dynamics);
+    ``extra["sensor"]`` (N, 12) the smoothed bg, ba, sg, sa at every sample. The smoothed state at stamp
+    t_k is that of GPS time t_k - tau(t_k) (smoothed offset and drift, constants)."""
+
+    def __init__(self, result: ForwardResult):
+        super().__init__(result)
+        r = result
+        e, diag_s, self.att_s = smooth_epoch_parts(r)
+        lay = r.layout
+        active = list(lay.active)
+        count = len(r.epoch_k)
+        err = np.zeros((count, N_PHYSICAL))
+        err[:, active] = e
+        before = err + r.dx  # relative to the state before each epoch's correction
+        self.n_sensor = sum(SIZES[b] for b in SENSOR_BLOCKS)  # the sensor blocks come first among the estimates
+        used = FIRST_ESTIMATE + self.n_sensor  # navigation and sensor errors; the other blocks are kept per epoch
+        self.err_after = np.ascontiguousarray(err[:, :used])
+        self.err_before = np.ascontiguousarray(before[:, :used])
+        var_s = np.full((count, N_PHYSICAL), np.nan)
+        var_s[:, active] = diag_s
+        self.var_s = np.ascontiguousarray(var_s[:, :6])
+        smoothed = r.estimates + err[:, FIRST_ESTIMATE:]
+        self.forward_times = ForwardSource(r).times if lay.vertical_reset else None
+        if self.shifted:
+            t_ref = self.stamps[0]
+            tau_epoch = time_offset_at(smoothed, self.stamps[r.epoch_k], t_ref)
+            e0, e1, w = _interpolation(r.epoch_k, np.arange(self.n))
+            self.held = np.maximum.accumulate(self.stamps - (tau_epoch[e0] * (1 - w) + tau_epoch[e1] * w))
+            del e0, e1, w
+            self.times = self.stamps - time_offset_at(np.mean(smoothed, axis=0), self.stamps, t_ref)
+        self.estimates = estimate_series(r, diag_s, smoothed, self.times)
+
+    def states(self, rows):
+        """The forward states at ``rows`` with the smoothed error applied, and the smoothed sensor errors."""
+        r = self.result
+        states = tuple(r.nav.take(name, rows) for name in ("lla", "v_n", "q_nb"))
+        e0, e1, w = _interpolation(r.epoch_k, rows)
+        n = len(rows)
+        lla, v_n, q_nb = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 4))
+        sensor = np.empty((n, self.n_sensor))
+        smoothed_states(*states, r.estimates, e0, e1, w, self.err_after, self.err_before, block_offsets(),
+                        N_PHYSICAL, lla, v_n, q_nb, sensor)
+        return lla, v_n, q_nb, {"sensor": sensor}
+
+    def sigmas(self, index):
+        """The smoothed covariance, the same before and after each epoch."""
+        return self.var_s, self.var_s, self.att_s, self.att_s
+
+    def vertical_sd(self, index, time):
+        """The forward run's vertical sigmas (those of the measurements it was reset from), at its samples."""
+        return _vertical_sd(self.result, self.forward_times[index])
 
 
 def smooth(result: ForwardResult) -> Trajectory:
     """The smoothed trajectory at the IMU rate, with sigmas; ``extra["sensor"]`` (N, 12) the smoothed
     sensor errors bg, ba, sg, sa at the IMU rate; every block's smoothed estimate and sigma per epoch in
-    ``estimates``."""
-    e, diag_s, att_s = smooth_epoch_parts(result)
-    lay = result.layout
-    active = list(lay.active)
-    count = len(result.epoch_k)
-    err = np.zeros((count, N_PHYSICAL))
-    err[:, active] = e
-    before = err + result.dx  # relative to the state before each epoch's correction
-    fwd = result.trajectory
-    n_samples = len(fwd)
-    e0, e1, w = epoch_interpolation(result.epoch_k, n_samples)
-    n_sensor = sum(SIZES[b] for b in SENSOR_BLOCKS)  # the sensor blocks come first among the estimates
-    used = FIRST_ESTIMATE + n_sensor  # navigation and sensor errors; the other blocks are kept per epoch
-    lla, v_n, q_nb = np.empty((n_samples, 3)), np.empty((n_samples, 3)), np.empty((n_samples, 4))
-    sensor = np.empty((n_samples, n_sensor))
-    states = result.states if result.states is not None else (fwd.lla, fwd.v_n, fwd.extra["q_nb"])
-    smoothed_states(*states, result.estimates, e0, e1, w,
-                    np.ascontiguousarray(err[:, :used]), np.ascontiguousarray(before[:, :used]), block_offsets(),
-                    N_PHYSICAL, lla, v_n, q_nb, sensor)
-    var_s = np.full((count, N_PHYSICAL), np.nan)
-    var_s[:, active] = diag_s
-    var_s = np.ascontiguousarray(var_s[:, :6])
-    vertical = (fwd.sd_ned[:, 2], fwd.sd_v_n[:, 2]) if lay.vertical_reset else None
-    time = result.imu.time[result.start:result.start + n_samples]
-    if lay.has("dt"):
-        # The IMU stamps run late by tau: the trajectory goes on GPS time. The smoothed state at stamp
-        # t_k is that of GPS time t_k - tau(t_k) (smoothed offset and drift, constants), read there.
-        smoothed = result.estimates + err[:, FIRST_ESTIMATE:]
-        t_ref = time[0]
-        t_epoch = time[result.epoch_k]
-        tau_epoch = time_offset_at(smoothed, t_epoch, t_ref)
-        tau = tau_epoch[e0] * (1 - w) + tau_epoch[e1] * w
-        held = np.maximum.accumulate(time - tau)
-        time = time - time_offset_at(np.mean(smoothed, axis=0), time, t_ref)
-        lla, v_n, q_nb = resample_states(held, lla, v_n, q_nb, time)
-    traj = build_trajectory(time, lla, v_n, q_nb, var_s, var_s, att_s, att_s, e0, e1, w, lay, vertical)
-    traj.extra["sensor"] = sensor
-    traj.estimates = estimate_series(result, diag_s, result.estimates + err[:, FIRST_ESTIMATE:], traj.time)
-    return traj
+    ``estimates`` (whole: a long run takes it block by block from :class:`SmoothedSource`)."""
+    return whole_trajectory(SmoothedSource(result))

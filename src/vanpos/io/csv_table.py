@@ -51,19 +51,33 @@ def check_increasing(path, time, first_line=2, field="time"):
 
 def write_numeric_csv(path, columns, formats):
     """Write ``columns`` (dict name -> (N,) array) with per-column printf ``formats``, atomically."""
-    from vanpos.io.fixed_text import fixed_decimals, write_fixed
-
-    names = list(columns)
-    values = [np.asarray(columns[name], dtype=float) for name in names]
-    decimals = fixed_decimals(formats)
     with atomic_open(path, "wb") as handle:
+        NumericRows(handle, list(columns), formats).write(list(columns.values()))
+
+
+class NumericRows:
+    """Rows of a numeric CSV written block by block to the binary ``handle``: the header of ``names`` first,
+    then each :meth:`write` with the printf ``formats`` (``%.Nf`` formatted in compiled code,
+    :mod:`vanpos.io.fixed_text`, else as numpy's savetxt)."""
+
+    def __init__(self, handle, names, formats):
+        from vanpos.io.fixed_text import fixed_decimals
+
+        self.handle, self.formats = handle, list(formats)
+        self.decimals = fixed_decimals(self.formats)
         handle.write((",".join(names) + "\n").encode())
-        if decimals is not None and write_fixed(handle, values, decimals):  # savetxt's text, compiled
-            return
-        handle.seek(0)
-        handle.truncate()
-        text = io.TextIOWrapper(handle, encoding="utf-8", newline="")
-        text.write(",".join(names) + "\n")
-        table = np.column_stack(values)
-        np.savetxt(text, table, fmt=formats, delimiter=",")
-        text.detach()  # the handle stays open for atomic_open to close
+
+    def write(self, columns):
+        """Append the rows of ``columns`` (a list of (N,) arrays, one per column)."""
+        from vanpos.io.fixed_text import write_fixed
+
+        values = [np.asarray(c, dtype=float) for c in columns]
+        if self.decimals is not None:
+            start = self.handle.tell()
+            if write_fixed(self.handle, values, self.decimals):
+                return
+            self.handle.seek(start)  # a value beyond the compiled formatter's range: this block as savetxt
+            self.handle.truncate()
+        text = io.StringIO()
+        np.savetxt(text, np.column_stack(values), fmt=self.formats, delimiter=",")
+        self.handle.write(text.getvalue().encode())

@@ -59,15 +59,33 @@ def read_kfgins_nav(path, repairs=None) -> Trajectory:
 
 def write_kfgins_nav(path, traj: Trajectory):
     """The trajectory as a KF-GINS navigation result (for tools built around it)."""
-    week, tow = week_tow(traj.time)
-    rph = np.degrees(traj.rph)
-    rph[:, 2] = np.mod(rph[:, 2], 360.0)
-    from vanpos.io.fixed_text import write_fixed
+    with NavWriter(path) as writer:
+        writer.write(traj)
 
-    lat_lon = np.degrees(traj.lla[:, :2])
-    table = np.column_stack([week, tow, lat_lon, traj.lla[:, 2], traj.v_n, rph])
-    with atomic_open(path, "wb") as handle:  # "%d %.6f %.10f %.10f %.4f" + 3 x "%.5f" + 3 x "%.6f"
-        if not write_fixed(handle, table, np.array([0, 6, 10, 10, 4, 5, 5, 5, 6, 6, 6]), delimiter=" "):
+
+class NavWriter:
+    """A KF-GINS navigation file written block by block (atomically, when the block ends well)."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def __enter__(self):
+        self._context = atomic_open(self.path, "wb")
+        self._handle = self._context.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        return self._context.__exit__(*exc)
+
+    def write(self, traj: Trajectory):
+        """Append ``traj``'s samples: ``%d %.6f %.10f %.10f %.4f`` + 3 x ``%.5f`` + 3 x ``%.6f``."""
+        from vanpos.io.fixed_text import write_fixed
+
+        week, tow = week_tow(traj.time)
+        rph = np.degrees(traj.rph)
+        rph[:, 2] = np.mod(rph[:, 2], 360.0)
+        table = np.column_stack([week, tow, np.degrees(traj.lla[:, :2]), traj.lla[:, 2], traj.v_n, rph])
+        if not write_fixed(self._handle, table, np.array([0, 6, 10, 10, 4, 5, 5, 5, 6, 6, 6]), delimiter=" "):
             raise ValueError("a navigation value of 1e15 or more: not a trajectory")
 
 

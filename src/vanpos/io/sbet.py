@@ -31,42 +31,77 @@ _SBET = np.dtype([(name, "<f8") for name in SBET_FIELDS])
 _SMRMSG = np.dtype([(name, "<f8") for name in SMRMSG_FIELDS])
 
 
-def _write_records(path, columns):
-    """Write float64 records whose fields are ``columns`` (each (N,) or (N, k)) in blocks, little-endian."""
+def _record_block(handle, columns):
+    """Write float64 records whose fields are ``columns`` (each (N,) or (N, k)), little-endian, to ``handle``."""
     n = len(columns[0])
     width = sum(1 if np.ndim(c) == 1 else np.shape(c)[1] for c in columns)
     block = 65536
     rec = np.empty((min(block, max(n, 1)), width), "<f8")
-    with atomic_open(path, "wb") as handle:
-        for start in range(0, n, block):
-            rows = min(block, n - start)
-            col = 0
-            for c in columns:
-                part = np.asarray(c[start:start + rows], dtype=float)
-                k = 1 if part.ndim == 1 else part.shape[1]
-                rec[:rows, col:col + k] = part.reshape(rows, k)
-                col += k
-            handle.write(memoryview(rec[:rows]).cast("B"))
+    for start in range(0, n, block):
+        rows = min(block, n - start)
+        col = 0
+        for c in columns:
+            part = np.asarray(c[start:start + rows], dtype=float)
+            k = 1 if part.ndim == 1 else part.shape[1]
+            rec[:rows, col:col + k] = part.reshape(rows, k)
+            col += k
+        handle.write(memoryview(rec[:rows]).cast("B"))
+
+
+class _Records:
+    """Records written block by block into a file that appears, atomically, when the block ends well."""
+
+    def __init__(self, path):
+        self.path = path
+        self.week0 = None
+
+    def __enter__(self):
+        self._context = atomic_open(self.path, "wb")
+        self._handle = self._context.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        return self._context.__exit__(*exc)
+
+    def _time(self, traj):
+        if self.week0 is None:
+            self.week0 = int(week_tow(traj.time[0])[0])
+        return traj.time - self.week0 * SECONDS_PER_WEEK  # one week's count, increasing across a rollover
+
+
+class SbetWriter(_Records):
+    """An SBET written block by block: :meth:`write` each block of the trajectory in time order."""
+
+    def write(self, traj: Trajectory, accel_b=None, rate_b=None):
+        """Append ``traj``'s samples (IMU point) with body ``accel_b`` / ``rate_b`` (N, 3) or zeros."""
+        n = len(traj)
+        zeros = np.zeros((n, 3)) if accel_b is None or rate_b is None else None
+        _record_block(self._handle, [self._time(traj), traj.lla, traj.v_n, traj.rph[:, :2],
+                                     np.mod(traj.rph[:, 2], 2 * np.pi), np.zeros(n),  # wander angle 0
+                                     zeros if accel_b is None else accel_b, zeros if rate_b is None else rate_b])
+
+
+class SmrmsgWriter(_Records):
+    """An smrmsg (the SBET's sigmas) written block by block."""
+
+    def write(self, traj: Trajectory):
+        """Append ``traj``'s sigmas."""
+        if traj.sd_ned is None or traj.sd_v_n is None or traj.sd_rph is None:
+            raise ValueError("the trajectory has no sigmas")
+        _record_block(self._handle, [self._time(traj), traj.sd_ned, traj.sd_v_n, traj.sd_rph / ARCMIN])
 
 
 def write_sbet(path, traj: Trajectory, accel_b=None, rate_b=None):
-    """Write ``traj`` (IMU point) as an SBET; ``accel_b`` / ``rate_b`` (N, 3) or zeros."""
-    n = len(traj)
-    week0 = week_tow(traj.time[0])[0]
-    zeros = np.zeros((n, 3)) if accel_b is None or rate_b is None else None
-    # time counts one week's seconds, increasing across a rollover; wander angle 0
-    _write_records(path, [traj.time - week0 * SECONDS_PER_WEEK, traj.lla, traj.v_n, traj.rph[:, :2],
-                          np.mod(traj.rph[:, 2], 2 * np.pi), np.zeros(n),
-                          zeros if accel_b is None else accel_b, zeros if rate_b is None else rate_b])
-    return int(week0)
+    """Write ``traj`` (IMU point) as an SBET; ``accel_b`` / ``rate_b`` (N, 3) or zeros; returns its GPS week."""
+    with SbetWriter(path) as writer:
+        writer.write(traj, accel_b, rate_b)
+    return writer.week0
 
 
 def write_smrmsg(path, traj: Trajectory):
     """Write the trajectory's sigmas as an smrmsg file (the same records' times)."""
-    if traj.sd_ned is None or traj.sd_v_n is None or traj.sd_rph is None:
-        raise ValueError("the trajectory has no sigmas")
-    week0 = week_tow(traj.time[0])[0]
-    _write_records(path, [traj.time - week0 * SECONDS_PER_WEEK, traj.sd_ned, traj.sd_v_n, traj.sd_rph / ARCMIN])
+    with SmrmsgWriter(path) as writer:
+        writer.write(traj)
 
 
 def _records(path, dtype, what):

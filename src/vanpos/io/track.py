@@ -14,19 +14,20 @@ from vanpos.containers import Trajectory
 from vanpos.io.atomic import atomic_open
 
 
-def _thin(traj: Trajectory, every_s):
-    if every_s <= 0 or len(traj) < 2:
-        return np.arange(len(traj))
-    slot = np.floor((traj.time - traj.time[0]) / every_s)
+def thin_index(time, every_s):
+    """Indices of the samples at ``time`` a track keeps: the first of every ``every_s`` seconds, and the last."""
+    if every_s <= 0 or len(time) < 2:
+        return np.arange(len(time))
+    slot = np.floor((time - time[0]) / every_s)
     keep = np.flatnonzero(np.diff(slot, prepend=-1) > 0)
-    if keep[-1] != len(traj) - 1:
-        keep = np.append(keep, len(traj) - 1)
+    if keep[-1] != len(time) - 1:
+        keep = np.append(keep, len(time) - 1)
     return keep
 
 
 def write_kml(path, traj: Trajectory, name="vanpos trajectory", every_s=1.0):
     """The trajectory as a KML line string, one vertex every ``every_s`` seconds."""
-    idx = _thin(traj, every_s)
+    idx = thin_index(traj.time, every_s)
     lat, lon = np.degrees(traj.lla[idx, 0]), np.degrees(traj.lla[idx, 1])
     coords = "\n".join(f"{x:.9f},{y:.9f},{h:.3f}" for x, y, h in zip(lon, lat, traj.lla[idx, 2]))
     text = f"""<?xml version="1.0" encoding="UTF-8"?>
@@ -55,7 +56,7 @@ def write_kml(path, traj: Trajectory, name="vanpos trajectory", every_s=1.0):
 def write_geojson(path, traj: Trajectory, name="vanpos trajectory", every_s=1.0, week_seconds=None):
     """The trajectory as a GeoJSON LineString feature, one vertex every ``every_s`` seconds, with its
     time span (GPS s; and seconds of week when ``week_seconds`` is given)."""
-    idx = _thin(traj, every_s)
+    idx = thin_index(traj.time, every_s)
     coords = [[round(float(np.degrees(traj.lla[k, 1])), 9), round(float(np.degrees(traj.lla[k, 0])), 9),
                round(float(traj.lla[k, 2]), 3)] for k in idx]
     props = {"name": name, "start_gps_s": float(traj.time[0]), "end_gps_s": float(traj.time[-1])}

@@ -15,7 +15,7 @@ sigma is known.
 import numpy as np
 
 from vanpos.containers import Trajectory
-from vanpos.io.csv_table import check_increasing, read_numeric_csv, write_numeric_csv
+from vanpos.io.csv_table import NumericRows, check_increasing, read_numeric_csv
 from vanpos.timescale import SECONDS_PER_WEEK, week_tow
 
 COLUMNS = ("time", "lat_deg", "lon_deg", "h_m", "vn_mps", "ve_mps", "vd_mps",
@@ -24,20 +24,48 @@ COLUMNS = ("time", "lat_deg", "lon_deg", "h_m", "vn_mps", "ve_mps", "vd_mps",
            "sd_roll_deg", "sd_pitch_deg", "sd_heading_deg")
 
 
+FORMATS = ["%.6f", "%.11f", "%.11f", "%.5f"] + ["%.6f"] * 3 + ["%.8f"] * 3 + ["%.6f"] * 6 + ["%.8f"] * 3
+
+
 def write_trajectory_csv(path, traj: Trajectory):
     """Write ``traj`` atomically; returns the GPS week its ``time`` column counts from."""
-    week = int(week_tow(traj.time[0])[0]) if len(traj) else 0
-    zeros = np.zeros((len(traj), 3))
-    sd_ned = traj.sd_ned if traj.sd_ned is not None else zeros
-    sd_v = traj.sd_v_n if traj.sd_v_n is not None else zeros
-    sd_rph = np.degrees(traj.sd_rph) if traj.sd_rph is not None else zeros
-    rph = np.degrees(traj.rph)
-    rph[:, 2] = np.mod(rph[:, 2], 360.0)
-    values = [traj.time - week * SECONDS_PER_WEEK, np.degrees(traj.lla[:, 0]), np.degrees(traj.lla[:, 1]),
-              traj.lla[:, 2], *traj.v_n.T, *rph.T, *sd_ned.T, *sd_v.T, *sd_rph.T]
-    formats = ["%.6f", "%.11f", "%.11f", "%.5f"] + ["%.6f"] * 3 + ["%.8f"] * 3 + ["%.6f"] * 6 + ["%.8f"] * 3
-    write_numeric_csv(path, dict(zip(COLUMNS, values)), formats)
-    return week
+    with TrajectoryCsvWriter(path) as writer:
+        writer.write(traj)
+    return writer.week
+
+
+class TrajectoryCsvWriter:
+    """The trajectory CSV written block by block (a long run's trajectory is never whole in memory): use
+    as a context manager, :meth:`write` each block in time order; the file appears, atomically, when the
+    block ends without an error. ``week``: the GPS week the ``time`` column counts from (the first sample's)."""
+
+    def __init__(self, path):
+        self.path = path
+        self.week = None
+
+    def __enter__(self):
+        from vanpos.io.atomic import atomic_open
+
+        self._context = atomic_open(self.path, "wb")
+        self._rows = NumericRows(self._context.__enter__(), COLUMNS, FORMATS)
+        return self
+
+    def __exit__(self, *exc):
+        return self._context.__exit__(*exc)
+
+    def write(self, traj: Trajectory):
+        """Append the samples of ``traj``."""
+        if self.week is None:
+            self.week = int(week_tow(traj.time[0])[0]) if len(traj) else 0
+        zeros = np.zeros((len(traj), 3))
+        sd_ned = traj.sd_ned if traj.sd_ned is not None else zeros
+        sd_v = traj.sd_v_n if traj.sd_v_n is not None else zeros
+        sd_rph = np.degrees(traj.sd_rph) if traj.sd_rph is not None else zeros
+        rph = np.degrees(traj.rph)
+        rph[:, 2] = np.mod(rph[:, 2], 360.0)
+        self._rows.write([traj.time - self.week * SECONDS_PER_WEEK, np.degrees(traj.lla[:, 0]),
+                          np.degrees(traj.lla[:, 1]), traj.lla[:, 2], *traj.v_n.T, *rph.T, *sd_ned.T, *sd_v.T,
+                          *sd_rph.T])
 
 
 def read_trajectory_csv(path, gps_week=0) -> Trajectory:

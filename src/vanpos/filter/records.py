@@ -1,0 +1,129 @@
+"""Per-epoch and per-sample records of a run, kept in memory up to a budget and on disk beyond it.
+
+A long mission's filter records (two packed covariances and the transition per epoch, the navigation
+state per IMU sample) outgrow memory: 8 h of 200 Hz IMU with a 10 Hz epoch rate hold ~2 GB of them. A
+:class:`RecordStore` takes them in blocks as the compiled forward pass produces them, keeps them in
+memory while the store is under its budget, and beyond it moves them to unnamed temporary files (gone
+when the store is, even after a kill) from which the smoother and the output writers read row ranges
+back with positional reads (no shared file offset: a forked writer reads beside its parent).
+"""
+
+import os
+import tempfile
+
+import numpy as np
+
+MEMORY_BUDGET = 256 * 2**20
+"""[bytes] a store holds this much in memory before it moves to disk."""
+
+
+class RecordStore:
+    """Rows of named fields (``fields``: name -> (dtype, row shape)), appended in blocks."""
+
+    def __init__(self, fields, budget=None, folder=None):
+        self.fields = {name: (np.dtype(dtype), tuple(shape)) for name, (dtype, shape) in fields.items()}
+        self.budget = MEMORY_BUDGET if budget is None else budget
+        self.folder = folder
+        self.rows = 0
+        self._blocks = {name: [] for name in self.fields}
+        self._files = None
+        self._bytes = 0
+
+    def __len__(self):
+        return self.rows
+
+    def _row_bytes(self, name):
+        dtype, shape = self.fields[name]
+        return dtype.itemsize * int(np.prod(shape, dtype=np.int64))
+
+    @property
+    def on_disk(self):
+        """Whether the rows are in temporary files rather than in memory."""
+        return self._files is not None
+
+    def append(self, **blocks):
+        """Append one block of rows: an array per field, all with the same number of rows."""
+        counts = {len(v) for v in blocks.values()}
+        if len(counts) != 1 or set(blocks) != set(self.fields):
+            raise ValueError("a block gives every field the same number of rows")
+        count = counts.pop()
+        if count == 0:
+            return
+        for name, value in blocks.items():
+            dtype, shape = self.fields[name]
+            value = np.ascontiguousarray(value, dtype=dtype).reshape((count,) + shape)
+            if self._files is None:
+                self._blocks[name].append(value.copy())
+            else:
+                self._files[name].write(memoryview(value).cast("B"))
+        self.rows += count
+        self._bytes += count * sum(self._row_bytes(n) for n in self.fields)
+        if self._files is None and self._bytes > self.budget:
+            self._to_disk()
+
+    def _to_disk(self):
+        self._files = {}
+        for name in self.fields:
+            handle = tempfile.TemporaryFile(prefix=f"vanpos-{name}-", dir=self.folder)
+            for block in self._blocks[name]:
+                handle.write(memoryview(block).cast("B"))
+            handle.flush()
+            self._files[name] = handle
+            self._blocks[name] = []
+
+    def read(self, name, start, stop):
+        """Rows ``start:stop`` of field ``name`` (a copy in memory)."""
+        start, stop = max(0, start), min(self.rows, stop)
+        dtype, shape = self.fields[name]
+        if stop <= start:
+            return np.empty((0,) + shape, dtype)
+        if self._files is None:
+            blocks = self._blocks[name]
+            if len(blocks) > 1:  # one block from here on: reads are slices
+                self._blocks[name] = blocks = [np.concatenate(blocks)]
+            return blocks[0][start:stop].copy()
+        handle = self._files[name]
+        handle.flush()
+        size = self._row_bytes(name)
+        out = np.empty((stop - start,) + shape, dtype)
+        view = memoryview(out).cast("B")
+        done = 0
+        while done < len(view):  # positional reads: no file offset shared with a forked writer
+            got = os.preadv(handle.fileno(), [view[done:]], start * size + done)
+            if got <= 0:
+                raise OSError(f"the record file of '{name}' ended early")
+            done += got
+        return out
+
+    def take(self, name, rows, span=1 << 16):
+        """Rows ``rows`` (sorted indices) of field ``name``, read a range of at most ``span`` rows at a time."""
+        rows = np.asarray(rows, np.int64)
+        dtype, shape = self.fields[name]
+        if len(rows) == 0:
+            return np.empty((0,) + shape, dtype)
+        if rows[-1] - rows[0] < span:
+            return self.read(name, int(rows[0]), int(rows[-1]) + 1)[rows - rows[0]]
+        out = np.empty((len(rows),) + shape, dtype)
+        done = 0
+        while done < len(rows):
+            first = int(rows[done])
+            stop = int(np.searchsorted(rows, first + span))
+            out[done:stop] = self.read(name, first, first + span)[rows[done:stop] - first]
+            done = stop
+        return out
+
+    def array(self, name):
+        """Every row of field ``name``: in memory, or a read-only map of its file (for small runs and tests)."""
+        if self._files is None:
+            return self.read(name, 0, self.rows)
+        dtype, shape = self.fields[name]
+        self._files[name].flush()
+        if self.rows == 0:
+            return np.empty((0,) + shape, dtype)
+        return np.memmap(self._files[name], dtype, "r", shape=(self.rows,) + shape)
+
+    def blocks(self, name, size, reverse=False):
+        """(start, rows) of field ``name`` in blocks of ``size`` rows, first to last (or last to first)."""
+        starts = list(range(0, self.rows, size))
+        for start in (starts[::-1] if reverse else starts):
+            yield start, self.read(name, start, start + size)
