@@ -460,7 +460,7 @@ def _in_background(outputs, job, *args):
     return wait
 
 
-REPORT_SAMPLES = 200_000
+REPORT_SAMPLES = 60_000
 """Most samples of a trajectory the report plots (a longer one is thinned to every k-th sample)."""
 
 

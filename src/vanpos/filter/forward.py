@@ -118,7 +118,6 @@ class ForwardResult:
     imu: ImuData
     start: int
     epoch_k: np.ndarray
-    Phi_diag: np.ndarray
     dx: np.ndarray
     estimates: np.ndarray
     measurements: PackedMeasurements
@@ -126,7 +125,7 @@ class ForwardResult:
     nis: np.ndarray
     innovation: np.ndarray
     records: RecordStore
-    """Per epoch: ``P_minus``, ``P_plus`` (packed) and ``Phi_top``, in memory or on disk (:mod:`.records`)."""
+    """Per epoch: ``P_minus``, ``P_plus`` (packed), ``Phi_top`` and ``Phi_diag``, in memory or on disk (:mod:`.records`)."""
     nav: RecordStore
     """Per IMU sample of the run: ``lla``, ``v_n``, ``q_nb`` as the filter held them (the smoother corrects these)."""
     parts: tuple
@@ -148,6 +147,11 @@ class ForwardResult:
     def Phi_top(self):
         """(E, n_nav, n) navigation rows of the transition from the previous epoch."""
         return self.records.array("Phi_top")
+
+    @property
+    def Phi_diag(self):
+        """(E, n) diagonal of the transition from the previous epoch."""
+        return self.records.array("Phi_diag")
 
     @property
     def states(self):
@@ -286,7 +290,7 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
                 use[meas.row_start[:-1][meas.kind == k.code] + k.reset_row] = 0
         meas = replace(meas, use=use)
     dof = meas.used_rows
-    bridge = np.zeros((n_samples, 2)) if imu.bridge_psd is None else np.ascontiguousarray(imu.bridge_psd[start:stop])
+    bridge = np.zeros((1, 2)) if imu.bridge_psd is None else np.ascontiguousarray(imu.bridge_psd[start:stop])
     imu_in = (time, np.ascontiguousarray(imu.dtheta_b[start:stop]), np.ascontiguousarray(imu.dv_b[start:stop]),
               parked, bridge)
     start_in = (initial_state(init.lla, init.v_n, init.rph), init.estimates(options),
@@ -299,7 +303,8 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
     n_nav = state_layout.n_navigation
     packed = n * (n + 1) // 2  # the covariances' upper triangles: half the memory, exactly
     carry = new_carry(start_in, n, max(1, int(meas.source.max()) + 1) if n_meas else 1)
-    records = RecordStore({"P_minus": (float, (packed,)), "P_plus": (float, (packed,)), "Phi_top": (float, (n_nav, n))})
+    records = RecordStore({"P_minus": (float, (packed,)), "P_plus": (float, (packed,)), "Phi_top": (float, (n_nav, n)),
+                           "Phi_diag": (float, (n,))})
     nav = RecordStore({"lla": (float, (3,)), "v_n": (float, (3,)), "q_nb": (float, (4,))})
     size = min(CHUNK_SAMPLES, n_samples)
     nav_out = (np.empty((size, 3)), np.empty((size, 3)), np.empty((size, 4)))
@@ -323,16 +328,20 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
                                    "the GNSS sigmas", field="filter")
         nav.append(lla=block[0], v_n=block[1], q_nb=block[2])
         ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_est = (x[:count] for x in epoch_out)
-        records.append(P_minus=ep_Pm, P_plus=ep_Pp, Phi_top=ep_Phi)
+        records.append(P_minus=ep_Pm, P_plus=ep_Pp, Phi_top=ep_Phi, Phi_diag=ep_Phi_diag)
         var_p, att_p = physical_covariance_parts(ep_Pp, state_layout)
         var_m, att_m = physical_covariance_parts(ep_Pm, state_layout)
-        small.append((ep_k.copy(), ep_Phi_diag.copy(), ep_dx.copy(), ep_est.copy(), var_p, att_p, var_m, att_m,
-                      packed_diagonal(ep_Pp, n)))
+        small.append([ep_k.copy(), ep_dx.copy(), ep_est.copy(), var_p, att_p, var_m, att_m, packed_diagonal(ep_Pp, n)])
         if rows <= 0 and k0 < n_samples - 1:
             raise RuntimeError(f"the forward pass made no progress at sample {k0}")
         k0 = k_next
-    ep_k, ep_Phi_diag, ep_dx, ep_est, *parts = (np.concatenate(x) for x in zip(*small))
-    return ForwardResult(state_layout, noise, imu, start, ep_k, ep_Phi_diag, ep_dx, ep_est, meas, status, nis,
+    whole = []
+    for field_index in range(len(small[0])):  # one field at a time: never the chunks and the whole of all at once
+        whole.append(np.concatenate([c[field_index] for c in small]))
+        for c in small:
+            c[field_index] = None
+    ep_k, ep_dx, ep_est, *parts = whole
+    return ForwardResult(state_layout, noise, imu, start, ep_k, ep_dx, ep_est, meas, status, nis,
                          innovation, records, nav, tuple(parts))
 
 
@@ -373,16 +382,19 @@ def estimate_series(result, diag, estimates, time):
     an :class:`EstimateSeries` of the estimate and its sigma per epoch. ``estimates`` (E, N_ESTIMATES),
     ``diag`` (E, n) the diagonal of the covariance per epoch; ``time`` is the trajectory's (N,), so the
     series is on the same time scale."""
-    var = np.full((diag.shape[0], N_PHYSICAL), np.nan)
-    var[:, list(result.layout.active)] = diag
-    sd = np.sqrt(np.maximum(var, 0.0))
+    column = {p: i for i, p in enumerate(result.layout.active)}  # physical index -> state index
     t = time[result.epoch_k]
     out = {}
     for b in BLOCK_TABLE:
         if b.navigation or not (b.name in SENSOR_BLOCKS or result.layout.has(b.name)):
             continue
-        out[b.name] = EstimateSeries(b.name, b.report_key, t, estimates[:, estimate_slice(b.name)].copy(),
-                                     sd[:, block_slice(b.name)], b.unit, b.axes)
+        sl = block_slice(b.name)
+        sd = np.full((diag.shape[0], sl.stop - sl.start), np.nan)
+        for i, p in enumerate(range(sl.start, sl.stop)):
+            if p in column:
+                sd[:, i] = np.sqrt(np.maximum(diag[:, column[p]], 0.0))
+        # the values are views of ``estimates`` (kept whole by the run): no copy per block
+        out[b.name] = EstimateSeries(b.name, b.report_key, t, estimates[:, estimate_slice(b.name)], sd, b.unit, b.axes)
     return out
 
 

@@ -508,7 +508,7 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
 
     ``imu`` = (time (N,), raw dtheta (N, 3), raw dv (N, 3), parked (N,) true where the vehicle is known to
     stand still, bridge_psd (N, 2): extra velocity [m^2/s^3] and attitude [rad^2/s] noise density over each
-    sample's interval, non-zero on the samples that bridge a gap in the IMU data); ``start`` = (state0 (10,), estimates0 (N_ESTIMATES,), P0 (n, n) of the ``active``
+    sample's interval, non-zero on the samples that bridge a gap in the IMU data, or one row of zeros where none does); ``start`` = (state0 (10,), estimates0 (N_ESTIMATES,), P0 (n, n) of the ``active``
     states); ``model`` = (active (n,) physical indices, q_psd (N_PHYSICAL,), tau (N_PHYSICAL,), off
     (:func:`block_offsets`), pairs (:func:`misalignment_pairs`), vertical_reset, max_interval [s],
     max_rejections); ``kinds`` = (reset_state, reset_row, reset_sign) per kind code
@@ -632,8 +632,9 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
                     sum_Gdv[r, c, axis] += C[r, c] * dv_c[axis]
                     sum_Gdth[r, c, axis] += C[r, c] * dth_c[axis]
         acc_dt += dt
-        acc_bridge_v += bridge_psd[k, 0] * dt
-        acc_bridge_a += bridge_psd[k, 1] * dt
+        if bridge_psd.shape[0] > 1:  # a single row: no gap to bridge
+            acc_bridge_v += bridge_psd[k, 0] * dt
+            acc_bridge_a += bridge_psd[k, 1] * dt
         step(state, prev, dth_c, dv_c, dth_p, dv_p, dt)
         dth_p[:] = dth_c
         dv_p[:] = dv_c

@@ -13,7 +13,7 @@ import tempfile
 
 import numpy as np
 
-MEMORY_BUDGET = 256 * 2**20
+MEMORY_BUDGET = 128 * 2**20
 """[bytes] a store holds this much in memory before it moves to disk."""
 
 

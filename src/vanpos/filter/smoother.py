@@ -117,19 +117,24 @@ class SmoothedSource(TrajectorySource):
         r = result
         e, diag_s, self.att_s = smooth_epoch_parts(r)
         lay = r.layout
-        active = list(lay.active)
+        active = np.asarray(lay.active)
         count = len(r.epoch_k)
-        err = np.zeros((count, N_PHYSICAL))
-        err[:, active] = e
-        before = err + r.dx  # relative to the state before each epoch's correction
         self.n_sensor = sum(SIZES[b] for b in SENSOR_BLOCKS)  # the sensor blocks come first among the estimates
         used = FIRST_ESTIMATE + self.n_sensor  # navigation and sensor errors; the other blocks are kept per epoch
-        self.err_after = np.ascontiguousarray(err[:, :used])
-        self.err_before = np.ascontiguousarray(before[:, :used])
-        var_s = np.full((count, N_PHYSICAL), np.nan)
-        var_s[:, active] = diag_s
-        self.var_s = np.ascontiguousarray(var_s[:, :6])
-        smoothed = r.estimates + err[:, FIRST_ESTIMATE:]
+        # the smoothed error in the physical order (zero where not estimated): relative to the state after each
+        # epoch's correction, and before it (plus the correction); only the columns the samples need
+        inside = active < used
+        self.err_after = np.zeros((count, used))
+        self.err_after[:, active[inside]] = e[:, inside]
+        self.err_before = self.err_after + r.dx[:, :used]
+        smoothed = r.estimates.copy()
+        beyond = active >= FIRST_ESTIMATE
+        smoothed[:, active[beyond] - FIRST_ESTIMATE] += e[:, beyond]
+        del e
+        var_s = np.full((count, 6), np.nan)
+        first = active < 6
+        var_s[:, active[first]] = diag_s[:, first]
+        self.var_s = var_s
         self.forward_times = ForwardSource(r).times if lay.vertical_reset else None
         if self.shifted:
             t_ref = self.stamps[0]

@@ -25,17 +25,16 @@ def read_numeric_csv(path, required, optional=()):
     :func:`vanpos.io.table.read_rows` without repairs: a bad cell, a short row or a NaN is an error
     naming its line and column.
     """
-    from vanpos.io.table import drop_bad_rows, read_lines, read_rows
+    from vanpos.io.table import drop_bad_rows, read_first_line, read_rows
 
     path = Path(path)
-    lines = read_lines(path)
-    header_line = lines[0] if lines else ""
+    header_line = read_first_line(path)
     header = [name.strip() for name in header_line.strip().split(",")]
     missing = [name for name in required if name not in header]
     if missing:
         raise VanposInputError(f"missing column '{missing[0]}' in the header row; expected columns: "
                                + ", ".join(required), path, 1, missing[0])
-    data, lines = read_rows(path, header, ",", header_lines=1, lines=lines)
+    data, lines = read_rows(path, header, ",", header_lines=1)
     data, lines = drop_bad_rows(path, data, lines, None, header)
     out = {name: data[:, header.index(name)] for name in list(required) + list(optional) if name in header}
     out["_first_line"] = int(lines[0])

@@ -42,6 +42,18 @@ def read_lines(path, newline=None):
     return text.splitlines(keepends=True) if newline is None else text.splitlines(keepends=True)
 
 
+def read_first_line(path):
+    """The first text line of the file at ``path`` ("" for an empty file); not text is an error as in
+    :func:`read_lines`."""
+    path = require_file(path)
+    with open(path, "rb") as handle:
+        raw = handle.readline()
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise VanposInputError(f"not a text (UTF-8) file: byte 0x{raw[exc.start]:02x} at line 1", path, 1) from None
+
+
 @dataclass
 class Repairs:
     """The repairs made while reading, for the run log: dicts of file, line, count and what was done."""
@@ -71,6 +83,10 @@ def read_rows(path, names, delimiter=None, header_lines=0, comment="#", repairs:
     n = len(names)
     need = n if min_fields is None else min_fields
     values, numbers = [], []
+    if lines is None:  # a clean table read block by block: the file's text is never whole in memory
+        fast = _stream_rows(path, n, delimiter, header_lines, comment)
+        if fast is not None:
+            return fast
     lines = read_lines(path) if lines is None else lines
     fast = _fast_rows(lines, n, delimiter, header_lines, comment)
     if fast is not None:
@@ -111,6 +127,61 @@ def read_rows(path, names, delimiter=None, header_lines=0, comment="#", repairs:
     if not values:
         raise VanposInputError("no data rows", path)
     return np.array(values, dtype=float), np.array(numbers)
+
+
+STREAM_BLOCK = 1 << 23
+"""[bytes] of a table parsed at a time by :func:`_stream_rows`."""
+
+
+def _stream_rows(path, n, delimiter, header_lines, comment):
+    """The clean-table case of :func:`read_rows` read in blocks of :data:`STREAM_BLOCK` bytes (cut at line
+    ends) into one preallocated array; None where any block is not a clean table (a bad cell, a short
+    row, a blank or comment line, a byte that is not text): the careful path then reads it and says where."""
+    import io
+    import warnings
+
+    with open(path, "rb") as handle:
+        for _ in range(header_lines):
+            handle.readline()
+        start = handle.tell()
+        lines, tail = 0, b""
+        for chunk in iter(lambda: handle.read(STREAM_BLOCK), b""):
+            lines += chunk.count(b"\n")
+            tail = chunk[-1:]
+        lines += 1 if tail not in (b"", b"\n") else 0
+        if lines == 0:
+            return None
+        out = np.empty((lines, n))
+        handle.seek(start)
+        done, rest = 0, b""
+        while True:
+            chunk = handle.read(STREAM_BLOCK)
+            text = rest + chunk
+            if chunk:
+                cut = text.rfind(b"\n") + 1
+                text, rest = text[:cut], text[cut:]
+            if not text:
+                if chunk:
+                    continue
+                break
+            count = text.count(b"\n") + (0 if text.endswith(b"\n") else 1)
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")  # a block of blank lines: the row count below says so
+                    block = np.loadtxt(io.StringIO(text.decode("utf-8")), delimiter=delimiter, comments=comment,
+                                       usecols=range(n), ndmin=2)
+            except (ValueError, IndexError, UnicodeDecodeError):
+                return None
+            if block.shape[0] != count or done + count > lines:  # blank or comment lines: the careful path
+                return None
+            out[done:done + count] = block
+            done += count
+            if not chunk:
+                break
+    if done != lines:
+        return None
+    first = header_lines + 1
+    return out, np.arange(first, first + lines)
 
 
 def _fast_rows(lines, n, delimiter, header_lines, comment):
