@@ -131,3 +131,34 @@ def test_bad_pos_files(tmp_path):
     assert info.value.line == 3 and info.value.field == "time"
     with pytest.raises(VanposInputError, match="expected a time"):
         read_pos(_write(tmp_path, "m.pos", good.replace("2025/07/08", "2025/13/08")))
+
+
+def test_a_table_read_in_blocks_is_the_table_read_whole(tmp_path, rng, monkeypatch):
+    """The IMU CSV is read block by block (the file's text never whole in memory): cut at line ends in
+    blocks of 1000 bytes it gives the careful reader's numbers and line numbers; a comment line, a NaN
+    row or a cut last line still go to the careful reader, which says where."""
+    import vanpos.io.table as table
+
+    n = 2000
+    imu = ImuData(2374 * 604800.0 + 1000.0 + np.arange(n) * 0.005, rng.normal(0, 1e-3, (n, 3)), rng.normal(0, 0.05, (n, 3)))
+    path = tmp_path / "imu.csv"
+    write_imu_csv(path, imu)
+    whole = read_imu_csv(path)
+    monkeypatch.setattr(table, "STREAM_BLOCK", 1000)
+    streamed = table._stream_rows(path, 8, ",", 1, "#")
+    assert streamed is not None and streamed[0].shape == (n, 8)
+    np.testing.assert_array_equal(streamed[1], np.arange(2, n + 2))
+    blocks = read_imu_csv(path)
+    np.testing.assert_array_equal(blocks.time, whole.time)
+    np.testing.assert_array_equal(blocks.dv_b, whole.dv_b)
+    text = path.read_text().splitlines(keepends=True)
+    for damaged, message in ((text[:500] + ["# a comment\n"] + text[500:], None),
+                             (text[:700] + [text[700].replace(text[700].split(",")[3], "x")] + text[701:],
+                              r"imu.csv:701 'dtheta_y_rad': expected a number, got 'x'")):
+        path.write_text("".join(damaged))
+        assert table._stream_rows(path, 8, ",", 1, "#") is None
+        if message is None:
+            np.testing.assert_array_equal(read_imu_csv(path).time, whole.time)
+        else:
+            with pytest.raises(VanposInputError, match=message):
+                read_imu_csv(path)

@@ -19,7 +19,7 @@ from vanpos.evaluation import horizontal_errors, in_windows, outage_score, parse
 from vanpos.filter.integration import PARKED_START_S, AidingOptions, Antenna, HeadingSeries, IntegrationOptions, NonholonomicAid, \
     OdometerAid, integrate
 from vanpos.filter.layout import BLOCK, estimate_slice
-from vanpos.filter.forward import ForwardSource, bracketing
+from vanpos.filter.forward import ForwardSource, WholeSource, bracketing
 from vanpos.filter.integrity import doubtful_periods, gyro_scale_against_course, verdict
 from vanpos.filter.measurements import FORCED
 from vanpos.filter.noise import GnssErrorModel
@@ -152,8 +152,7 @@ def _sensor_summary(traj):
 def body_motion(traj, imu: ImuData, rows):
     """Body acceleration (specific force with gravity removed) and compensated rate at the trajectory's
     samples, from the IMU rows ``rows`` (one per sample) and the smoothed sensor errors."""
-    from vanpos.earth import gravity_n
-    from vanpos.rotation import mat_from_rph
+    from vanpos.earth import gravity
 
     dt = imu.time[rows] - imu.time[np.maximum(rows - 1, 0)]
     dt[rows == 0] = imu.time[1] - imu.time[0]
@@ -163,8 +162,10 @@ def body_motion(traj, imu: ImuData, rows):
     if sensor is not None:
         rate -= sensor[:, estimate_slice("bg")]
         force -= sensor[:, estimate_slice("ba")]
-    C = mat_from_rph(traj.rph)
-    accel = force + np.einsum("nji,nj->ni", C, gravity_n(traj.lla[:, 0], traj.lla[:, 2]))
+    # C_bn g_n with g_n = (0, 0, g): g times the last row of C_nb = Rz(heading) Ry(pitch) Rx(roll)
+    roll, pitch = traj.rph[:, 0], traj.rph[:, 1]
+    down = np.column_stack([-np.sin(pitch), np.sin(roll) * np.cos(pitch), np.cos(roll) * np.cos(pitch)])
+    accel = force + down * gravity(traj.lla[:, 0], traj.lla[:, 2])[:, None]
     return accel, rate
 
 
@@ -326,6 +327,9 @@ def _run(project: Project, outputs, outages, progress):
     # the trajectories are made from the filter's records for the samples each use asks (a long run's
     # are never whole in memory): the scores at the reference epochs, the writers block by block
     fwd_traj, smoothed = ForwardSource(forward), result.smoothing
+    if len(fwd_traj) <= WHOLE_SAMPLES:  # a short run: each trajectory made once, shared by its writers
+        fwd_traj = WholeSource(fwd_traj)
+        smoothed = None if smoothed is None else WholeSource(smoothed)
     final = smoothed if smoothed is not None else fwd_traj
     doubts = doubtful_periods(result, options.filter, project.imu.noise_model(imu.rate_hz))
     if doubts:
@@ -385,9 +389,8 @@ def _run(project: Project, outputs, outages, progress):
     if project.output.report:
         from vanpos.report.process_report import write_report
 
-        index = report_samples(len(final))
-        waits.append(_in_background(outputs, write_report, stage, log, ref, gnss_used[0], _with_estimates(fwd_traj, index),
-                                    None if smoothed is None else _with_estimates(smoothed, index), forward, windows))
+        waits.append(_in_background(outputs, _report, write_report, stage, log, ref, gnss_used[0], fwd_traj, smoothed,
+                                    forward, windows))
     if project.output.forward_csv:
         waits.append(_in_background(outputs, write_forward_csv, stage, fwd_traj, project.output.rate_hz))
     written = write_products(project, stage, imu, forward, final, smoothed is not None)
@@ -460,6 +463,9 @@ def _in_background(outputs, job, *args):
     return wait
 
 
+WHOLE_SAMPLES = 250_000
+"""Runs of at most this many IMU samples (20 min at 200 Hz) make their trajectories whole once; longer
+ones make them block by block for each use."""
 REPORT_SAMPLES = 60_000
 """Most samples of a trajectory the report plots (a longer one is thinned to every k-th sample)."""
 
@@ -474,6 +480,13 @@ def _with_estimates(source, index):
     traj = source.samples(index)
     traj.estimates = source.estimates
     return traj
+
+
+def _report(write_report, out, log, ref, used, fwd, smoothed, forward, windows):
+    """The report, its trajectories made here (in the writer process) at :func:`report_samples`."""
+    index = report_samples(len(fwd))
+    return write_report(out, log, ref, used, _with_estimates(fwd, index),
+                        None if smoothed is None else _with_estimates(smoothed, index), forward, windows)
 
 
 def write_forward_csv(out: Path, source, rate_hz=None):

@@ -558,6 +558,31 @@ class ForwardSource(TrajectorySource):
         return var_p, var_m, att_p, att_m
 
 
+class WholeSource:
+    """A trajectory already whole in memory, offered as a :class:`TrajectorySource` (a short run's: made once
+    and shared by its writers instead of made by each)."""
+
+    def __init__(self, source: TrajectorySource):
+        self.trajectory = whole_trajectory(source)
+        self.times = self.trajectory.time
+        self.estimates = source.estimates
+        self.n = len(self.times)
+
+    def __len__(self):
+        return self.n
+
+    def samples(self, index) -> Trajectory:
+        """The samples ``index`` of the whole trajectory."""
+        t = self.trajectory
+        if len(index) == self.n:
+            return t
+        pick = (lambda a: None if a is None else a[index])
+        out = Trajectory(t.time[index], t.lla[index], t.v_n[index], t.rph[index], pick(t.sd_ned), pick(t.sd_v_n),
+                         pick(t.sd_rph))
+        out.extra = {k: v[index] for k, v in t.extra.items()}
+        return out
+
+
 def blocks(source: TrajectorySource, size=None, index=None):
     """The trajectory of ``source`` at the sample indices ``index`` (default: all), in consecutive blocks
     of ``size`` samples (:data:`BLOCK_SAMPLES`)."""

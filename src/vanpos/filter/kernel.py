@@ -496,7 +496,7 @@ def _store(state, out_lla, out_v, out_q, k):
         out_q[k, i] = state[6 + i]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, carry, k_range):
     """The forward pass over the IMU samples ``k_range`` = (k0, k1), resumable: fills the output arrays and
     returns (epochs written, the next sample to process).
@@ -876,7 +876,7 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
     return e, k
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def sample_sigmas(var_after, var_before, att_after, att_before, e0, e1, w, rph, sd_pos, sd_vel, sd_rph):
     """Sigmas at every sample from epoch covariances, interpolated between epochs as
     :func:`vanpos.filter.forward.epoch_interpolation` says.
@@ -905,7 +905,7 @@ def sample_sigmas(var_after, var_before, att_after, att_before, e0, e1, w, rph, 
             sd_rph[k, out_i] = math.sqrt(max(total, 0.0))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def smoothed_states(lla, v_n, q_nb, sensor_epochs, e0, e1, w, err_after, err_before, off, n_physical, out_lla,
                     out_v, out_q, out_sensor):
     """Apply the smoothed error, interpolated between epochs, to every forward state.

@@ -65,7 +65,7 @@ def _smooth(result, att, Ps_out):
     return e, diag, att_block
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _backward(P_minus, P_plus, Phi_top, Phi_diag, dx, att, e, diag, att_block, P_next, last, Ps_out):
     """The RTS recursion over one block of epochs, packed covariances (:func:`vanpos.filter.kalman.pack_symmetric`).
 

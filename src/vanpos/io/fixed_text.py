@@ -70,7 +70,7 @@ def _put_word(buf, pos, word):
     return pos + len(word)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def format_rows(table, decimals, delimiter, buf):
     """Write the rows of ``table`` (N, C) as text into ``buf`` (uint8, large enough: :func:`row_bound`),
     column ``c`` with ``decimals[c]`` decimals, ``delimiter`` between columns and a newline after each
