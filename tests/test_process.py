@@ -473,3 +473,23 @@ def test_an_imu_gap_is_a_doubtful_period_in_the_log_and_the_report(sim_drive, tm
     gaps = [d for d in log.doubtful if d.kind == "imu_gap"]
     assert len(gaps) == 1 and abs(gaps[0].end_tow_s - gaps[0].start_tow_s - 5.0) < 0.05, log.doubtful
     assert "gap in the IMU record" in (tmp_path / "o" / "report.html").read_text()
+
+
+def test_a_zero_sigma_and_outages_over_all_gnss_are_named(sim_drive, tmp_path):
+    """A GNSS sigma of 0 is an error naming the file, line and column (not an alignment message); outage
+    windows that withhold every GNSS epoch say so (not "the GNSS does not overlap the IMU")."""
+    folder, _ = sim_drive
+    lines = (folder / "gnss_primary.pos").read_text().splitlines(keepends=True)
+    first = next(i for i, line in enumerate(lines) if not line.startswith("%"))
+    fields = lines[first + 3].split()
+    fields[8] = "0.0000"  # sde of the fourth epoch
+    lines[first + 3] = "  ".join(fields) + "\n"
+    (tmp_path / "zero.pos").write_text("".join(lines))
+    config = tmp_path / "zero.toml"
+    config.write_text(project_text(folder).replace(str(folder / "gnss_primary.pos"), str(tmp_path / "zero.pos")))
+    with pytest.raises(VanposInputError, match=r"zero.pos:%d 'sde\(m\)': expected a sigma above 0" % (first + 4)):
+        process_file(config, progress=lambda m: None)
+    config.write_text(project_text(folder) + "\n[evaluation]\noutages = [[0.0, 604799.0]]\n")
+    with pytest.raises(VanposInputError, match="withhold every epoch of the primary GNSS") as info:
+        process_file(config, progress=lambda m: None)
+    assert info.value.field == "evaluation.outages" and not (tmp_path / "out").exists()

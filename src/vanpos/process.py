@@ -294,6 +294,11 @@ def _run(project: Project, outputs, outages, progress):
     windows = list(project.outages) + (parse_outages(path=project.outage_file) if project.outage_file else [])
     windows = sorted(windows + list(outages or []))
     gnss_used = [withhold(s, windows) for s in gnss_all] if windows else gnss_all
+    if windows and len(gnss_used[0]) == 0:
+        raise VanposInputError(f"the {len(windows)} outage window(s) withhold every epoch of the primary GNSS "
+                               f"({len(gnss_all[0])} epochs, week seconds {seconds_of_week(gnss_all[0].time[0]):.1f}.."
+                               f"{seconds_of_week(gnss_all[0].time[-1]):.1f}): nothing would aid the filter",
+                               project.path, field="evaluation.outages")
     t_read = _time.perf_counter() - wall
 
     progress("2/6 finding stops" + (f"; GNSS withheld in {len(windows)} outage window(s)" if windows else ""))

@@ -11,6 +11,7 @@ Whitespace-separated numbers, no header; time is GPS seconds of week (the week i
 import numpy as np
 
 from vanpos.containers import GnssSolution, ImuData, Trajectory
+from vanpos.errors import VanposInputError
 from vanpos.io.atomic import atomic_open
 from vanpos.io.table import drop_bad_rows, order_in_time, read_rows
 from vanpos.timescale import SECONDS_PER_WEEK, gps_seconds, week_tow
@@ -39,7 +40,12 @@ def read_kfgins_gnss(path, gps_week, repairs=None) -> GnssSolution:
     data, lines = _table(path, GNSS_NAMES, repairs)
     t = gps_seconds(gps_week, data[:, 0])
     keep = order_in_time(path, t, lines, repairs)
-    data = data[keep]
+    data, lines = data[keep], np.asarray(lines)[keep]
+    not_positive = data[:, 4:7] <= 0
+    if np.any(not_positive):
+        row, col = (int(x) for x in np.argwhere(not_positive)[0])
+        raise VanposInputError(f"expected a sigma above 0, got {data[row, 4 + col]:g}", path, int(lines[row]),
+                               GNSS_NAMES[4 + col])
     cov = np.zeros((len(data), 3, 3))
     for i in range(3):
         cov[:, i, i] = data[:, 4 + i] ** 2

@@ -98,6 +98,15 @@ def read_pos(path) -> GnssSolution:
         row = int(np.argwhere(~np.isfinite(values))[0, 0])
         raise VanposInputError("expected finite numbers", path, lines[row])
 
+    sigma_columns = [5, 6, 7] + ([16, 17, 18] if has_velocity else [])
+    not_positive = values[:, sigma_columns] <= 0
+    if np.any(not_positive):  # a sigma of 0 would make a fix certain: the filter would trust it absolutely
+        row, col = (int(x) for x in np.argwhere(not_positive)[0])
+        names = header[1:]
+        name = names[sigma_columns[col]] if sigma_columns[col] < len(names) else None
+        raise VanposInputError(f"expected a sigma above 0, got {values[row, sigma_columns[col]]:g} (a solution "
+                               "that states no uncertainty: scale it with sd_scale or drop the epoch)",
+                               path, lines[row], name)
     quality, n_sat = values[:, 3].astype(int), values[:, 4].astype(int)
     if xyz:
         lla = geodesy.ecef2lla(values[:, 0:3])
@@ -143,6 +152,12 @@ def _is_number(text):
     return True
 
 
+MIN_SD_M = 1e-4
+"""[m] the smallest position sigma written: the file's resolution (a simulated perfect fix gets it)."""
+MIN_SD_MPS = 1e-5
+"""[m/s] the smallest velocity sigma written."""
+
+
 def _signed_root(cov):
     return np.sign(cov) * np.sqrt(np.abs(cov))
 
@@ -165,7 +180,7 @@ def write_pos(path, solution: GnssSolution, program="vanpos simulate"):
     for k in range(len(solution)):
         lat, lon = np.degrees(solution.lla[k, 0:2])
         c = cov[k]
-        sd = np.sqrt(np.diag(c))
+        sd = np.maximum(np.sqrt(np.diag(c)), MIN_SD_M)  # a stated 0 would make the fix certain
         cross = _signed_root(np.array([c[0, 1], c[1, 2], c[2, 0]]))
         line = (f"{stamps[k]} {lat:14.9f} {lon:14.9f} {solution.lla[k, 2]:10.4f} {solution.quality[k]:3d} "
                 f"{solution.n_sat[k]:3d} " + " ".join(f"{x:8.4f}" for x in (*sd, *cross)) + "   0.00    0.0")
@@ -173,7 +188,8 @@ def write_pos(path, solution: GnssSolution, program="vanpos simulate"):
             cv = cov_v[k]
             v = solution.v_n[k] * np.array([1.0, 1.0, -1.0])
             line += " " + " ".join(f"{x:10.5f}" for x in v) + " " + " ".join(
-                f"{x:9.5f}" for x in (*np.sqrt(np.diag(cv)), *_signed_root(np.array([cv[0, 1], cv[1, 2], cv[2, 0]]))))
+                f"{x:9.5f}" for x in (*np.maximum(np.sqrt(np.diag(cv)), MIN_SD_MPS),
+                                      *_signed_root(np.array([cv[0, 1], cv[1, 2], cv[2, 0]]))))
         lines.append(line + "\n")
     with atomic_open(path) as handle:
         handle.writelines(lines)
