@@ -75,12 +75,12 @@ def plots(out, truth, runs, imu_errors, windows):
     margin = 0.6 * span
     axes[0].set_xlim(ned[:, 1].min() - margin, ned[:, 1].max() + margin)
     axes[0].set_ylim(ned[:, 0].min() - margin, ned[:, 0].max() + margin)
+    axes[0].set_aspect("equal", adjustable="box")  # its limits fixed: the box takes the aspect
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", bbox_to_anchor=(0.5, 0.0), ncol=len(labels), fontsize=8, frameon=False)
     axes[0].set_title("track (paper figs. 4-5): truth, pure INS (leaves the frame), integrated")
     axes[1].set_title("integrated only")
-    fig.subplots_adjust(bottom=0.2, wspace=0.25)
-    _save(fig, out / "track.png", plt)
+    _save(fig, out / "track.png", plt, bottom=0.16)  # the axis labels above the legend
     names.append("track.png")
 
     fig, axes = plt.subplots(3, 1, figsize=(12, 9), sharex=True)
