@@ -493,3 +493,23 @@ def test_a_zero_sigma_and_outages_over_all_gnss_are_named(sim_drive, tmp_path):
     with pytest.raises(VanposInputError, match="withhold every epoch of the primary GNSS") as info:
         process_file(config, progress=lambda m: None)
     assert info.value.field == "evaluation.outages" and not (tmp_path / "out").exists()
+
+
+def test_a_column_the_header_does_not_name_and_a_nan_mount_are_named(sim_drive, tmp_path):
+    """An IMU CSV with one field more per row than its header names is an error at line 2 saying so (not a
+    duplicate time stamp from shifted columns); a NaN in the mount rotation is the project file's key."""
+    folder, _ = sim_drive
+    lines = (folder / "imu.csv").read_text().splitlines(keepends=True)
+    (tmp_path / "imu.csv").write_text(lines[0] + "".join("7," + line for line in lines[1:]))
+    config = tmp_path / "extra.toml"
+    config.write_text(project_text(folder).replace(str(folder / "imu.csv"), str(tmp_path / "imu.csv")))
+    with pytest.raises(VanposInputError, match=r"imu.csv:2: the row has 9 fields, the header names 8"):
+        process_file(config, progress=lambda m: None)
+    table = project_text(folder).replace('format = "vanpos"', 'format = "table"\ncolumns = { week = "gps_week", '
+                                         'time = "gps_tow_s", gx = "dtheta_x_rad", gy = "dtheta_y_rad", gz = '
+                                         '"dtheta_z_rad", ax = "dv_x_mps", ay = "dv_y_mps", az = "dv_z_mps" }\n'
+                                         'gyro_unit = "rad"\naccel_unit = "m/s"\nsensor_to_body_rph_deg = [nan, 0.0, 0.0]')
+    config.write_text(table)
+    with pytest.raises(VanposInputError, match="sensor_to_body_rph_deg': expected .* finite degrees") as info:
+        process_file(config, progress=lambda m: None)
+    assert info.value.path == str(config)

@@ -7,6 +7,7 @@ The keys, their units and defaults are in ``docs/project-file.md`` and the comme
 ``examples/drive_0708.toml``.
 """
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -202,8 +203,10 @@ def _imu(sec: TomlTable):
         if rotations and all(isinstance(x, (int, float)) for x in rotations):
             rotations = [rotations]
         for r in rotations:
-            if not (isinstance(r, list) and len(r) == 3 and all(isinstance(x, (int, float)) for x in r)):
-                raise sec.error("sensor_to_body_rph_deg", f"expected [roll, pitch, yaw] triples in degrees, got {r!r}")
+            if not (isinstance(r, list) and len(r) == 3 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                                and math.isfinite(x) for x in r)):
+                raise sec.error("sensor_to_body_rph_deg", f"expected [roll, pitch, yaw] triples of finite degrees, "
+                                f"got {r!r}")
         table = ImuTableFormat(
             columns={k: v for k, v in columns.items() if k != "week"},
             header=sec.get("header", bool, True),

@@ -34,6 +34,12 @@ def read_numeric_csv(path, required, optional=()):
     if missing:
         raise VanposInputError(f"missing column '{missing[0]}' in the header row; expected columns: "
                                + ", ".join(required), path, 1, missing[0])
+    with open(path, "rb") as handle:  # the first data row against the header: a column added or missing
+        handle.readline()
+        first_row = handle.readline().decode("utf-8", "replace").strip()
+    if first_row and not first_row.startswith("#") and len(first_row.split(",")) != len(header):
+        raise VanposInputError(f"the row has {len(first_row.split(','))} fields, the header names {len(header)}: a "
+                               "column the header does not name (or the other way round)", path, 2)
     data, lines = read_rows(path, header, ",", header_lines=1)
     data, lines = drop_bad_rows(path, data, lines, None, header)
     out = {name: data[:, header.index(name)] for name in list(required) + list(optional) if name in header}
