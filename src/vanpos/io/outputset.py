@@ -166,15 +166,17 @@ class OutputSet:
     def entries(self, names):
         """Manifest entries (name, bytes, sha256) of the staged files ``names`` (a name ending in ``/``: every
         file under that folder)."""
-        out = []
+        from concurrent.futures import ThreadPoolExecutor
+
+        files = []
         for name in names:
             if name.endswith("/"):
-                for path in sorted((self.staging / name).rglob("*")):
-                    if path.is_file():
-                        out.append(file_entry(self.staging, path.relative_to(self.staging).as_posix()))
+                files += [p.relative_to(self.staging).as_posix() for p in sorted((self.staging / name).rglob("*"))
+                          if p.is_file()]
             else:
-                out.append(file_entry(self.staging, name))
-        return out
+                files.append(name)
+        with ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1)) as pool:  # hashlib releases the GIL
+            return list(pool.map(lambda f: file_entry(self.staging, f), files))
 
     def commit(self):
         """Move the complete staged set into place; the previous set is removed."""
