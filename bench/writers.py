@@ -1,5 +1,5 @@
 """Throughput of the trajectory writers: one hour of 200 Hz samples (720 000) as the trajectory CSV, the SBET and
-its smrmsg, and the KF-GINS navigation file.
+its smrmsg, the KF-GINS navigation file and (with pyarrow) Parquet.
 
 Run: ``python bench/writers.py [--samples N]``. Not a test: it prints the best of three warm runs per writer (the
 first call loads the compiled formatter). Synthetic values of a car's magnitudes; the files go to a temporary
@@ -7,6 +7,7 @@ folder.
 """
 
 import argparse
+import importlib.util
 import tempfile
 import time
 from pathlib import Path
@@ -37,6 +38,14 @@ def main():
                 "SBET": lambda: write_sbet(out / "t.sbet", traj, accel, rate),
                 "smrmsg": lambda: write_smrmsg(out / "t_smrmsg.out", traj),
                 "KF-GINS nav": lambda: write_kfgins_nav(out / "t.nav", traj)}
+        if importlib.util.find_spec("pyarrow") is not None:
+            from vanpos.io.trajectory_csv import TrajectoryParquetWriter
+
+            def parquet():
+                with TrajectoryParquetWriter(out / "t.parquet") as writer:
+                    writer.write(traj)
+
+            jobs["Parquet"] = parquet
         print(f"{n} samples:")
         for name, job in jobs.items():
             job()

@@ -513,3 +513,22 @@ def test_a_column_the_header_does_not_name_and_a_nan_mount_are_named(sim_drive, 
     with pytest.raises(VanposInputError, match="sensor_to_body_rph_deg': expected .* finite degrees") as info:
         process_file(config, progress=lambda m: None)
     assert info.value.path == str(config)
+
+
+def test_parquet_output_holds_the_csvs_numbers(sim_drive, tmp_path):
+    """``[output] parquet = true``: the final trajectory as Parquet, the CSV's columns at full precision (the CSV
+    rounds them), the week beside the seconds of week; listed in the manifest."""
+    pq = pytest.importorskip("pyarrow.parquet", reason="pyarrow (the parquet extra) is not installed")
+    folder, ds = sim_drive
+    config = tmp_path / "pq.toml"
+    config.write_text(project_text(folder).replace('dir = "out"', 'dir = "out"\nparquet = true\nreport = false'))
+    log = process_file(config, progress=lambda m: None)
+    table = pq.read_table(tmp_path / "out" / "smoothed.parquet")
+    csv = np.loadtxt(tmp_path / "out" / "smoothed.csv", delimiter=",", skiprows=1)
+    assert table.num_rows == len(csv) and table.column_names[0] == "gps_week"
+    assert set(table.column("gps_week").to_numpy()) == {1170}
+    for i, name in enumerate(("time", "lat_deg", "lon_deg", "h_m", "heading_deg", "sd_north_m")):
+        col = {"time": 0, "lat_deg": 1, "lon_deg": 2, "h_m": 3, "heading_deg": 9, "sd_north_m": 10}[name]
+        decimals = [6, 11, 11, 5, 8, 6][i]
+        np.testing.assert_allclose(table.column(name).to_numpy(), csv[:, col], atol=0.51 * 10.0 ** -decimals, rtol=0)
+    assert "smoothed.parquet" in [o["file"] for o in log.outputs]

@@ -517,7 +517,7 @@ def write_products(project: Project, out: Path, imu, forward, final, is_smoothed
     from vanpos.io.kfgins import NavWriter
     from vanpos.io.sbet import SbetWriter, SmrmsgWriter
     from vanpos.io.track import thin_index, write_geojson, write_kml
-    from vanpos.io.trajectory_csv import TrajectoryCsvWriter
+    from vanpos.io.trajectory_csv import TrajectoryCsvWriter, TrajectoryParquetWriter
 
     o = project.output
     written = []
@@ -528,6 +528,7 @@ def write_products(project: Project, out: Path, imu, forward, final, is_smoothed
         sbet = files.enter_context(SbetWriter(out / f"{stem}.sbet")) if o.sbet else None
         smrmsg = files.enter_context(SmrmsgWriter(out / f"{stem}_smrmsg.out")) if o.sbet else None
         nav = files.enter_context(NavWriter(out / f"{stem}.nav")) if o.kfgins_nav else None
+        parquet = files.enter_context(TrajectoryParquetWriter(out / f"{stem}.parquet")) if o.parquet else None
         rows = np.arange(len(final)) if index is None else index
         done = 0
         for block in blocks(final, index=index):
@@ -541,8 +542,10 @@ def write_products(project: Project, out: Path, imu, forward, final, is_smoothed
                 smrmsg.write(block)
             if nav is not None:
                 nav.write(block)
+            if parquet is not None:
+                parquet.write(block)
     written += (["smoothed.csv"] if csv is not None else []) + ([f"{stem}.sbet", f"{stem}_smrmsg.out"] if sbet else []) \
-        + ([f"{stem}.nav"] if nav is not None else [])
+        + ([f"{stem}.nav"] if nav is not None else []) + ([f"{stem}.parquet"] if parquet is not None else [])
     if o.kml or o.geojson:
         track = final.samples(thin_index(final.times, o.track_interval_s))
         if o.kml:

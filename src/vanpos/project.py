@@ -118,6 +118,8 @@ class Outputs:
     track_interval_s: float = 1.0
     rate_hz: float | None = None
     """Rate of the trajectory files (CSV, SBET, smrmsg, KF-GINS nav); None: the IMU's."""
+    parquet: bool = False
+    """The final trajectory as Parquet too (pyarrow)."""
 
 
 @dataclass
@@ -393,7 +395,7 @@ def load_project(path) -> Project:
         sbet=s.get("sbet", bool, True), kml=s.get("kml", bool, True), geojson=s.get("geojson", bool, True),
         kfgins_nav=s.get("kfgins_nav", bool, False), report=s.get("report", bool, True),
         track_interval_s=s.get("track_interval_s", float, 1.0, minimum=0.0),
-        rate_hz=s.get("rate_hz", float, None, minimum=0.0, exclusive=True))
+        rate_hz=s.get("rate_hz", float, None, minimum=0.0, exclusive=True), parquet=s.get("parquet", bool, False))
     s.done()
     s = root.table("evaluation")
     outages = sorted(s.windows("outages"))

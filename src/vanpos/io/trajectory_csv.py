@@ -83,3 +83,55 @@ def read_trajectory_csv(path, gps_week=0) -> Trajectory:
         block(COLUMNS[4:7]), np.radians(block(COLUMNS[7:10])),
         block(COLUMNS[10:13]), block(COLUMNS[13:16]), block(COLUMNS[16:19], np.pi / 180.0),
     )
+
+
+class TrajectoryParquetWriter:
+    """The trajectory CSV's columns in a Parquet file (pyarrow; ``pip install 'vanpos[parquet]'``), a row group per
+    block, float64 at full precision (no decimal rounding) plus ``gps_week`` (int32): for loading into pandas /
+    polars / GIS without parsing text. ``time`` counts seconds from the week in ``gps_week``, as in the CSV.
+    Written atomically when the block ends well."""
+
+    def __init__(self, path):
+        self.path = path
+        self.week = None
+
+    def __enter__(self):
+        import importlib.util
+
+        if importlib.util.find_spec("pyarrow") is None:
+            from vanpos.errors import VanposInputError
+
+            raise VanposInputError("Parquet output needs pyarrow: pip install 'vanpos[parquet]'", field="output.parquet")
+        from vanpos.io.atomic import atomic_open
+
+        self._context = atomic_open(self.path, "wb")
+        self._handle = self._context.__enter__()
+        self._writer = None
+        return self
+
+    def __exit__(self, *exc):
+        if self._writer is not None:
+            self._writer.close()
+        return self._context.__exit__(*exc)
+
+    def write(self, traj: Trajectory):
+        """Append the samples of ``traj`` as one row group."""
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        if self.week is None:
+            self.week = int(week_tow(traj.time[0])[0]) if len(traj) else 0
+        n = len(traj)
+        zeros = np.zeros((n, 3))
+        sd_ned = traj.sd_ned if traj.sd_ned is not None else zeros
+        sd_v = traj.sd_v_n if traj.sd_v_n is not None else zeros
+        sd_rph = np.degrees(traj.sd_rph) if traj.sd_rph is not None else zeros
+        rph = np.degrees(traj.rph)
+        rph[:, 2] = np.mod(rph[:, 2], 360.0)
+        values = [traj.time - self.week * SECONDS_PER_WEEK, np.degrees(traj.lla[:, 0]), np.degrees(traj.lla[:, 1]),
+                  traj.lla[:, 2], *traj.v_n.T, *rph.T, *sd_ned.T, *sd_v.T, *sd_rph.T]
+        table = pa.table({"gps_week": pa.array(np.full(n, self.week, np.int32)),
+                          **{name: pa.array(np.ascontiguousarray(v)) for name, v in zip(COLUMNS, values)}})
+        if self._writer is None:
+            self._writer = pq.ParquetWriter(self._handle, table.schema)
+        self._writer.write_table(table)
