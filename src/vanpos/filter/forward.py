@@ -345,22 +345,6 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
                          innovation, records, nav, tuple(parts))
 
 
-def epoch_interpolation(epoch_k, n_samples):
-    """For each sample: the epoch at or before it ``e0``, the next epoch ``e1`` and the weight of ``e1``.
-
-    At a sample that is an epoch ``e0 == e1`` and the weight is 0 (its after-update values are used);
-    in between, ``value = (1 - w) after[e0] + w before[e1]``.
-    """
-    k = np.arange(n_samples)
-    e0 = np.searchsorted(epoch_k, k, side="right") - 1
-    e1 = np.minimum(e0 + 1, len(epoch_k) - 1)
-    exact = epoch_k[e0] == k
-    e1[exact] = e0[exact]
-    span = np.maximum(epoch_k[e1] - epoch_k[e0], 1)
-    weight = np.where(exact, 0.0, (k - epoch_k[e0]) / span)
-    return e0, e1, weight
-
-
 def packed_diagonal(P, n):
     """The diagonals (E, n) of packed covariances (E, n (n + 1) / 2)."""
     return P[:, [i * n - i * (i - 1) // 2 for i in range(n)]]
@@ -420,20 +404,6 @@ def time_offset_at(estimates, t, t_ref):
     return est[..., estimate_slice("dt").start] + est[..., estimate_slice("dtr").start] * (t - t_ref)
 
 
-def resample_states(held, lla, v_n, q_nb, time):
-    """States known at increasing times ``held`` (N,), read at ``time`` (N,): position and velocity
-    linearly, attitude by normalised linear quaternion interpolation (sign-aligned neighbours)."""
-    idx = np.clip(np.searchsorted(held, time, side="right") - 1, 0, len(held) - 2)
-    span = held[idx + 1] - held[idx]
-    w = np.clip(np.divide(time - held[idx], span, out=np.zeros_like(span), where=span > 0), 0.0, 1.0)[:, None]
-    lla_r = lla[idx] * (1 - w) + lla[idx + 1] * w
-    v_r = v_n[idx] * (1 - w) + v_n[idx + 1] * w
-    q0, q1 = q_nb[idx], q_nb[idx + 1]
-    q1 = np.where(np.sum(q0 * q1, axis=1, keepdims=True) < 0, -q1, q1)
-    q_r = q0 * (1 - w) + q1 * w
-    return lla_r, v_r, q_r / np.linalg.norm(q_r, axis=1, keepdims=True)
-
-
 def _vertical_sd(result: ForwardResult, time):
     """The vertical sigmas of a vertical-reset layout: those of the measurements it was reset from
     (the position's and the velocity's down rows)."""
@@ -459,7 +429,7 @@ class TrajectorySource:
 
     On GPS time: the IMU stamps run late by the delay, and the state at stamp t_k is that of GPS time
     t_k - tau_k; the trajectory is those states (held at ``held``) read at its ``times`` (one shift, times
-    stay increasing), linearly between the two held states around each (:func:`resample_states`).
+    stay increasing), linearly between the two held states around each (:func:`resample_pairs`).
     """
 
     def __init__(self, result: ForwardResult):
@@ -497,7 +467,7 @@ class TrajectorySource:
             extra = {k: v[np.searchsorted(rows, index)] for k, v in extra.items()}  # at the stamps' own rows
         else:
             lla, v_n, q_nb, extra = self.states(index)
-        e0, e1, w = _interpolation(r.epoch_k, index)
+        e0, e1, w = epoch_interpolation(r.epoch_k, index)
         var_a, var_b, att_a, att_b = self.sigmas(index)
         traj = build_trajectory(time, lla, v_n, q_nb, var_a, var_b, att_a, att_b, e0, e1, w, r.layout,
                                 self.vertical_sd(index, time) if r.layout.vertical_reset else None)
@@ -509,8 +479,10 @@ class TrajectorySource:
         return _vertical_sd(self.result, time)
 
 
-def _interpolation(epoch_k, index):
-    """:func:`epoch_interpolation` at the sample indices ``index`` only."""
+def epoch_interpolation(epoch_k, index):
+    """For the sample indices ``index``: the epoch at or before each ``e0``, the next epoch ``e1`` and the weight
+    of ``e1``. At a sample that is an epoch ``e0 == e1`` and the weight is 0 (its after-update values are used);
+    in between, ``value = (1 - w) after[e0] + w before[e1]``."""
     k = np.asarray(index)
     e0 = np.searchsorted(epoch_k, k, side="right") - 1
     e1 = np.minimum(e0 + 1, len(epoch_k) - 1)
@@ -521,8 +493,9 @@ def _interpolation(epoch_k, index):
 
 
 def resample_pairs(held0, held1, time, lla, v_n, q_nb):
-    """:func:`resample_states` from the held states' pairs around each time: ``lla``, ``v_n``, ``q_nb`` as
-    (at held0, at held1) pairs; the same arithmetic, so the same numbers."""
+    """States held at the increasing times around each of ``time``, read at it: ``lla``, ``v_n``, ``q_nb`` as
+    (at held0, at held1) pairs; position and velocity linearly, attitude by normalised linear quaternion
+    interpolation (sign-aligned neighbours)."""
     span = held1 - held0
     w = np.clip(np.divide(time - held0, span, out=np.zeros_like(span), where=span > 0), 0.0, 1.0)[:, None]
     lla_r = lla[0] * (1 - w) + lla[1] * w
@@ -541,7 +514,7 @@ class ForwardSource(TrajectorySource):
         super().__init__(result)
         r = result
         if self.shifted:
-            e0, _, _ = _interpolation(r.epoch_k, np.arange(self.n))
+            e0, _, _ = epoch_interpolation(r.epoch_k, np.arange(self.n))
             self.held = np.maximum.accumulate(self.stamps - time_offset_at(r.estimates[e0], self.stamps, self.stamps[0]))
             del e0
             self.times = self.stamps - time_offset_at(r.estimates[-1], self.stamps, self.stamps[0])

@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit
 
 from vanpos.containers import Trajectory
-from vanpos.filter.forward import ForwardResult, ForwardSource, TrajectorySource, _interpolation, _vertical_sd, \
+from vanpos.filter.forward import ForwardResult, ForwardSource, TrajectorySource, _vertical_sd, epoch_interpolation, \
     estimate_series, time_offset_at, whole_trajectory
 from vanpos.filter.kalman import unpack_symmetric
 from vanpos.filter.kernel import block_offsets, smoothed_states
@@ -139,7 +139,7 @@ class SmoothedSource(TrajectorySource):
         if self.shifted:
             t_ref = self.stamps[0]
             tau_epoch = time_offset_at(smoothed, self.stamps[r.epoch_k], t_ref)
-            e0, e1, w = _interpolation(r.epoch_k, np.arange(self.n))
+            e0, e1, w = epoch_interpolation(r.epoch_k, np.arange(self.n))
             self.held = np.maximum.accumulate(self.stamps - (tau_epoch[e0] * (1 - w) + tau_epoch[e1] * w))
             del e0, e1, w
             self.times = self.stamps - time_offset_at(np.mean(smoothed, axis=0), self.stamps, t_ref)
@@ -149,7 +149,7 @@ class SmoothedSource(TrajectorySource):
         """The forward states at ``rows`` with the smoothed error applied, and the smoothed sensor errors."""
         r = self.result
         states = tuple(r.nav.take(name, rows) for name in ("lla", "v_n", "q_nb"))
-        e0, e1, w = _interpolation(r.epoch_k, rows)
+        e0, e1, w = epoch_interpolation(r.epoch_k, rows)
         n = len(rows)
         lla, v_n, q_nb = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 4))
         sensor = np.empty((n, self.n_sensor))
