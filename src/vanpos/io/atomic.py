@@ -28,3 +28,40 @@ def atomic_open(path, mode="w", **kwargs):
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+class BlockWriter:
+    """A binary file written block by block (a long run's trajectory is never whole in memory), appearing
+    atomically when its ``with`` block ends without an error (:func:`atomic_open`). Subclasses define
+    ``write(traj, ...)``, appending to :attr:`handle`, and may override :meth:`opened` / :meth:`finish`;
+    :meth:`week_of` gives the GPS week the file's times count from (its first sample's)."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.week = None
+        self.handle = None
+
+    def __enter__(self):
+        self._context = atomic_open(self.path, "wb")
+        self.handle = self._context.__enter__()
+        self.opened()
+        return self
+
+    def __exit__(self, kind, value, traceback):
+        if kind is None:
+            self.finish()
+        return self._context.__exit__(kind, value, traceback)
+
+    def opened(self):
+        """Called once the file is open (a header, a format's writer)."""
+
+    def finish(self):
+        """Called before a complete file is closed (a footer)."""
+
+    def week_of(self, time):
+        """The file's GPS week, fixed by the first times written: one week's count, increasing across a rollover."""
+        if self.week is None:
+            from vanpos.timescale import week_tow
+
+            self.week = int(week_tow(time[0])[0]) if len(time) else 0
+        return self.week

@@ -12,7 +12,7 @@ import numpy as np
 
 from vanpos.containers import GnssSolution, ImuData, Trajectory
 from vanpos.errors import VanposInputError
-from vanpos.io.atomic import atomic_open
+from vanpos.io.atomic import BlockWriter, atomic_open
 from vanpos.io.table import drop_bad_rows, order_in_time, read_rows
 from vanpos.timescale import SECONDS_PER_WEEK, gps_seconds, week_tow
 
@@ -69,19 +69,8 @@ def write_kfgins_nav(path, traj: Trajectory):
         writer.write(traj)
 
 
-class NavWriter:
+class NavWriter(BlockWriter):
     """A KF-GINS navigation file written block by block (atomically, when the block ends well)."""
-
-    def __init__(self, path):
-        self.path = path
-
-    def __enter__(self):
-        self._context = atomic_open(self.path, "wb")
-        self._handle = self._context.__enter__()
-        return self
-
-    def __exit__(self, *exc):
-        return self._context.__exit__(*exc)
 
     def write(self, traj: Trajectory):
         """Append ``traj``'s samples: ``%d %.6f %.10f %.10f %.4f`` + 3 x ``%.5f`` + 3 x ``%.6f``."""
@@ -91,7 +80,7 @@ class NavWriter:
         rph = np.degrees(traj.rph)
         rph[:, 2] = np.mod(rph[:, 2], 360.0)
         table = np.column_stack([week, tow, np.degrees(traj.lla[:, :2]), traj.lla[:, 2], traj.v_n, rph])
-        if not write_fixed(self._handle, table, np.array([0, 6, 10, 10, 4, 5, 5, 5, 6, 6, 6]), delimiter=" "):
+        if not write_fixed(self.handle, table, np.array([0, 6, 10, 10, 4, 5, 5, 5, 6, 6, 6]), delimiter=" "):
             raise ValueError("a navigation value of 1e15 or more: not a trajectory")
 
 

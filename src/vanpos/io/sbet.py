@@ -19,8 +19,8 @@ import numpy as np
 
 from vanpos.containers import Trajectory
 from vanpos.errors import VanposInputError
-from vanpos.io.atomic import atomic_open
-from vanpos.timescale import SECONDS_PER_WEEK, week_tow
+from vanpos.io.atomic import BlockWriter
+from vanpos.timescale import SECONDS_PER_WEEK
 from vanpos.units import ARCMIN
 
 SBET_FIELDS = ("time", "lat", "lon", "height", "vx", "vy", "vz", "roll", "pitch", "platform_heading",
@@ -48,54 +48,33 @@ def _record_block(handle, columns):
         handle.write(memoryview(rec[:rows]).cast("B"))
 
 
-class _Records:
-    """Records written block by block into a file that appears, atomically, when the block ends well."""
-
-    def __init__(self, path):
-        self.path = path
-        self.week0 = None
-
-    def __enter__(self):
-        self._context = atomic_open(self.path, "wb")
-        self._handle = self._context.__enter__()
-        return self
-
-    def __exit__(self, *exc):
-        return self._context.__exit__(*exc)
-
-    def _time(self, traj):
-        if self.week0 is None:
-            self.week0 = int(week_tow(traj.time[0])[0])
-        return traj.time - self.week0 * SECONDS_PER_WEEK  # one week's count, increasing across a rollover
-
-
-class SbetWriter(_Records):
+class SbetWriter(BlockWriter):
     """An SBET written block by block: :meth:`write` each block of the trajectory in time order."""
 
     def write(self, traj: Trajectory, accel_b=None, rate_b=None):
         """Append ``traj``'s samples (IMU point) with body ``accel_b`` / ``rate_b`` (N, 3) or zeros."""
         n = len(traj)
         zeros = np.zeros((n, 3)) if accel_b is None or rate_b is None else None
-        _record_block(self._handle, [self._time(traj), traj.lla, traj.v_n, traj.rph[:, :2],
+        _record_block(self.handle, [traj.time - self.week_of(traj.time) * SECONDS_PER_WEEK, traj.lla, traj.v_n, traj.rph[:, :2],
                                      np.mod(traj.rph[:, 2], 2 * np.pi), np.zeros(n),  # wander angle 0
                                      zeros if accel_b is None else accel_b, zeros if rate_b is None else rate_b])
 
 
-class SmrmsgWriter(_Records):
+class SmrmsgWriter(BlockWriter):
     """An smrmsg (the SBET's sigmas) written block by block."""
 
     def write(self, traj: Trajectory):
         """Append ``traj``'s sigmas."""
         if traj.sd_ned is None or traj.sd_v_n is None or traj.sd_rph is None:
             raise ValueError("the trajectory has no sigmas")
-        _record_block(self._handle, [self._time(traj), traj.sd_ned, traj.sd_v_n, traj.sd_rph / ARCMIN])
+        _record_block(self.handle, [traj.time - self.week_of(traj.time) * SECONDS_PER_WEEK, traj.sd_ned, traj.sd_v_n, traj.sd_rph / ARCMIN])
 
 
 def write_sbet(path, traj: Trajectory, accel_b=None, rate_b=None):
     """Write ``traj`` (IMU point) as an SBET; ``accel_b`` / ``rate_b`` (N, 3) or zeros; returns its GPS week."""
     with SbetWriter(path) as writer:
         writer.write(traj, accel_b, rate_b)
-    return writer.week0
+    return writer.week
 
 
 def write_smrmsg(path, traj: Trajectory):

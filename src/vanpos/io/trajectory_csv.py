@@ -15,8 +15,9 @@ sigma is known.
 import numpy as np
 
 from vanpos.containers import Trajectory
+from vanpos.io.atomic import BlockWriter
 from vanpos.io.csv_table import NumericRows, check_increasing, read_numeric_csv
-from vanpos.timescale import SECONDS_PER_WEEK, week_tow
+from vanpos.timescale import SECONDS_PER_WEEK
 
 COLUMNS = ("time", "lat_deg", "lon_deg", "h_m", "vn_mps", "ve_mps", "vd_mps",
            "roll_deg", "pitch_deg", "heading_deg",
@@ -34,38 +35,30 @@ def write_trajectory_csv(path, traj: Trajectory):
     return writer.week
 
 
-class TrajectoryCsvWriter:
-    """The trajectory CSV written block by block (a long run's trajectory is never whole in memory): use
-    as a context manager, :meth:`write` each block in time order; the file appears, atomically, when the
-    block ends without an error. ``week``: the GPS week the ``time`` column counts from (the first sample's)."""
+def trajectory_columns(traj: Trajectory, week):
+    """The values of :data:`COLUMNS` for ``traj``, ``time`` counted from GPS week ``week``: degrees, heading in
+    [0, 360), sigmas 0 where the trajectory has none."""
+    zeros = np.zeros((len(traj), 3))
+    sd_ned = traj.sd_ned if traj.sd_ned is not None else zeros
+    sd_v = traj.sd_v_n if traj.sd_v_n is not None else zeros
+    sd_rph = np.degrees(traj.sd_rph) if traj.sd_rph is not None else zeros
+    rph = np.degrees(traj.rph)
+    rph[:, 2] = np.mod(rph[:, 2], 360.0)
+    return [traj.time - week * SECONDS_PER_WEEK, np.degrees(traj.lla[:, 0]), np.degrees(traj.lla[:, 1]),
+            traj.lla[:, 2], *traj.v_n.T, *rph.T, *sd_ned.T, *sd_v.T, *sd_rph.T]
 
-    def __init__(self, path):
-        self.path = path
-        self.week = None
 
-    def __enter__(self):
-        from vanpos.io.atomic import atomic_open
+class TrajectoryCsvWriter(BlockWriter):
+    """The trajectory CSV written block by block: :meth:`write` each block in time order; ``week``: the GPS
+    week the ``time`` column counts from (the first sample's)."""
 
-        self._context = atomic_open(self.path, "wb")
-        self._rows = NumericRows(self._context.__enter__(), COLUMNS, FORMATS)
-        return self
-
-    def __exit__(self, *exc):
-        return self._context.__exit__(*exc)
+    def opened(self):
+        """The header row."""
+        self._rows = NumericRows(self.handle, COLUMNS, FORMATS)
 
     def write(self, traj: Trajectory):
         """Append the samples of ``traj``."""
-        if self.week is None:
-            self.week = int(week_tow(traj.time[0])[0]) if len(traj) else 0
-        zeros = np.zeros((len(traj), 3))
-        sd_ned = traj.sd_ned if traj.sd_ned is not None else zeros
-        sd_v = traj.sd_v_n if traj.sd_v_n is not None else zeros
-        sd_rph = np.degrees(traj.sd_rph) if traj.sd_rph is not None else zeros
-        rph = np.degrees(traj.rph)
-        rph[:, 2] = np.mod(rph[:, 2], 360.0)
-        self._rows.write([traj.time - self.week * SECONDS_PER_WEEK, np.degrees(traj.lla[:, 0]),
-                          np.degrees(traj.lla[:, 1]), traj.lla[:, 2], *traj.v_n.T, *rph.T, *sd_ned.T, *sd_v.T,
-                          *sd_rph.T])
+        self._rows.write(trajectory_columns(traj, self.week_of(traj.time)))
 
 
 def read_trajectory_csv(path, gps_week=0) -> Trajectory:
@@ -85,15 +78,10 @@ def read_trajectory_csv(path, gps_week=0) -> Trajectory:
     )
 
 
-class TrajectoryParquetWriter:
+class TrajectoryParquetWriter(BlockWriter):
     """The trajectory CSV's columns in a Parquet file (pyarrow; ``pip install 'vanpos[parquet]'``), a row group per
     block, float64 at full precision (no decimal rounding) plus ``gps_week`` (int32): for loading into pandas /
-    polars / GIS without parsing text. ``time`` counts seconds from the week in ``gps_week``, as in the CSV.
-    Written atomically when the block ends well."""
-
-    def __init__(self, path):
-        self.path = path
-        self.week = None
+    polars / GIS without parsing text. ``time`` counts seconds from the week in ``gps_week``, as in the CSV."""
 
     def __enter__(self):
         import importlib.util
@@ -102,36 +90,23 @@ class TrajectoryParquetWriter:
             from vanpos.errors import VanposInputError
 
             raise VanposInputError("Parquet output needs pyarrow: pip install 'vanpos[parquet]'", field="output.parquet")
-        from vanpos.io.atomic import atomic_open
-
-        self._context = atomic_open(self.path, "wb")
-        self._handle = self._context.__enter__()
         self._writer = None
-        return self
+        return super().__enter__()
 
-    def __exit__(self, *exc):
+    def finish(self):
+        """The Parquet footer."""
         if self._writer is not None:
             self._writer.close()
-        return self._context.__exit__(*exc)
 
     def write(self, traj: Trajectory):
         """Append the samples of ``traj`` as one row group."""
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        if self.week is None:
-            self.week = int(week_tow(traj.time[0])[0]) if len(traj) else 0
-        n = len(traj)
-        zeros = np.zeros((n, 3))
-        sd_ned = traj.sd_ned if traj.sd_ned is not None else zeros
-        sd_v = traj.sd_v_n if traj.sd_v_n is not None else zeros
-        sd_rph = np.degrees(traj.sd_rph) if traj.sd_rph is not None else zeros
-        rph = np.degrees(traj.rph)
-        rph[:, 2] = np.mod(rph[:, 2], 360.0)
-        values = [traj.time - self.week * SECONDS_PER_WEEK, np.degrees(traj.lla[:, 0]), np.degrees(traj.lla[:, 1]),
-                  traj.lla[:, 2], *traj.v_n.T, *rph.T, *sd_ned.T, *sd_v.T, *sd_rph.T]
-        table = pa.table({"gps_week": pa.array(np.full(n, self.week, np.int32)),
+        week = self.week_of(traj.time)
+        values = trajectory_columns(traj, week)
+        table = pa.table({"gps_week": pa.array(np.full(len(traj), week, np.int32)),
                           **{name: pa.array(np.ascontiguousarray(v)) for name, v in zip(COLUMNS, values)}})
         if self._writer is None:
-            self._writer = pq.ParquetWriter(self._handle, table.schema)
+            self._writer = pq.ParquetWriter(self.handle, table.schema)
         self._writer.write_table(table)
