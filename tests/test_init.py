@@ -50,6 +50,7 @@ def test_init_on_our_files_runs_and_the_trajectory_is_right(sim, tmp_path):
     assert any("lever arm" in c for c in check)
     text = config.read_text()
     assert 'format = "vanpos"' in text and "CHECK" in text
+    assert "velocity = true" in text  # the simulated velocity agrees with the positions: kept
     # the antenna is 1.6 m above the IMU in the simulation: the user's lever arm, as the file tells them to
     config.write_text(text.replace("lever_arm_m = [0.0, 0.0, 0.0]    # CHECK: IMU centre to this antenna",
                                    "lever_arm_m = [0.0, 0.0, -1.6]    # IMU centre to this antenna", 1)

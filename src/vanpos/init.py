@@ -28,7 +28,6 @@ motion to tell the forward axis) is an error naming the file and what it looked 
 """
 
 import re
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -40,21 +39,19 @@ GYRO_NAMES = r"(g|w|gyr|gyro|omega|rate|ang(ular)?[_ ]?rate|wb)[_ ]?"
 ACCEL_NAMES = r"(a|acc|accel|f|fb|sf)[_ ]?"
 
 
-@dataclass
-class Guess:
-    """One file's findings: the project-file lines for it and the notes said to the user."""
-
-    lines: list = field(default_factory=list)
-    notes: list = field(default_factory=list)
-    check: list = field(default_factory=list)
-
-
 def _header(path):
-    from vanpos.io.table import read_lines
+    """The file's first line that is neither blank nor a ``#`` comment (the file is not read further)."""
+    from vanpos.io.table import require_file
 
-    lines = read_lines(path)
-    first = next((line for line in lines if line.strip() and not line.startswith("#")), "")
-    return lines, first
+    with open(require_file(path), "rb") as handle:
+        for number, raw in enumerate(handle, 1):
+            try:
+                line = raw.decode("utf-8")
+            except UnicodeDecodeError:
+                raise VanposInputError("not a text (UTF-8) file", path, number) from None
+            if line.strip() and not line.startswith("#"):
+                return line
+    return ""
 
 
 def _split(line):
@@ -67,14 +64,6 @@ def _split(line):
     return line.split(), "whitespace"
 
 
-def _is_number(text):
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
-
-
 def _find(names, pattern):
     """The first header name matching ``pattern`` (case-insensitive, whole name up to a unit suffix)."""
     for name in names:
@@ -84,22 +73,15 @@ def _find(names, pattern):
 
 
 def _table(path, names, delimiter):
-    """The numeric table of a headed CSV as {name: (N,)} (rows that do not parse are left out)."""
-    sep = {",": ",", ";": ";", "tab": "\t"}.get(delimiter)
-    from vanpos.io.table import read_lines
+    """The numeric table of a headed file as {name: (N,)}, read by the project's table reader (a bad cell is an
+    error naming its line; rows with NaN are dropped)."""
+    from vanpos.io.table import Repairs, drop_bad_rows, read_rows
 
-    rows = []
-    for line in read_lines(path)[1:]:
-        parts = line.split(sep) if sep else line.split()
-        if len(parts) != len(names):
-            continue
-        try:
-            rows.append([float(p) for p in parts])
-        except ValueError:
-            continue
-    if len(rows) < 10:
-        raise VanposInputError(f"fewer than 10 numeric rows under the header ({len(rows)})", path)
-    data = np.array(rows)
+    sep = {",": ",", ";": ";", "tab": "\t"}.get(delimiter)
+    data, lines = read_rows(path, names, sep, header_lines=1, repairs=Repairs())
+    data, _ = drop_bad_rows(path, data, lines, Repairs(), names)
+    if len(data) < 10:
+        raise VanposInputError(f"fewer than 10 numeric rows under the header ({len(data)})", path)
     return {n: data[:, i] for i, n in enumerate(names)}
 
 
@@ -143,9 +125,11 @@ def _unit_from_name(name, options):
     return None
 
 
-def _imu_table(path, lines, first):
+def _imu_table(path, first):
+    from vanpos.io.table import is_number
+
     names, delimiter = _split(first)
-    if all(_is_number(n) for n in names):
+    if all(is_number(n) for n in names):
         raise VanposInputError("the IMU file has no header row: vanpos init reads tables whose first row names "
                                "the columns (or vanpos / KF-GINS files); write the [imu] table by hand "
                                "(docs/project-file.md)", path)
@@ -199,7 +183,7 @@ def _imu_table(path, lines, first):
 
 def _imu(path):
     """(lines for [imu], notes, time (N,), rate (N, 3) [rad/s], specific force (N, 3) [m/s^2]) in sensor axes."""
-    lines, first = _header(path)
+    first = _header(path)
     fields, _ = _split(first)
     if [f.lower() for f in fields[:2]] == ["gps_week", "gps_tow_s"] and any("dtheta" in f for f in fields):
         from vanpos.io.imu_csv import read_imu_csv
@@ -207,12 +191,12 @@ def _imu(path):
         imu = read_imu_csv(path)
         return ['format = "vanpos"'], ["our IMU CSV (body-frame increments): no unit or axis guess needed"], \
             imu.time, imu.omega_ib_b, imu.f_b
-    return _imu_table(path, lines, first)
+    return _imu_table(path, first)
 
 
 def _gnss(path):
     """(lines for [[gnss]], notes, GnssSolution) of a GNSS file."""
-    lines, first = _header(path)
+    first = _header(path)
     if first.startswith("%") or path.suffix.lower() == ".pos":
         from vanpos.io.rtklib_pos import read_pos
 
@@ -244,7 +228,9 @@ def _gnss(path):
 
 def _velocity_agreement(sol):
     """90th percentile, while driving, of the horizontal difference between a solution's velocity and the
-    central differences of its positions, in sigmas of both; None where too few epochs."""
+    central differences of its positions, in sigmas of both; None where too few epochs. With honest sigmas
+    the difference's norm over ``sqrt(2 var)`` (var: the per-axis variance of both) has a 90th percentile of
+    1.52 (a 2-D Rayleigh); the caller's threshold of 3 is twice that."""
     from dataclasses import replace
 
     from vanpos.ins.alignment import gnss_velocity

@@ -18,7 +18,7 @@ from vanpos import geodesy
 from vanpos.containers import GnssSolution
 from vanpos.errors import VanposInputError
 from vanpos.io.atomic import atomic_open
-from vanpos.io.table import read_lines, require_file
+from vanpos.io.table import is_number, read_lines, require_file
 from vanpos.timescale import calendar_strings, gps_seconds, gps_seconds_from_calendar, utc_to_gps
 
 
@@ -77,7 +77,7 @@ def read_pos(path) -> GnssSolution:
     try:
         values = cells[:, 2:].astype(float)
     except ValueError:
-        row, col = next((i, j) for i, row in enumerate(cells[:, 2:]) for j, x in enumerate(row) if not _is_number(x))
+        row, col = next((i, j) for i, row in enumerate(cells[:, 2:]) for j, x in enumerate(row) if not is_number(x))
         names = header[1:]
         raise VanposInputError(f"expected a number, got {cells[row, 2 + col]!r}", path, lines[row],
                                names[col] if col < len(names) else None) from None
@@ -143,13 +143,6 @@ def _is_time(date, clock, calendar):
         return False
     return True
 
-
-def _is_number(text):
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 MIN_SD_M = 1e-4

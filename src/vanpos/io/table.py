@@ -42,6 +42,15 @@ def read_lines(path, newline=None):
     return text.splitlines(keepends=True) if newline is None else text.splitlines(keepends=True)
 
 
+def is_number(text):
+    """Whether ``text`` reads as a float."""
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def read_first_line(path):
     """The first text line of the file at ``path`` ("" for an empty file); not text is an error as in
     :func:`read_lines`."""
