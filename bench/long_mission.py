@@ -22,47 +22,13 @@ import threading
 import time
 from pathlib import Path
 
-LOOP = """
-[[segment]]
-type = "cruise"
-duration_s = 80.0
-[[segment]]
-type = "turn"
-angle_deg = 90.0
-duration_s = 8.0
-[[segment]]
-type = "cruise"
-duration_s = 50.0
-[[segment]]
-type = "turn"
-angle_deg = 90.0
-duration_s = 8.0
-[[segment]]
-type = "cruise"
-duration_s = 80.0
-[[segment]]
-type = "turn"
-angle_deg = 90.0
-duration_s = 8.0
-[[segment]]
-type = "cruise"
-duration_s = 50.0
-[[segment]]
-type = "turn"
-angle_deg = 90.0
-duration_s = 8.0
-[[segment]]
-type = "stop"
-duration_s = 8.0
-[[segment]]
-type = "static"
-duration_s = 30.0
-[[segment]]
-type = "accelerate"
-speed_mps = 15.0
-duration_s = 8.0
-"""
-LOOP_S = 80 + 8 + 50 + 8 + 80 + 8 + 50 + 8 + 8 + 30 + 8
+LOOP_SEGMENTS = [("cruise", 80.0), ("turn", 8.0), ("cruise", 50.0), ("turn", 8.0), ("cruise", 80.0), ("turn", 8.0),
+                 ("cruise", 50.0), ("turn", 8.0), ("stop", 8.0), ("static", 30.0), ("accelerate", 8.0)]
+"""One loop of the mission: a rectangle at 15 m/s (right turns of 90 deg), then a 30 s stop."""
+LOOP = "".join(f'\n[[segment]]\ntype = "{kind}"\n' + ("angle_deg = 90.0\n" if kind == "turn" else "")
+               + ("speed_mps = 15.0\n" if kind == "accelerate" else "") + f"duration_s = {seconds}\n"
+               for kind, seconds in LOOP_SEGMENTS)
+LOOP_S = sum(seconds for _, seconds in LOOP_SEGMENTS)
 
 
 def scenario_text(hours, rate_hz):

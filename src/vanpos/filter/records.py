@@ -121,9 +121,3 @@ class RecordStore:
         if self.rows == 0:
             return np.empty((0,) + shape, dtype)
         return np.memmap(self._files[name], dtype, "r", shape=(self.rows,) + shape)
-
-    def blocks(self, name, size, reverse=False):
-        """(start, rows) of field ``name`` in blocks of ``size`` rows, first to last (or last to first)."""
-        starts = list(range(0, self.rows, size))
-        for start in (starts[::-1] if reverse else starts):
-            yield start, self.read(name, start, start + size)
