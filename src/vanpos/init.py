@@ -105,7 +105,9 @@ def _time_base(path, names, table, what):
         gpst = "gpst" in low
         t = secs - UNIX_TO_GPS_S if gpst else utc_to_gps(secs - UNIX_TO_GPS_S)
         ref = "unix_gpst" if gpst else "unix_utc"
-        return name, None, unit, ref, t, [f"time: {name!r}, Unix {unit} in {'GPST' if gpst else 'UTC'} (by its name)"]
+        said = "by its name" if gpst or "utc" in low else \
+            "CHECK: its name says neither GPST nor UTC, UTC assumed (the two are 18 s apart)"
+        return name, None, unit, ref, t, [f"time: {name!r}, Unix {unit} in {'GPST' if gpst else 'UTC'} ({said})"]
     cand = _find(names, r"(time|t|timestamp|stamp|gps_time|sec|seconds|ms|time_ms|t_ms)")
     if cand is not None:
         raise VanposInputError(
@@ -380,6 +382,7 @@ def write_init(imu_path, gnss_paths, out, odometer=None, force=False, progress=p
             f"({seconds_of_week(sol.time[0]):.1f}..{seconds_of_week(sol.time[-1]):.1f}) share under 10 s: a wrong "
             "time base (UTC vs GPST, a device clock) or files of different drives", imu_path)
     check = ["the lever arms (written as zero): IMU centre to each antenna, body axes forward-right-down, metres"]
+    check += [note for note in notes if "CHECK:" in note]  # what a guess said it could not tell
     mount_lines = []
     if imu_lines[0] != 'format = "vanpos"':
         rph, mnotes, parked, rest = _mount(imu_path, t, rate, force_b, sol)
