@@ -169,11 +169,11 @@ def body_motion(traj, imu: ImuData, rows):
     return accel, rate
 
 
-def _time_offset_log(project, forward, fwd_traj, smoothed, imu) -> TimeOffset:
+def _time_offset_log(project, forward, fwd_source, smoothed_source, imu) -> TimeOffset:
     """The IMU time offset (given + estimated) at the start of the run, its drift, with sigmas."""
     given = project.imu.time_offset_s
     out = TimeOffset(given, float(seconds_of_week(imu.time[forward.start:forward.start + 1])[0]))
-    for label, traj in (("forward_final", fwd_traj), ("smoothed", smoothed)):
+    for label, traj in (("forward_final", fwd_source), ("smoothed", smoothed_source)):
         if traj is None:
             continue
         row = -1 if label == "forward_final" else 0  # smoothed: constants, the same at every epoch
@@ -331,11 +331,11 @@ def _run(project: Project, outputs, outages, progress):
     imu = forward.imu  # with any gap bridged
     # the trajectories are made from the filter's records for the samples each use asks (a long run's
     # are never whole in memory): the scores at the reference epochs, the writers block by block
-    fwd_traj, smoothed = ForwardSource(forward), result.smoothing
-    if len(fwd_traj) <= WHOLE_SAMPLES:  # a short run: each trajectory made once, shared by its writers
-        fwd_traj = WholeSource(fwd_traj)
-        smoothed = None if smoothed is None else WholeSource(smoothed)
-    final = smoothed if smoothed is not None else fwd_traj
+    fwd_source, smoothed_source = ForwardSource(forward), result.smoothing
+    if len(fwd_source) <= WHOLE_SAMPLES:  # a short run: each trajectory made once, shared by its writers
+        fwd_source = WholeSource(fwd_source)
+        smoothed_source = None if smoothed_source is None else WholeSource(smoothed_source)
+    final = smoothed_source if smoothed_source is not None else fwd_source
     doubts = doubtful_periods(result, options.filter, project.imu.noise_model(imu.rate_hz))
     if doubts:
         progress(f"    {len(doubts)} doubtful period(s), {sum(d.severe for d in doubts)} severe (listed at the end "
@@ -355,8 +355,8 @@ def _run(project: Project, outputs, outages, progress):
         state=forward.layout.description, alignment=result.alignment.as_dict(),
         measurements=forward.measurement_summary(), innovations=_innovation_statistics(forward),
         rejected=_week_seconds(forward.rejected()[:500]), forced=_week_seconds(forward.rejected(FORCED)[:500]),
-        sensor_errors_forward_end=_sensor_summary(fwd_traj),
-        sensor_errors_smoothed_end=None if smoothed is None else _sensor_summary(smoothed),
+        sensor_errors_forward_end=_sensor_summary(fwd_source),
+        sensor_errors_smoothed_end=None if smoothed_source is None else _sensor_summary(smoothed_source),
         doubtful=[DoubtfulPeriod(d.kind, float(seconds_of_week(d.start)), float(seconds_of_week(d.end)), d.message,
                                  d.source, d.severe) for d in doubts])
     log.trustworthy, log.reasons = verdict(doubts, log.measurements)
@@ -365,7 +365,7 @@ def _run(project: Project, outputs, outages, progress):
                       "variance_factors": {name: {str(q): f for q, f in per.items()}
                                            for name, per in result.gnss_scale.items()}}
     if forward.layout.has("dt"):
-        log.time_offset = _time_offset_log(project, forward, fwd_traj, smoothed, imu)
+        log.time_offset = _time_offset_log(project, forward, fwd_source, smoothed_source, imu)
     lever = np.asarray(project.gnss[0].lever_arm_m, dtype=float)
     if forward.layout.has("lever"):
         lever = lever + final.estimates["lever"].last[0]
@@ -374,7 +374,7 @@ def _run(project: Project, outputs, outages, progress):
 
     log.evaluation.reference = {"antenna": project.gnss[0].name, "quality_flags": list(reference_qualities(ref)),
                                 "lever_arm_m": lever.tolist()}
-    for label, source in (("forward", fwd_traj), ("smoothed", smoothed)):
+    for label, source in (("forward", fwd_source), ("smoothed", smoothed_source)):
         if source is None:
             continue
         traj = source.samples(bracketing(source.times, ref.time))  # the samples the interpolation uses
@@ -394,11 +394,11 @@ def _run(project: Project, outputs, outages, progress):
     if project.output.report:
         from vanpos.report.process_report import write_report
 
-        waits.append(_in_background(outputs, _report, write_report, stage, log, ref, gnss_used[0], fwd_traj, smoothed,
-                                    forward, windows))
+        waits.append(_in_background(outputs, _report, write_report, stage, log, ref, gnss_used[0], fwd_source,
+                                    smoothed_source, forward, windows))
     if project.output.forward_csv:
-        waits.append(_in_background(outputs, write_forward_csv, stage, fwd_traj, project.output.rate_hz))
-    written = write_products(project, stage, imu, forward, final, smoothed is not None)
+        waits.append(_in_background(outputs, write_forward_csv, stage, fwd_source, project.output.rate_hz))
+    written = write_products(project, stage, imu, forward, final, smoothed_source is not None)
     progress("5/6 waiting for the plots" if project.output.report else "5/6 waiting for the forward CSV")
     for wait in waits[::-1]:
         written = wait() + written
