@@ -161,3 +161,10 @@ def drive_0708():
 @pytest.fixture
 def rng():
     return np.random.default_rng(20021104)
+
+
+def sim_imu_tables(folder, preset="vg600ca"):
+    """The project file's ``[imu]`` and ``[imu.noise]`` tables for a simulated data set's ``imu.csv`` in
+    ``folder`` (our IMU CSV, no time-offset state, the noise of a preset grade)."""
+    return (f'[imu]\nfile = "{folder / "imu.csv"}"\nformat = "vanpos"\nestimate_time_offset = false\n'
+            f'[imu.noise]\npreset = "{preset}"\n')

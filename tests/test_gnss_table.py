@@ -80,7 +80,7 @@ def test_vanpos_process_on_a_ublox_style_table(tmp_path):
     from vanpos.process import process_file
     from vanpos.sim import parse_scenario, simulate, write_dataset
 
-    from .conftest import SHORT_VAN_SCENARIO
+    from .conftest import SHORT_VAN_SCENARIO, sim_imu_tables
 
     scenario = parse_scenario(SHORT_VAN_SCENARIO)
     ds = simulate(scenario, np.random.default_rng(3))
@@ -93,13 +93,7 @@ def test_vanpos_process_on_a_ublox_style_table(tmp_path):
     _write(tmp_path / "ublox.csv", "unix_ms,lat,lon,alt,speed,course,fix", rows)
     config = tmp_path / "ublox.toml"
     config.write_text(f"""
-[imu]
-file = "{folder / 'imu.csv'}"
-format = "vanpos"
-estimate_time_offset = false
-[imu.noise]
-preset = "vg600ca"
-[[gnss]]
+{sim_imu_tables(folder)}[[gnss]]
 name = "ublox"
 file = "ublox.csv"
 format = "table"

@@ -36,7 +36,7 @@ def test_vanpos_process_with_can_wheel_speeds(tmp_path):
     from vanpos.sim import parse_scenario, simulate, write_dataset
     from vanpos.timescale import UNIX_TO_GPS_S
 
-    from .conftest import SHORT_VAN_SCENARIO
+    from .conftest import SHORT_VAN_SCENARIO, sim_imu_tables
     from .test_process import ODOMETER
 
     scenario = parse_scenario(SHORT_VAN_SCENARIO + ODOMETER)
@@ -49,13 +49,7 @@ def test_vanpos_process_with_can_wheel_speeds(tmp_path):
         f"{ms[k]:.0f},{speed[k]:.3f},{speed[k]:.3f},{speed[k]:.3f},{speed[k]:.3f}" for k in range(len(ms))) + "\n")
     config = tmp_path / "can.toml"
     config.write_text(f"""
-[imu]
-file = "{folder / 'imu.csv'}"
-format = "vanpos"
-estimate_time_offset = false
-[imu.noise]
-preset = "vg600ca"
-[[gnss]]
+{sim_imu_tables(folder)}[[gnss]]
 name = "primary"
 file = "{folder / 'gnss_primary.pos'}"
 lever_arm_m = [0.0, 0.0, -1.6]

@@ -20,7 +20,7 @@ from vanpos.process import process_file, run_project
 from vanpos.project import load_project
 from vanpos.sim import parse_scenario, simulate, write_dataset
 
-from .conftest import SHORT_VAN_SCENARIO
+from .conftest import SHORT_VAN_SCENARIO, sim_imu_tables
 
 ODOMETER = """
 [odometer]
@@ -45,13 +45,7 @@ def project_text(folder, aids="", odometer=True, out="out"):
     text = f"""
 [project]
 name = "sim"
-[imu]
-file = "{folder / 'imu.csv'}"
-format = "vanpos"
-estimate_time_offset = false
-[imu.noise]
-preset = "vg600ca"
-[[gnss]]
+{sim_imu_tables(folder)}[[gnss]]
 name = "primary"
 file = "{folder / 'gnss_primary.pos'}"
 lever_arm_m = [0.0, 0.0, -1.6]
@@ -342,13 +336,7 @@ def test_a_drive_that_starts_moving_is_processed(tmp_path):
     folder = write_dataset(ds, tmp_path / "data")
     config = tmp_path / "moving.toml"
     config.write_text(f"""
-[imu]
-file = "{folder / 'imu.csv'}"
-format = "vanpos"
-estimate_time_offset = false
-[imu.noise]
-preset = "consumer_mems"
-[[gnss]]
+{sim_imu_tables(folder, "consumer_mems")}[[gnss]]
 name = "ublox"
 file = "{folder / 'gnss_ublox.pos'}"
 lever_arm_m = [0.5, 0.0, -1.2]
