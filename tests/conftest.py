@@ -158,6 +158,21 @@ def drive_0708():
     return SHARED_DRIVE
 
 
+@pytest.fixture(scope="session")
+def demo_run(tmp_path_factory):
+    """``vanpos demo --seed 2`` run once for the session: (output folder, printed text, progress text)."""
+    import contextlib
+    import io
+
+    from vanpos.cli import main
+
+    out = tmp_path_factory.mktemp("demo") / "demo"
+    printed, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(printed), contextlib.redirect_stderr(err):
+        assert main(["demo", "--out", str(out), "--seed", "2"]) == 0
+    return out, printed.getvalue(), err.getvalue()
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(20021104)

@@ -23,8 +23,8 @@ LEVELS = [
     ("algorithms", ["vanpos.filter", "vanpos.sim", "vanpos.georef.calibrate", "vanpos.georef.intersect",
                     "vanpos.georef.products", "vanpos.georef.export", "vanpos.evaluation"]),
     ("pipelines", ["vanpos.project", "vanpos.runlog", "vanpos.process", "vanpos.init", "vanpos.simulated", "vanpos.georef.project",
-                   "vanpos.georef.run", "vanpos.georef", "vanpos.report"]),
-    ("front", ["vanpos.cli", "vanpos.demo", "vanpos.georef.demo"]),
+                   "vanpos.georef.run", "vanpos.georef", "vanpos.report", "vanpos.project_keys"]),
+    ("front", ["vanpos.cli", "vanpos.demo", "vanpos.georef.demo", "vanpos.docgen"]),
 ]
 
 

@@ -75,30 +75,38 @@ def test_same_seed_same_data(short_scenario):
     assert not np.array_equal(a.imu.dtheta_b, c.imu.dtheta_b)
 
 
-def test_demo_writes_its_files_and_prints_the_table(tmp_path, capsys):
+def test_demo_writes_its_files_and_prints_the_table(demo_run):
     import json
 
-    out = tmp_path / "demo"
-    assert main(["demo", "--out", str(out), "--seed", "2"]) == 0
-    captured = capsys.readouterr()
-    printed = captured.out
-    assert "paper table 2" in printed and "smoothed 36 states" in printed
-    assert "8/8" in captured.err  # progress
+    out, printed, err = demo_run
+    assert "paper table 2" in printed
+    assert "8/8" in err  # progress
     summary = json.loads((out / "summary.json").read_text())
-    runs = summary["runs"]
+    runs, labels = summary["runs"], summary["labels"]
+    # table 2 like for like: the paper's sensor model, no misalignment; every run named with its state count
+    assert summary["imu_grade"] == "vg600ca_paper"
+    assert labels["paper"] == "forward 19 states (paper)" and labels["smoothed"] == "smoothed 24 states"
+    assert labels["misaligned_smoothed"] == "misaligned IMU, smoothed 36 states"
     # Every printed figure is in summary.json.
-    for label in ("pure INS", "forward paper19", "forward 36 states", "smoothed 36 states"):
+    for label in ("pure INS", labels["paper"], labels["forward"], labels["smoothed"], labels["plain"],
+                  labels["misaligned_forward"], labels["misaligned_smoothed"]):
+        assert label in printed, label
         assert f"{runs[label]['navigation_period']['yaw']['rms_deg']:.4f}" in printed, label
+    rotation = summary["misalignment"]["accel_common_rotation_deg"]
+    assert f"{rotation['roll']:.4f}, {rotation['pitch']:.4f} deg" in printed
+    assert 1e-4 < np.hypot(rotation["roll"], rotation["pitch"]) < 0.3  # 1 mrad class
     # Pure INS diverges by degrees and kilometres; the integration stays at decimetres.
     assert runs["pure INS"]["navigation_period"]["yaw"]["rms_deg"] > 1.0
     assert runs["pure INS"]["navigation_period"]["position_rms_m"]["horizontal"] > 1000.0
-    assert runs["forward 36 states"]["navigation_period"]["position_rms_m"]["horizontal"] < 0.5
-    assert runs["smoothed 36 states"]["navigation_period"]["yaw"]["rms_deg"] < \
-        runs["forward 36 states"]["navigation_period"]["yaw"]["rms_deg"]
+    for label in (labels["forward"], labels["misaligned_forward"]):
+        assert runs[label]["navigation_period"]["position_rms_m"]["horizontal"] < 0.5
+    assert runs[labels["smoothed"]]["navigation_period"]["yaw"]["rms_deg"] < \
+        runs[labels["forward"]]["navigation_period"]["yaw"]["rms_deg"]
     for name in ("truth.csv", "pure_ins.csv", "forward_paper19.csv", "forward_full21.csv", "smoothed_full21.csv",
-                 "report.html", "track.png", "attitude.png", "errors_smoothed_36_states.png", "sensor_errors.png",
-                 "imu.csv", "dataset.json", "georef/metashape.csv", "georef/colmap/images.txt", "georef/images.gpkg",
-                 "georef/scanner.las"):
+                 "misaligned_smoothed.csv", "report.html", "track.png", "attitude.png",
+                 "errors_smoothed_24_states.png", "sensor_errors.png", "imu.csv", "dataset.json",
+                 "georef/metashape.csv", "georef/colmap/images.txt", "georef/images.gpkg", "georef/scanner.las",
+                 "georef/report.html"):
         assert (out / name).stat().st_size > 0, name
     # the georeferencing part: the bars, and every printed figure in summary.json
     geo = summary["georef"]
@@ -108,7 +116,7 @@ def test_demo_writes_its_files_and_prints_the_table(tmp_path, capsys):
     assert f"{geo['roadside_points']['mean_nees']:.2f}" in printed
     html = (out / "report.html").read_text()
     for name in summary["plots"]:
-        assert f"src='{name}'" in html
+        assert f"href='{name}'" in html
     smoothed = read_trajectory_csv(out / "smoothed_full21.csv", gps_week=summary_week(out))
     assert np.all(smoothed.sd_rph > 0) and np.all(np.isfinite(smoothed.sd_ned))
 

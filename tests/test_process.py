@@ -82,11 +82,11 @@ def _errors(traj, truth):
 def test_every_product_is_written_and_reads_back(sim_drive, tmp_path):
     folder, ds = sim_drive
     config = tmp_path / "sim.toml"
-    config.write_text(project_text(folder, "nonholonomic = true").replace('dir = "out"', 'dir = "out"\nkfgins_nav = true'))
+    config.write_text(project_text(folder, "nonholonomic = true").replace('dir = "out"', 'dir = "out"\nkfgins_nav = true\npng = true'))
     log = process_file(config, progress=lambda m: None)
     out = tmp_path / "out"  # relative to the project file
     for name in ("forward.csv", "smoothed.csv", "smoothed.sbet", "smoothed_smrmsg.out", "track.kml",
-                 "track.geojson", "log.json", "report.html", "track.png", "innovations.png"):
+                 "track.geojson", "log.json", "report.html", "track.png", "innovations.png"):  # PNGs: png = true
         assert (out / name).is_file(), name
     assert not list(out.glob(".*part"))  # no temporary left behind
     html = (out / "report.html").read_text()

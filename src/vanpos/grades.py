@@ -82,6 +82,19 @@ PRESETS = {
             "50 ug with 300 s correlation, misalignment 1 mrad."
         ),
     ),
+    "vg600ca_paper": ImuGrade(
+        "vg600ca_paper",
+        _gyro(bias_deg_per_h=0.03 * 3600, bias_instability_deg_per_h=3.6, correlation_time_s=300.0,
+              arw_deg_per_sqrt_h=0.85, scale_factor_ppm=3333.0, resolution_deg_per_s=0.025, range_deg_per_s=200.0),
+        _accel(bias_mg=8.5, bias_instability_ug=50.0, correlation_time_s=300.0, vrw_mps_per_sqrt_h=0.1,
+               scale_factor_ppm=3333.0, resolution_mg=0.25, range_g=10.0),
+        quantization_carry=False,
+        source=(
+            "the paper's own sensor model (its eqs. 2-3) with the VG-600CA figures of its table 1: bias, "
+            "scale factor and noise, and the output resolution; no axis misalignment (the paper models "
+            "none). Otherwise as 'vg600ca'."
+        ),
+    ),
     "consumer_mems": ImuGrade(
         "consumer_mems",
         _gyro(bias_deg_per_h=0.5 * 3600, bias_instability_deg_per_h=10.0, correlation_time_s=100.0,

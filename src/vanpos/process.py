@@ -395,7 +395,7 @@ def _run(project: Project, outputs, outages, progress):
         from vanpos.report.process_report import write_report
 
         waits.append(_in_background(outputs, _report, write_report, stage, log, ref, gnss_used[0], fwd_source,
-                                    smoothed_source, forward, windows))
+                                    smoothed_source, forward, windows, project))
     if project.output.forward_csv:
         waits.append(_in_background(outputs, write_forward_csv, stage, fwd_source, project.output.rate_hz))
     written = write_products(project, stage, imu, forward, final, smoothed_source is not None)
@@ -487,11 +487,12 @@ def _with_estimates(source, index):
     return traj
 
 
-def _report(write_report, out, log, ref, used, fwd, smoothed, forward, windows):
+def _report(write_report, out, log, ref, used, fwd, smoothed, forward, windows, project):
     """The report, its trajectories made here (in the writer process) at :func:`report_samples`."""
     index = report_samples(len(fwd))
     return write_report(out, log, ref, used, _with_estimates(fwd, index),
-                        None if smoothed is None else _with_estimates(smoothed, index), forward, windows)
+                        None if smoothed is None else _with_estimates(smoothed, index), forward, windows,
+                        gate_probability=project.filter.gate_probability, png=project.output.png)
 
 
 def write_forward_csv(out: Path, source, rate_hz=None):

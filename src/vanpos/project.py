@@ -115,6 +115,8 @@ class Outputs:
     geojson: bool = True
     kfgins_nav: bool = False
     report: bool = True
+    png: bool = False
+    """PNG copies of the report's plots (matplotlib) beside ``report.html``."""
     track_interval_s: float = 1.0
     rate_hz: float | None = None
     """Rate of the trajectory files (CSV, SBET, smrmsg, KF-GINS nav); None: the IMU's."""
@@ -394,6 +396,7 @@ def load_project(path) -> Project:
         forward_csv=s.get("forward_csv", bool, True), smoothed_csv=s.get("smoothed_csv", bool, True),
         sbet=s.get("sbet", bool, True), kml=s.get("kml", bool, True), geojson=s.get("geojson", bool, True),
         kfgins_nav=s.get("kfgins_nav", bool, False), report=s.get("report", bool, True),
+        png=s.get("png", bool, False),
         track_interval_s=s.get("track_interval_s", float, 1.0, minimum=0.0),
         rate_hz=s.get("rate_hz", float, None, minimum=0.0, exclusive=True), parquet=s.get("parquet", bool, False))
     s.done()

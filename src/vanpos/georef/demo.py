@@ -96,7 +96,7 @@ def run_georef_demo(out, seed=1, progress=print):
     for image, _, ids, uv in obs_points:
         for pid, p in zip(ids, uv):
             views.setdefault(pid, []).append((index[image], p))
-    errors, nees, sds = [], [], []
+    errors, nees, sds, intersected = [], [], [], []
     for pid, seen in views.items():
         if len(seen) < 2:
             continue
@@ -105,6 +105,7 @@ def run_georef_demo(out, seed=1, progress=print):
         errors.append(e)
         nees.append(float(e @ np.linalg.solve(point.cov, e)))
         sds.append(np.sqrt(np.diag(point.cov)))
+        intersected.append((pid, point))
     errors, sds = np.array(errors), np.array(sds)
     points = {"count": len(errors), "error_rms_m": [_rms(errors[:, i]) for i in range(3)],
               "error_rms_3d_m": _rms(np.linalg.norm(errors, axis=1)),
@@ -122,8 +123,14 @@ def run_georef_demo(out, seed=1, progress=print):
         written.append("scanner.las")
     except Exception as exc:  # noqa: BLE001 - laspy missing
         progress(f"    no LAS: {exc}")
-    return {"scenario": "mapping-van", "grid_epsg": grid.epsg, "calibration": calibration, "exterior": exterior,
-            "roadside_points": points, "laser": laser, "files": [f"georef/{w}" for w in written]}
+    from vanpos.report.georef_report import write_georef_report
+
+    written.append("report.html")
+    summary = {"scenario": "mapping-van", "grid_epsg": grid.epsg, "calibration": calibration, "exterior": exterior,
+               "roadside_points": points, "laser": laser, "files": [f"georef/{w}" for w in written]}
+    write_georef_report(folder / "report.html", {"outputs": written}, smoothed, grid, {camera.name: eo}, intersected,
+                        {"scanner": xyz})
+    return summary
 
 
 def format_georef(summary):

@@ -22,6 +22,7 @@ import numpy as np
 
 from vanpos.georef.exterior import ExteriorOrientation
 from vanpos.io.atomic import atomic_open
+from vanpos.io.columns import EXTERIOR, names
 from vanpos.rotation import quat_from_mat
 from vanpos.timescale import week_tow
 
@@ -98,13 +99,14 @@ def write_colmap(folder, eo: ExteriorOrientation, camera):
 
 def write_exterior_csv(path, eo: ExteriorOrientation):
     """vanpos's own exterior-orientation CSV: time, lla, grid xyz, omega-phi-kappa, yaw-pitch-roll, sigmas."""
-    _, tow = week_tow(eo.time)
+    week0 = int(week_tow(eo.time[0])[0]) if len(eo.time) else 0
+    tow = eo.time - week0 * 604800.0  # seconds of the first exposure's week (past 604800 after a rollover)
     opk, ypr = np.degrees(eo.opk), np.degrees(eo.ypr)
     sd_att = np.degrees(eo.sd_att)
     with atomic_open(path) as handle:
-        handle.write(f"# CRS EPSG:{eo.grid.epsg} ({eo.grid.name}); z and h_m ellipsoidal\n")
-        handle.write("name,gps_tow_s,lat_deg,lon_deg,h_m,x_m,y_m,z_m,omega_deg,phi_deg,kappa_deg,yaw_deg,pitch_deg,"
-                     "roll_deg,sd_x_m,sd_y_m,sd_z_m,sd_east_axis_deg,sd_north_axis_deg,sd_up_axis_deg\n")
+        weeks = f"GPS week {week0}" if len(eo.time) else "no exposures"
+        handle.write(f"# CRS EPSG:{eo.grid.epsg} ({eo.grid.name}); z and h_m ellipsoidal; gps_tow_s in {weeks}\n")
+        handle.write(",".join(names(EXTERIOR)) + "\n")
         for k, name in enumerate(eo.names):
             lat, lon = np.degrees(eo.lla[k, :2])
             values = [tow[k], lat, lon, eo.lla[k, 2], *eo.xyz[k], *opk[k], *ypr[k], *eo.sd_xyz[k], *sd_att[k]]

@@ -16,6 +16,7 @@ from vanpos.errors import VanposInputError
 from vanpos.georef.crs import MappingGrid
 from vanpos.georef.project import load_georef, read_exposures, read_measurements, read_points_lla, read_trajectory
 from vanpos.io.atomic import atomic_open
+from vanpos.io.columns import POINTS, names as column_names
 from vanpos.io.csv_table import read_numeric_csv
 from vanpos.timescale import SECONDS_PER_WEEK, gps_seconds
 
@@ -84,6 +85,7 @@ def _georef(geo, out, progress, export, exterior_orientation, intersect):
             write_image_catalogue(out / f"images_{name}.gpkg", eo, name)
             written.append(f"images_{name}.gpkg")
     summary = {"grid_epsg": grid.epsg, "outputs": written}
+    rows, laser = [], {}
     if geo.points is not None:
         measured = read_measurements(geo.points)
         by_point = {}
@@ -94,7 +96,6 @@ def _georef(geo, out, progress, export, exterior_orientation, intersect):
         for cam_name, (eo, cam) in eos.items():
             for k, n in enumerate(eo.names):
                 index[n] = (cam_name, k)
-        rows = []
         for pid, seen in by_point.items():
             unknown = [img for img, _ in seen if img not in index]
             if unknown:
@@ -105,7 +106,7 @@ def _georef(geo, out, progress, export, exterior_orientation, intersect):
             rows.append((pid, point))
         with atomic_open(out / "points.csv") as handle:
             handle.write(f"# EPSG:{grid.epsg}; z ellipsoidal; covariance from pixel noise and exterior-orientation sigma\n")
-            handle.write("point,x_m,y_m,z_m,sd_x_m,sd_y_m,sd_z_m,cov_xy,cov_xz,cov_yz,images,rms_px\n")
+            handle.write(",".join(column_names(POINTS)) + "\n")
             for pid, p in rows:
                 sd = np.sqrt(np.diag(p.cov))
                 rms = float(np.sqrt(np.mean(p.residuals_px ** 2)))
@@ -120,9 +121,14 @@ def _georef(geo, out, progress, export, exterior_orientation, intersect):
         t = gps_seconds(table["gps_week"], table["gps_tow_s"])
         xyz, _ = laser_points(traj, t, np.column_stack([table["x_m"], table["y_m"], table["z_m"]]), sc.mount, grid)
         write_las(out / f"{sc.name}.las", xyz, t, table.get("intensity", np.zeros(len(t))), grid)
+        laser[sc.name] = xyz
         written.append(f"{sc.name}.las")
         progress(f"  {sc.name}: {len(t)} returns")
+    from vanpos.report.georef_report import write_georef_report
+
+    written.append("report.html")
     summary["outputs"] = written
+    write_georef_report(out / "report.html", summary, traj, grid, {k: v[0] for k, v in eos.items()}, rows, laser)
     return summary
 
 

@@ -13,12 +13,13 @@ import numpy as np
 from vanpos.containers import GnssSolution, ImuData, Trajectory
 from vanpos.errors import VanposInputError
 from vanpos.io.atomic import BlockWriter, atomic_open
+from vanpos.io.columns import KFGINS_NAV, names
 from vanpos.io.table import drop_bad_rows, order_in_time, read_rows
 from vanpos.timescale import SECONDS_PER_WEEK, gps_seconds, week_tow
 
 IMU_NAMES = ("time", "dtheta_x", "dtheta_y", "dtheta_z", "dv_x", "dv_y", "dv_z")
 GNSS_NAMES = ("time", "lat_deg", "lon_deg", "h_m", "sd_n_m", "sd_e_m", "sd_d_m")
-NAV_NAMES = ("week", "time", "lat_deg", "lon_deg", "h_m", "vn", "ve", "vd", "roll_deg", "pitch_deg", "yaw_deg")
+NAV_NAMES = names(KFGINS_NAV)
 
 
 def _table(path, names, repairs):

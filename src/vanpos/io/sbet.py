@@ -20,13 +20,12 @@ import numpy as np
 from vanpos.containers import Trajectory
 from vanpos.errors import VanposInputError
 from vanpos.io.atomic import BlockWriter
+from vanpos.io.columns import SBET, SMRMSG, names
 from vanpos.timescale import SECONDS_PER_WEEK
 from vanpos.units import ARCMIN
 
-SBET_FIELDS = ("time", "lat", "lon", "height", "vx", "vy", "vz", "roll", "pitch", "platform_heading",
-               "wander", "ax", "ay", "az", "wx", "wy", "wz")
-SMRMSG_FIELDS = ("time", "sd_north", "sd_east", "sd_down", "sd_vn", "sd_ve", "sd_vd", "sd_roll", "sd_pitch",
-                 "sd_heading")
+SBET_FIELDS = names(SBET)
+SMRMSG_FIELDS = names(SMRMSG)
 _SBET = np.dtype([(name, "<f8") for name in SBET_FIELDS])
 _SMRMSG = np.dtype([(name, "<f8") for name in SMRMSG_FIELDS])
 

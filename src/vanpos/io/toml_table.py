@@ -20,6 +20,34 @@ _HEADER = re.compile(r"^\s*(\[\[?)\s*([^\]]+?)\s*\]\]?\s*(#.*)?$")
 _KEY = re.compile(r"^\s*((?:[A-Za-z0-9_-]+|\"[^\"]*\"|'[^']*')(?:\s*\.\s*(?:[A-Za-z0-9_-]+|\"[^\"]*\"|'[^']*'))*)\s*=")
 
 
+_SCHEMA = None
+"""While :func:`recording_schema` runs: {(table, key): facts} of every key a reader asked for."""
+
+
+class recording_schema:
+    """A context in which every table records what its readers ask of each key (type, default, choices,
+    bounds): running the loaders on example files inside it gives the schema the docs are generated
+    from (:mod:`vanpos.docgen`). ``schema``: {(table, key): {kind, default, required, choices, minimum,
+    exclusive}} with array elements' indices dropped from the table names (``gnss``, not ``gnss[1]``)."""
+
+    def __enter__(self):
+        global _SCHEMA
+        self.schema, _SCHEMA = {}, {}
+        return self
+
+    def __exit__(self, *exc):
+        global _SCHEMA
+        self.schema, _SCHEMA = _SCHEMA, None
+        return False
+
+
+def _note(table, key, **facts):
+    if _SCHEMA is not None:
+        entry = _SCHEMA.setdefault((re.sub(r"\[\d+\]", "", table.name), key), {})
+        for k, v in facts.items():
+            entry.setdefault(k, v)
+
+
 def _split_dotted(text):
     return [part.strip().strip("\"'") for part in re.findall(r"\"[^\"]*\"|'[^']*'|[^.]+", text)]
 
@@ -121,6 +149,8 @@ class TomlTable:
         """The value of ``name`` as ``kind`` (float accepts integers); ``minimum`` (with ``exclusive``: strictly
         above it) and ``choices`` checked; ``default`` where absent unless ``required``."""
         self.used.add(name)
+        _note(self, name, kind=_TYPE_NAMES[kind], default=default, required=required, choices=choices,
+              minimum=minimum, exclusive=exclusive)
         if name not in self.data:
             if required:
                 raise self.error(name, f"missing required key ({_TYPE_NAMES[kind]})")
@@ -140,6 +170,7 @@ class TomlTable:
 
     def vector(self, name, length, default=None, required=False, nonnegative=False):
         """A list of ``length`` finite numbers as a tuple of floats."""
+        _note(self, name, kind=f"a list of {length} numbers" + (" (>= 0)" if nonnegative else ""))
         value = self.get(name, list, default, required)
         if value is None:
             return None
@@ -153,6 +184,7 @@ class TomlTable:
     def windows(self, name):
         """A list of [start, end] pairs of finite numbers with end > start."""
         out = []
+        _note(self, name, kind="a list of [start, end] pairs")
         for item in self.get(name, list, []):
             if (not isinstance(item, list) or len(item) != 2
                     or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
@@ -165,6 +197,7 @@ class TomlTable:
 
     def file(self, name, required=True):
         """A path, relative ones resolved against the folder of the file being read."""
+        _note(self, name, kind="a path")
         value = self.get(name, str, None, required)
         if value is None:
             return None
@@ -174,6 +207,7 @@ class TomlTable:
     def table(self, name, required=False):
         """The sub-table ``name`` (an empty one where absent and not ``required``)."""
         self.used.add(name)
+        _note(self, name, kind="a table", required=required)
         if name not in self.data:
             if required:
                 raise self.error(name, "missing required table")
@@ -183,6 +217,7 @@ class TomlTable:
     def tables(self, name, required=False):
         """The elements of the array of tables ``[[name]]`` (a single ``[name]`` table counts as one)."""
         self.used.add(name)
+        _note(self, name, kind="tables [[...]]", required=required)
         value = self.data.get(name)
         if value is None:
             if required:
@@ -196,6 +231,8 @@ class TomlTable:
 
     def done(self):
         """Raise on the first key of this table nobody asked for."""
+        for key in self.used:
+            _note(self, key)
         unknown = [k for k in self.data if k not in self.used]
         if unknown:
             known = ", ".join(sorted(self.used)) or "none"

@@ -16,13 +16,11 @@ import numpy as np
 
 from vanpos.containers import Trajectory
 from vanpos.io.atomic import BlockWriter
+from vanpos.io.columns import TRAJECTORY, names
 from vanpos.io.csv_table import NumericRows, check_increasing, read_numeric_csv
 from vanpos.timescale import SECONDS_PER_WEEK
 
-COLUMNS = ("time", "lat_deg", "lon_deg", "h_m", "vn_mps", "ve_mps", "vd_mps",
-           "roll_deg", "pitch_deg", "heading_deg",
-           "sd_north_m", "sd_east_m", "sd_down_m", "sd_vn_mps", "sd_ve_mps", "sd_vd_mps",
-           "sd_roll_deg", "sd_pitch_deg", "sd_heading_deg")
+COLUMNS = names(TRAJECTORY)
 
 
 FORMATS = ["%.6f", "%.11f", "%.11f", "%.5f"] + ["%.6f"] * 3 + ["%.8f"] * 3 + ["%.6f"] * 6 + ["%.8f"] * 3
