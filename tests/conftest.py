@@ -1,3 +1,4 @@
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -69,71 +70,8 @@ start_s = 20.0
 end_s = 25.0
 """
 
-SHORT_VAN_SCENARIO = """
-# The 4s-van sensors on a 5-minute drive: parked, out, a right and a left turn, back, parked.
-name = "short-van"
-[start]
-gps_week = 1170
-gps_tow_s = 259200.0
-lat_deg = 36.385
-lon_deg = 127.362
-h_m = 70.0
-heading_deg = 0.0
-[imu]
-rate_hz = 50.0
-grade = "vg600ca"
-[gnss]
-rate_hz = 1.0
-quality = 4
-sd_white_ned_m = [0.25, 0.25, 0.5]
-sd_correlated_ned_m = [0.1, 0.1, 0.2]
-correlation_time_s = 60.0
-sd_velocity_ned_mps = [0.03, 0.03, 0.05]
-sd_baseline_m = 0.01
-[[gnss.antenna]]
-name = "primary"
-lever_arm_m = [0.0, 0.0, -1.6]
-[[gnss.antenna]]
-name = "secondary"
-lever_arm_m = [-2.0, 0.0, -1.6]
-[[segment]]
-type = "static"
-duration_s = 60.0
-[[segment]]
-type = "accelerate"
-speed_mps = 10.0
-duration_s = 10.0
-[[segment]]
-type = "cruise"
-duration_s = 30.0
-[[segment]]
-type = "turn"
-angle_deg = 90.0
-duration_s = 10.0
-[[segment]]
-type = "cruise"
-duration_s = 30.0
-[[segment]]
-type = "turn"
-angle_deg = -90.0
-duration_s = 10.0
-[[segment]]
-type = "cruise"
-duration_s = 30.0
-[[segment]]
-type = "turn"
-angle_deg = 180.0
-duration_s = 20.0
-[[segment]]
-type = "cruise"
-duration_s = 60.0
-[[segment]]
-type = "stop"
-duration_s = 10.0
-[[segment]]
-type = "static"
-duration_s = 30.0
-"""
+SHORT_VAN_SCENARIO = resources.files("vanpos.sim").joinpath("scenarios/short-van.toml").read_text()
+"""The built-in ``short-van``: the 4s-van sensors on a 5-minute drive (parked, out, turns, back, parked)."""
 
 
 @pytest.fixture(scope="session")

@@ -21,10 +21,10 @@ LEVELS = [
     ("models", ["vanpos.ins", "vanpos.georef.camera", "vanpos.georef.angles", "vanpos.georef.crs",
                 "vanpos.georef.exterior"]),
     ("algorithms", ["vanpos.filter", "vanpos.sim", "vanpos.georef.calibrate", "vanpos.georef.intersect",
-                    "vanpos.georef.products", "vanpos.georef.export", "vanpos.evaluation"]),
+                    "vanpos.georef.products", "vanpos.georef.export", "vanpos.evaluation", "vanpos.catalogue"]),
     ("pipelines", ["vanpos.project", "vanpos.runlog", "vanpos.process", "vanpos.init", "vanpos.simulated", "vanpos.georef.project",
                    "vanpos.georef.run", "vanpos.georef", "vanpos.report", "vanpos.project_keys"]),
-    ("front", ["vanpos.cli", "vanpos.demo", "vanpos.georef.demo", "vanpos.docgen"]),
+    ("front", ["vanpos.cli", "vanpos.demo", "vanpos.georef.demo", "vanpos.docgen", "vanpos.batch", "vanpos.montecarlo"]),
 ]
 
 

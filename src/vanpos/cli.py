@@ -160,8 +160,78 @@ def cmd_georef(args):
     """``vanpos georef CONFIG`` (and ``intersect``): exterior orientations, point clouds and exports."""
     from vanpos.georef.run import run_georef
 
-    summary = run_georef(args.config, args.out, progress=_progress, only_points=args.command == "intersect")
+    summary = run_georef(args.config, args.out, progress=_progress, only_points=args.command == "intersect",
+                         catalogue=getattr(args, "catalogue", None))
     print(f"grid EPSG:{summary['grid_epsg']}; wrote {', '.join(summary['outputs'])}")
+    return 0
+
+
+def _gps_time_arg(text, field):
+    """GPS time from ``WEEK:SECONDS`` (seconds of week), as every vanpos output writes it."""
+    from vanpos.timescale import gps_seconds
+
+    week, _, tow = text.partition(":")
+    try:
+        return gps_seconds(int(week), float(tow))
+    except ValueError:
+        raise VanposInputError(f"expected WEEK:SECONDS_OF_WEEK (e.g. 1170:259300.5), got {text!r}",
+                               field=field) from None
+
+
+def cmd_query(args):
+    """``vanpos query CATALOGUE``: the images near a point between two times (CSV on stdout), or the drives."""
+    import csv
+
+    from vanpos.catalogue import DRIVE_FIELDS, open_catalogue
+
+    writer = csv.writer(sys.stdout, lineterminator="\n")
+    with open_catalogue(args.catalogue, create=False) as cat:
+        if args.drives:
+            writer.writerow(DRIVE_FIELDS)
+            for d in cat.drives():
+                writer.writerow([d[f] for f in DRIVE_FIELDS])
+            return 0
+        if args.near is None:
+            raise VanposInputError("expected --near LAT,LON (or --drives)", field="--near")
+        try:
+            lat, lon = (float(v) for v in args.near.split(","))
+        except ValueError:
+            raise VanposInputError(f"expected LAT,LON in degrees, got {args.near!r}", field="--near") from None
+        start = None if args.start is None else _gps_time_arg(args.start, "--from")
+        end = None if args.end is None else _gps_time_arg(args.end, "--to")
+        hits = cat.images_near(lat, lon, args.radius, start, end)
+        writer.writerow(("drive", "camera", "name", "gps_week", "gps_tow_s", "distance_m"))
+        for h in hits:
+            writer.writerow((h.drive, h.camera, h.name, h.gps_week, f"{h.gps_tow_s:.6f}", f"{h.distance_m:.3f}"))
+    _progress(f"{len(hits)} image(s) within {args.radius:g} m")
+    return 0
+
+
+def cmd_batch(args):
+    """``vanpos batch PROJECTS... --out DIR``: every drive on Dask (:func:`vanpos.batch.run_batch`); exit 1
+    when a drive failed."""
+    from vanpos.batch import run_batch
+
+    rows = run_batch(args.projects, args.out, workers=args.workers, scheduler=args.scheduler,
+                     catalogue=args.catalogue, force=args.force, progress=_progress)
+    failed = [r for r in rows if r["status"] == "failed"]
+    for r in failed:
+        print(f"  FAILED {r['drive']}: {r['error']}")
+    done = sum(r["status"] == "done" for r in rows)
+    skipped = sum(r["status"] == "skipped" for r in rows)
+    print(f"{len(rows)} drive(s): {done} processed, {skipped} up to date, {len(failed)} failed; wrote "
+          f"{args.out}/ (batch.csv, batch.gpkg, report.html and a folder per drive)")
+    return 1 if failed else 0
+
+
+def cmd_montecarlo(args):
+    """``vanpos montecarlo SCENARIO --runs N``: the NEES over N seeds (:func:`vanpos.montecarlo.run_montecarlo`)."""
+    from vanpos.montecarlo import format_summary, run_montecarlo
+
+    stats = run_montecarlo(args.scenario, args.runs, args.out, workers=args.workers, scheduler=args.scheduler,
+                           seed=args.seed, imu_grade=args.imu_grade, progress=_progress)
+    print(format_summary(stats))
+    print(f"wrote {args.out}/ (montecarlo.json, nees.csv, report.html, nees.png) in {stats['wall_time_s']:.1f} s")
     return 0
 
 
@@ -229,7 +299,36 @@ def build_parser():
         p = sub.add_parser(name, help=help_text)
         p.add_argument("config", help="the project file with [georef] and [[camera]] / [[scanner]] tables")
         p.add_argument("--out", help="output folder (default: georef.out)")
+        if name == "georef":
+            p.add_argument("--catalogue", help="append the images and the track to this catalogue (a .gpkg file or "
+                                               "a postgresql:// URL; default: georef.catalogue)")
         p.set_defaults(func=cmd_georef)
+    p = sub.add_parser("batch", help="process many drives on Dask (a local cluster or a scheduler)")
+    p.add_argument("projects", nargs="+", help="project files, folders of them, or globs")
+    p.add_argument("--out", required=True, help="output folder: one folder per drive, batch.csv, batch.gpkg, report")
+    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per core)")
+    p.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:8786) instead")
+    p.add_argument("--catalogue", help="append every drive's track and images to this catalogue (.gpkg or "
+                                       "postgresql:// URL)")
+    p.add_argument("--force", action="store_true", help="rerun drives whose outputs are up to date")
+    p.set_defaults(func=cmd_batch)
+    p = sub.add_parser("montecarlo", help="N seeds of a scenario through the whole chain: the NEES against its band")
+    p.add_argument("scenario", help="a built-in scenario (4s-van, mapping-van, short-van) or a scenario file")
+    p.add_argument("--runs", type=int, default=50, help="number of seeds (default 50)")
+    p.add_argument("--out", default="vanpos-montecarlo", help="output folder (default ./vanpos-montecarlo)")
+    p.add_argument("--seed", type=int, default=1, help="first seed (default 1)")
+    p.add_argument("--imu-grade", choices=list(PRESETS), default=None, help="IMU grade preset, overriding the scenario's")
+    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per core)")
+    p.add_argument("--scheduler", help="address of a running Dask scheduler instead")
+    p.set_defaults(func=cmd_montecarlo)
+    p = sub.add_parser("query", help="the images of a catalogue near a point between two times (CSV)")
+    p.add_argument("catalogue", help="a catalogue: .gpkg file or postgresql:// URL")
+    p.add_argument("--near", help="LAT,LON [deg] of the point")
+    p.add_argument("--radius", type=float, default=50.0, help="horizontal radius [m] (default 50)")
+    p.add_argument("--from", dest="start", help="from GPS time WEEK:SECONDS_OF_WEEK")
+    p.add_argument("--to", dest="end", help="to GPS time WEEK:SECONDS_OF_WEEK")
+    p.add_argument("--drives", action="store_true", help="list the drives instead")
+    p.set_defaults(func=cmd_query)
     p = sub.add_parser("calibrate", help="boresight and lever arm of a camera from surveyed targets")
     p.add_argument("config", help="the project file with [georef], [[camera]] and [calibration] tables")
     p.add_argument("--out", help="output folder (default: georef.out)")

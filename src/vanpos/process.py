@@ -264,6 +264,9 @@ def run_project(project: Project, out_dir=None, outages=None, progress=print):
 def _run(project: Project, outputs, outages, progress):
     wall = _time.perf_counter()
     out = outputs.target
+    from vanpos.io.outputset import input_checksums
+
+    checksums = input_checksums(project_inputs(project))
     repairs = Repairs()
     progress(f"1/6 reading {project.imu.file.name} and {len(project.gnss)} GNSS file(s)")
     gnss_all, headings_all = [], []
@@ -349,7 +352,8 @@ def _run(project: Project, outputs, outages, progress):
                 "odometer": None if odometer is None else {"file": str(project.odometer.file),
                                                             "samples": len(odometer)},
                 "repairs": repairs.items,
-                "device_clock": None if clock is None else clock.as_dict()},
+                "device_clock": None if clock is None else clock.as_dict(),
+                "sha256": checksums()},
         outages=[{"start_tow_s": a, "end_tow_s": b} for a, b in windows],
         stops=[dict(zip(("start_tow_s", "end_tow_s"), seconds_of_week(np.array(w)).tolist())) for w in stops],
         state=forward.layout.description, alignment=result.alignment.as_dict(),
@@ -412,6 +416,18 @@ def _run(project: Project, outputs, outages, progress):
     return log
 
 
+def project_inputs(project: Project):
+    """Every file a run of ``project`` reads: the project file itself, the IMU (and its time tag), the GNSS
+    files, the odometer and the outage file."""
+    files = [project.path, project.imu.file, *(g.file for g in project.gnss)]
+    if project.imu.table is not None:
+        files.append(project.imu.table.time_tag)
+    if project.odometer is not None:
+        files.append(project.odometer.file)
+    files.append(project.outage_file)
+    return [f for f in files if f is not None]
+
+
 def _die_with_parent(parent):
     """Linux: this process is killed when its parent (pid ``parent``) dies, even by SIGKILL: no writer
     outlives its run."""
@@ -436,7 +452,8 @@ def _in_background(outputs, job, *args):
     dies with its parent. Where fork is not available the job runs here and now."""
     import multiprocessing
 
-    if "fork" not in multiprocessing.get_all_start_methods():
+    # no fork where the system has none, nor from a daemonic process (a Dask worker's: it may not have children)
+    if "fork" not in multiprocessing.get_all_start_methods() or multiprocessing.current_process().daemon:
         names = job(*args)
         return lambda: names
     ctx = multiprocessing.get_context("fork")

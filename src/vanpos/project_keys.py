@@ -187,6 +187,9 @@ KEY_DOCS = {
     "georef.out": _d("the output folder, relative to the project file"),
     "georef.exports": _d("any of `metashape`, `pix4d`, `odm`, `colmap`, `csv`, `gpkg`"),
     "georef.pixel_sd_px": _d("pixel noise of the image measurements"),
+    "georef.catalogue": _d("the fleet catalogue the images and the drive's track are appended to (the drive's "
+                           "rows replaced): a `.gpkg` path (relative to the project file) or a `postgresql://` URL "
+                           "(`docs/fleet.md`)"),
     "georef.points": _d("image measurements of object points (`image,point,u_px,v_px`) → `points.csv`"),
     # [[camera]]
     "camera.name": _d("the camera's name (its output folder)", default="`camera1`, `camera2`, …"),

@@ -33,8 +33,9 @@ def _rms(x):
     return float(np.sqrt(np.mean(np.square(x))))
 
 
-def run_georef_demo(out, seed=1, progress=print):
-    """Run the georeferencing demo into ``out``/georef; returns its summary."""
+def run_georef_demo(out, seed=1, progress=print, catalogue=None):
+    """Run the georeferencing demo into ``out``/georef; returns its summary. ``catalogue``: the fleet
+    catalogue the images and the track go to (default ``out``/georef/catalogue.gpkg)."""
     rng = np.random.default_rng(seed + 1000)
     scenario = load_scenario("mapping-van")
     ds = simulate(scenario, np.random.default_rng(seed), seed=seed)
@@ -90,6 +91,11 @@ def run_georef_demo(out, seed=1, progress=print):
                 "position_sd_rms_m": [_rms(eo.sd_xyz[:, i]) for i in range(3)],
                 "attitude_error_rms_deg": _rms(att_err),
                 "attitude_sd_rms_deg": _rms(np.degrees(np.linalg.norm(eo.sd_att, axis=1)))}
+    progress("    the image catalogue: the drive's images and track, and a place-and-time query")
+    target = catalogue if catalogue is not None else folder / "catalogue.gpkg"
+    catalogue_summary = catalogue_check(target, "mapping-van", smoothed, eo, eo_true, camera.name)
+    if catalogue is None:
+        written.append("catalogue.gpkg")
     progress("    intersecting the road-side points")
     index = {n: k for k, n in enumerate(names)}
     views = {}
@@ -127,15 +133,55 @@ def run_georef_demo(out, seed=1, progress=print):
 
     written.append("report.html")
     summary = {"scenario": "mapping-van", "grid_epsg": grid.epsg, "calibration": calibration, "exterior": exterior,
-               "roadside_points": points, "laser": laser, "files": [f"georef/{w}" for w in written]}
+               "roadside_points": points, "laser": laser, "catalogue": catalogue_summary,
+               "files": [f"georef/{w}" for w in written]}
     write_georef_report(folder / "report.html", {"outputs": written}, smoothed, grid, {camera.name: eo}, intersected,
                         {"scanner": xyz})
     return summary
 
 
+QUERY_RADIUS_M = 25.0
+"""Radius of the demo's catalogue query."""
+QUERY_SPAN_S = 60.0
+"""Half the time window of the demo's catalogue query."""
+
+
+def catalogue_check(target, drive, traj, eo, eo_true, camera_name):
+    """Replace ``drive`` in the catalogue ``target`` with its track (``traj``) and the images ``eo``, then
+    ask it for the images within :data:`QUERY_RADIUS_M` of a point beside the road (near the middle
+    exposure) in a window of ±:data:`QUERY_SPAN_S` — and count the same from the true projection
+    centres ``eo_true``: the answer is right when the two sets are equal (no true centre lies closer to the
+    circle than the exposures' position error)."""
+    from vanpos.catalogue import DriveRecord, ImageSet, open_catalogue, track_distance_m
+    from vanpos.georef.run import TRACK_INTERVAL_S
+    from vanpos.io.track import thin_index
+
+    track = traj.lla[thin_index(traj.time, TRACK_INTERVAL_S)]
+    record = DriveRecord(drive, "built-in scenario mapping-van", (float(traj.time[0]), float(traj.time[-1])),
+                         track_distance_m(track), "", 0, track)
+    with open_catalogue(target) as cat:
+        cat.replace_drive(record, [ImageSet.from_exterior(camera_name, eo)], epsg=eo.grid.epsg)
+        k = len(eo.time) // 2
+        centre = eo_true.grid.to_lla(eo_true.xyz[k] + np.array([6.0, 4.0, 0.0]))[0]
+        t0, t1 = eo.time[k] - QUERY_SPAN_S, eo.time[k] + QUERY_SPAN_S
+        hits = cat.images_near(np.degrees(centre[0]), np.degrees(centre[1]), QUERY_RADIUS_M, t0, t1)
+        point = eo_true.grid.to_grid(centre[None])[0]
+        d_true = np.hypot(eo_true.xyz[:, 0] - point[0], eo_true.xyz[:, 1] - point[1])
+        window = (eo_true.time >= t0) & (eo_true.time <= t1)
+        expected = {n for n, d, w in zip(eo_true.names, d_true, window) if w and d <= QUERY_RADIUS_M}
+        found = {h.name for h in hits if h.drive == drive}
+        margin = float(np.min(np.abs(d_true[window] - QUERY_RADIUS_M))) if np.any(window) else float("nan")
+        drives = len(cat.drives())
+    return {"target": str(target).split("@")[-1], "drive": drive, "images": len(eo.time), "drives": drives,
+            "query": {"lat_deg": float(np.degrees(centre[0])), "lon_deg": float(np.degrees(centre[1])),
+                      "radius_m": QUERY_RADIUS_M, "gps_window_s": [float(t0), float(t1)]},
+            "found": sorted(found), "expected_from_truth": sorted(expected), "as_truth": found == expected,
+            "nearest_true_centre_to_the_circle_m": margin}
+
+
 def format_georef(summary):
     """The georeferencing demo's summary as printable lines."""
-    c, e, p, la = (summary[k] for k in ("calibration", "exterior", "roadside_points", "laser"))
+    c, e, p, la, cat = (summary[k] for k in ("calibration", "exterior", "roadside_points", "laser", "catalogue"))
     return "\n".join([
         f"georeferencing ({summary['scenario']}, EPSG:{summary['grid_epsg']}): a right camera and a scanner",
         f"  mount calibration, {c['images']} images at the target ring, smoothed trajectory, 0.5 px:",
@@ -149,4 +195,8 @@ def format_georef(summary):
         f"  road-side points ({p['count']}, 10-30 m, 2+ images): error RMS [m] "
         + " ".join(f"{x:.4f}" for x in p["error_rms_m"]) + f"  3D {p['error_rms_3d_m']:.4f}; predicted "
         + " ".join(f"{x:.4f}" for x in p["predicted_sd_rms_m"]) + f"; mean NEES {p['mean_nees']:.2f} (3 if exact)",
-        f"  laser returns ({la['returns']}): error RMS [m] " + " ".join(f"{x:.4f}" for x in la["error_rms_m"])])
+        f"  laser returns ({la['returns']}): error RMS [m] " + " ".join(f"{x:.4f}" for x in la["error_rms_m"]),
+        f"  catalogue: {cat['images']} images; within {cat['query']['radius_m']:.0f} m of a road-side point, "
+        f"±{QUERY_SPAN_S:.0f} s: {len(cat['found'])} found, {len(cat['expected_from_truth'])} by the truth"
+        f" ({'the same' if cat['as_truth'] else 'DIFFERENT'}; nearest true centre "
+        f"{cat['nearest_true_centre_to_the_circle_m']:.2f} m from the circle)"])

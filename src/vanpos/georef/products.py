@@ -76,15 +76,15 @@ def write_image_catalogue(path, eo: ExteriorOrientation, camera_name="camera", v
         raise VanposInputError("the image catalogue needs pyogrio: pip install 'vanpos[georef]'") from None
     from vanpos.timescale import week_tow
 
-    _, tow = week_tow(eo.time)
+    week, tow = week_tow(eo.time)
     opk, ypr = np.degrees(eo.opk), np.degrees(eo.ypr)
     sd_att = np.degrees(eo.sd_att)
     axis = eo.C_mc[:, :, 2]
     ends = eo.xyz + view_length_m * axis
-    fields = ["name", "gps_time_s", "gps_tow_s", "camera", "omega_deg", "phi_deg", "kappa_deg", "yaw_deg",
+    fields = ["name", "gps_week", "gps_tow_s", "camera", "omega_deg", "phi_deg", "kappa_deg", "yaw_deg",
               "pitch_deg", "roll_deg", "sd_x_m", "sd_y_m", "sd_z_m", "sd_east_axis_deg", "sd_north_axis_deg",
               "sd_up_axis_deg"]
-    data = [np.array(eo.names, dtype=object), eo.time, tow, np.array([camera_name] * len(eo.names), dtype=object),
+    data = [np.array(eo.names, dtype=object), np.asarray(week, dtype=np.int32), tow, np.array([camera_name] * len(eo.names), dtype=object),
             *opk.T, *ypr.T, *eo.sd_xyz.T, *sd_att.T]
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

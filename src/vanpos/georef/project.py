@@ -55,6 +55,10 @@ class GeorefProject:
     calibration: dict | None = field(default=None)
     trajectory_sigmas: Path | None = None
     """An SBET's smrmsg file (default: ``<stem>_smrmsg.out`` or ``smrmsg_<stem>.out`` beside it)."""
+    catalogue: str | None = None
+    """The fleet catalogue the images and the track are appended to: a .gpkg path or a postgresql:// URL."""
+    drive: str = ""
+    """The drive's id in the catalogue: the project's name."""
 
 
 def _mount(sec: TomlTable, axes_default="forward", base_choices=AXES):
@@ -93,6 +97,11 @@ def load_georef(path) -> GeorefProject:
                         exports, g.get("pixel_sd_px", float, 0.5, minimum=0.0, exclusive=True),
                         g.file("points", required=False), [], [])
     geo.trajectory_sigmas = smrmsg
+    catalogue = g.get("catalogue", str, None)
+    if catalogue is not None and "://" not in catalogue and not Path(catalogue).is_absolute():
+        catalogue = str(path.parent / catalogue)
+    geo.catalogue = catalogue
+    geo.drive = project.name if project is not None else root.table("project").get("name", str, path.stem)
     g.done()
     for i, sec in enumerate(root.tables("camera")):
         name = sec.get("name", str, f"camera{i + 1}")
@@ -121,6 +130,17 @@ def load_georef(path) -> GeorefProject:
     if not geo.cameras and not geo.scanners:
         raise VanposInputError("no [[camera]] or [[scanner]] to georeference", path, field="camera")
     return geo
+
+
+def georef_inputs(geo: GeorefProject):
+    """Every file a georef run of ``geo`` reads: the project file, the trajectory (and its sigmas), the
+    exposure times, the image measurements, the scanners' points, the calibration files."""
+    files = [geo.path, geo.trajectory, geo.trajectory_sigmas, geo.points, *(c.exposures for c in geo.cameras),
+             *(s.points for s in geo.scanners)]
+    if geo.trajectory is not None and Path(geo.trajectory).suffix.lower() in (".sbet", ".out"):
+        stem = Path(geo.trajectory)
+        files += [stem.with_name(f"{stem.stem}_smrmsg.out"), stem.with_name(f"smrmsg_{stem.stem}.out")]
+    return [f for f in files if f is not None and Path(f).is_file()]
 
 
 def read_trajectory(geo: GeorefProject, gps_week):

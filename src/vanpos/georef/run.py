@@ -24,28 +24,41 @@ from vanpos.timescale import SECONDS_PER_WEEK, gps_seconds
 SCAN_COLUMNS = ("gps_week", "gps_tow_s", "x_m", "y_m", "z_m")
 
 
-def run_georef(config, out=None, progress=print, only_points=False):
+def run_georef(config, out=None, progress=print, only_points=False, catalogue=None, trajectory=None):
     """``vanpos georef CONFIG``: every exposure's exterior orientation and its exports, the image
     catalogue, object points and laser returns of the project file ``config``, into ``out``;
-    ``only_points``: object points only (``vanpos intersect``). Returns the run's summary."""
+    ``only_points``: object points only (``vanpos intersect``). ``catalogue`` (default ``georef.catalogue``):
+    the fleet catalogue (:mod:`vanpos.catalogue`) the images and the track are appended to;
+    ``trajectory`` overrides ``georef.trajectory``. Returns the run's summary."""
     from vanpos.georef import export
     from vanpos.georef.exterior import exterior_orientation
     from vanpos.georef.intersect import intersect
 
     geo = load_georef(config)
+    if trajectory is not None:
+        geo.trajectory = Path(trajectory)
+    if catalogue is not None:
+        geo.catalogue = str(catalogue)
     if only_points:
         if geo.points is None:
             raise VanposInputError("no image measurements to intersect (georef.points)", geo.path, field="georef.points")
         geo.exports, geo.scanners = (), []
-    from vanpos.io.outputset import OutputSet
+    from vanpos.georef.project import georef_inputs
+    from vanpos.io.outputset import OutputSet, input_checksums
 
+    checksums = input_checksums(georef_inputs(geo))
     target = Path(out) if out is not None else geo.out
     with OutputSet(target, "georef.json", field="--out" if out is not None else "georef.out",
                    keep=("calibration_*.json",)) as outputs:
-        summary = _georef(geo, outputs.staging, progress, export, exterior_orientation, intersect)
+        summary, traj, eos = _georef(geo, outputs.staging, progress, export, exterior_orientation, intersect)
+        if geo.catalogue is not None and not only_points:
+            summary["catalogue"] = append_to_catalogue(geo, traj, eos, progress)
         entries = outputs.entries(summary["outputs"])
         summary["outputs"] = [e["file"] for e in entries]
-        manifest = {"summary": {k: v for k, v in summary.items() if k != "outputs"}, "outputs": entries}
+        import vanpos
+
+        manifest = {"summary": {k: v for k, v in summary.items() if k != "outputs"}, "outputs": entries,
+                    "vanpos_version": vanpos.__version__, "inputs_sha256": checksums()}
         with atomic_open(outputs.path("georef.json")) as handle:
             json.dump(manifest, handle, indent=1)
         outputs.commit()
@@ -84,7 +97,7 @@ def _georef(geo, out, progress, export, exterior_orientation, intersect):
         for name, (eo, cam) in eos.items():
             write_image_catalogue(out / f"images_{name}.gpkg", eo, name)
             written.append(f"images_{name}.gpkg")
-    summary = {"grid_epsg": grid.epsg, "outputs": written}
+    summary = {"grid_epsg": grid.epsg, "images": int(sum(len(e[0].time) for e in eos.values())), "outputs": written}
     rows, laser = [], {}
     if geo.points is not None:
         measured = read_measurements(geo.points)
@@ -129,7 +142,38 @@ def _georef(geo, out, progress, export, exterior_orientation, intersect):
     written.append("report.html")
     summary["outputs"] = written
     write_georef_report(out / "report.html", summary, traj, grid, {k: v[0] for k, v in eos.items()}, rows, laser)
-    return summary
+    return summary, traj, {k: v[0] for k, v in eos.items()}
+
+
+TRACK_INTERVAL_S = 1.0
+"""Vertex spacing of a drive's track in the catalogue."""
+
+
+def append_to_catalogue(geo, traj, eos, progress=print):
+    """Replace the drive ``geo.drive``'s rows of the catalogue ``geo.catalogue`` with its track (from
+    ``traj``) and the exposures ``eos`` (camera name -> ExteriorOrientation); returns what was written."""
+    from vanpos.catalogue import DriveRecord, ImageSet, catalogue_label, open_catalogue, track_distance_m
+    from vanpos.io.track import thin_index
+
+    verdict = ""
+    log = Path(geo.trajectory).parent / "log.json"  # a vanpos run's folder: its verdict
+    if log.is_file():
+        try:
+            trustworthy = json.loads(log.read_text()).get("trustworthy")
+            verdict = {True: "trustworthy", False: "not trustworthy"}.get(trustworthy, "")
+        except (OSError, ValueError):
+            verdict = ""
+    index = thin_index(traj.time, TRACK_INTERVAL_S)
+    track = traj.lla[index]
+    record = DriveRecord(geo.drive, str(geo.path), (float(traj.time[0]), float(traj.time[-1])),
+                         track_distance_m(track), verdict, 0, track)
+    images = [ImageSet.from_exterior(name, eo) for name, eo in eos.items()]
+    with open_catalogue(geo.catalogue) as cat:
+        cat.replace_drive(record, images)
+        epsg = cat.epsg
+    count = sum(len(s.names) for s in images)
+    progress(f"  catalogue {catalogue_label(geo.catalogue)}: drive {geo.drive!r} replaced, {count} images (EPSG:{epsg})")
+    return {"drive": geo.drive, "images": count, "epsg": epsg, "target": catalogue_label(geo.catalogue)}
 
 
 def run_calibrate(config, out=None, progress=print):

@@ -52,14 +52,31 @@ def _exchange(a: Path, b: Path):
     raise OSError(err, os.strerror(err), str(b))
 
 
-def file_entry(folder: Path, name: str):
-    """The manifest entry of ``folder / name``: its name, size and SHA-256."""
+def sha256_file(path):
+    """The SHA-256 of the file at ``path`` (hex)."""
     digest = hashlib.sha256()
-    path = folder / name
     with open(path, "rb") as handle:
         for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return {"file": name, "bytes": path.stat().st_size, "sha256": digest.hexdigest()}
+            digest.update(block)  # releases the GIL: hashing in a thread runs beside the filter
+    return digest.hexdigest()
+
+
+def file_entry(folder: Path, name: str):
+    """The manifest entry of ``folder / name``: its name, size and SHA-256."""
+    path = folder / name
+    return {"file": name, "bytes": path.stat().st_size, "sha256": sha256_file(path)}
+
+
+def input_checksums(paths):
+    """A function giving {path: SHA-256} of the existing files ``paths``, hashed in a thread meanwhile: what
+    a batch compares to tell whether a run's outputs are up to date."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    files = sorted({str(p) for p in paths if p is not None and Path(p).is_file()})
+    pool = ThreadPoolExecutor(1, thread_name_prefix="vanpos-sha256")
+    future = pool.submit(lambda: {f: sha256_file(f) for f in files})
+    pool.shutdown(wait=False)
+    return future.result
 
 
 def manifest_names(outputs):

@@ -34,7 +34,7 @@ from vanpos.io.toml_table import parse_toml, read_toml
 from vanpos.sim.motion import HEADING, PITCH, SPEED, Motion, MotionSegments
 from vanpos.timescale import gps_seconds
 
-BUILTIN = ("4s-van", "mapping-van")
+BUILTIN = ("4s-van", "mapping-van", "short-van")
 
 _SEGMENT_KEYS = {
     "static": ({"duration_s"}, set()),
