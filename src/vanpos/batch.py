@@ -6,8 +6,8 @@ the kernels are compiled and single-threaded — or the scheduler at ``--schedul
 :func:`vanpos.process.run_project` into ``OUT/<drive>/`` exactly as ``vanpos process`` does, then, when
 the project has cameras or scanners, ``vanpos georef`` into ``OUT/<drive>.georef/`` on the new smoothed
 trajectory, and appends the drive's track and images to the catalogue -> the batch writes
-``batch.csv``, ``batch.gpkg`` (the same rows with each drive's track, WGS-84) and ``report.html``
-linking the drives' reports, each atomically.
+``batch.csv``, ``batch.gpkg`` (the same rows with each drive's track, WGS-84), ``batch.json`` (counts and
+wall times) and ``report.html`` linking the drives' reports, each atomically.
 
 A drive whose output folder is complete (every file its ``log.json`` lists, at its size) and whose
 inputs have the checksums that log recorded (``inputs.sha256``, the same vanpos version) is skipped;
@@ -109,11 +109,15 @@ def _quiet(message):
     pass
 
 
-def process_drive(name, project_path, out_dir, catalogue=None, force=False):
+def process_drive(name, project_path, out_dir, catalogue=None, force=False, fork_writers=True):
     """The task of one drive (runs on a Dask worker): process it, georeference it when its project has
     cameras or scanners, append it to ``catalogue``; returns its summary row (a dict of
-    :data:`SUMMARY_FIELDS` plus ``track`` (K, 3) lon, lat [deg], h [m]). Never raises: a failure is a row."""
+    :data:`SUMMARY_FIELDS` plus ``track`` (K, 3) lon, lat [deg], h [m]). Never raises: a failure is a row.
+    ``fork_writers``: the drive's writers in forked processes beside it (:data:`vanpos.process.FORK_WRITERS`)."""
     started = time.perf_counter()
+    import vanpos.process
+
+    vanpos.process.FORK_WRITERS = fork_writers
     row = {"drive": name, "project": str(project_path), "status": "failed", "error": ""}
     out = Path(out_dir) / name
     try:
@@ -242,12 +246,19 @@ def run_batch(projects, out, workers=None, scheduler=None, catalogue=None, force
     started = time.perf_counter()
     client, cluster = _client(scheduler, workers)
     rows = []
+    timing = {"cluster_start_s": time.perf_counter() - started}
     try:
         from distributed import as_completed
 
-        where = scheduler or f"a local cluster of {len(client.scheduler_info()['workers'])} worker process(es)"
-        progress(f"{len(drives)} drive(s) on {where}")
-        futures = {client.submit(process_drive, d.name, str(d.project), str(out), catalogue, force, pure=False,
+        timing["workers"] = len(client.scheduler_info()["workers"])
+        where = scheduler or f"a local cluster of {timing['workers']} worker process(es)"
+        progress(f"{len(drives)} drive(s) on {where} (ready in {timing['cluster_start_s']:.1f} s)")
+        tasks_started = time.perf_counter()
+        # a drive's writers fork beside it only while there are more cores than local workers to use them
+        import os
+
+        fork = scheduler is None and timing["workers"] < (os.cpu_count() or 1)
+        futures = {client.submit(process_drive, d.name, str(d.project), str(out), catalogue, force, fork, pure=False,
                                  key=f"vanpos-drive-{d.name}-{time.time_ns()}"): d for d in drives}
         for future in as_completed(futures):
             d = futures[future]
@@ -261,27 +272,33 @@ def run_batch(projects, out, workers=None, scheduler=None, catalogue=None, force
             note = f": {row['error']}" if row["status"] == "failed" else ""
             progress(f"[{len(rows)}/{len(drives)}] {d.name} {row['status']}{note} — done {counts['done']}, skipped "
                      f"{counts['skipped']}, failed {counts['failed']}, running or queued {len(drives) - len(rows)}")
+        timing["drives_s"] = time.perf_counter() - tasks_started
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
     order = {d.name: i for i, d in enumerate(drives)}
     rows.sort(key=lambda r: order[r["drive"]])
-    write_summary(out, rows, time.perf_counter() - started)
+    timing["wall_s"] = time.perf_counter() - started
+    write_summary(out, rows, timing)
     return rows
 
 
-def write_summary(out, rows, wall_s):
-    """``batch.csv``, ``batch.gpkg`` (with pyogrio) and ``report.html`` of the batch in ``out``."""
+def write_summary(out, rows, timing):
+    """``batch.csv``, ``batch.gpkg`` (with pyogrio), ``batch.json`` (the counts and the wall times: the
+    cluster's start, the drives, all) and ``report.html`` of the batch in ``out``."""
     from vanpos.io.atomic import atomic_open
 
+    counts = {s: sum(r["status"] == s for r in rows) for s in ("done", "skipped", "failed")}
+    with atomic_open(out / "batch.json") as handle:
+        json.dump({"drives": len(rows), **counts, **timing}, handle, indent=1)
     with atomic_open(out / "batch.csv") as handle:
         writer = csv.writer(handle, lineterminator="\n")
         writer.writerow(SUMMARY_FIELDS)
         for r in rows:
             writer.writerow(["" if r.get(f) is None else r.get(f) for f in SUMMARY_FIELDS])
     _write_gpkg(out / "batch.gpkg", rows)
-    _write_report(out / "report.html", rows, wall_s)
+    _write_report(out / "report.html", rows, timing["wall_s"])
 
 
 def _write_gpkg(path, rows):

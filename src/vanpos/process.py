@@ -445,6 +445,11 @@ def _die_with_parent(parent):
         os._exit(1)
 
 
+FORK_WRITERS = True
+"""Write the report and the forward CSV in forked processes beside the main one (False: one after the
+other here — what a batch worker does when the drives already keep every core busy)."""
+
+
 def _in_background(outputs, job, *args):
     """Run ``job(*args)`` (which returns file names) in a forked process while the caller goes on;
     returns a function that waits and gives the names, raising if the job failed. The process is
@@ -453,7 +458,8 @@ def _in_background(outputs, job, *args):
     import multiprocessing
 
     # no fork where the system has none, nor from a daemonic process (a Dask worker's: it may not have children)
-    if "fork" not in multiprocessing.get_all_start_methods() or multiprocessing.current_process().daemon:
+    if not FORK_WRITERS or "fork" not in multiprocessing.get_all_start_methods() \
+            or multiprocessing.current_process().daemon:
         names = job(*args)
         return lambda: names
     ctx = multiprocessing.get_context("fork")
