@@ -42,7 +42,7 @@ duration_s = 10.0
 """Segments inserted into short-van's (5 min) before its final stop: about 10 minutes in all."""
 
 
-def make_drives(folder, n):
+def make_drives(folder, n, imu_rate_hz=None):
     from tests.conftest import SHORT_VAN_SCENARIO
     from tests.test_process import ODOMETER, project_text
     from vanpos.sim import parse_scenario, simulate, write_dataset
@@ -53,7 +53,7 @@ def make_drives(folder, n):
     projects = folder / "projects"
     projects.mkdir(parents=True)
     for i in range(n):
-        ds = simulate(scenario, np.random.default_rng(500 + i), seed=500 + i)
+        ds = simulate(scenario, np.random.default_rng(500 + i), imu_rate_hz=imu_rate_hz, seed=500 + i)
         data = write_dataset(ds, folder / f"data{i}")
         (projects / f"van{i}.toml").write_text(project_text(data).replace('name = "sim"', f'name = "van{i}"'))
     return projects, float(ds.truth.time[-1] - ds.truth.time[0])
@@ -138,12 +138,13 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--drives", type=int, default=8)
     parser.add_argument("--repeat", type=int, default=2)
+    parser.add_argument("--imu-rate", type=float, default=None, help="IMU rate [Hz] (default the scenario's 50)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        projects, span = make_drives(tmp, args.drives)
-        print(f"{args.drives} simulated drives of {span / 60:.1f} min (short-van's sensors: 50 Hz IMU, 1 Hz GNSS, "
-              f"odometer); machine: {os.cpu_count()} cores")
+        projects, span = make_drives(tmp, args.drives, args.imu_rate)
+        print(f"{args.drives} simulated drives of {span / 60:.1f} min (short-van's sensors, IMU at "
+              f"{args.imu_rate or 50:g} Hz, 1 Hz GNSS, odometer); machine: {os.cpu_count()} cores")
         address, external = start_external(2)
         results = {"1 worker": [], "2 workers": [], "external scheduler + 2 workers": []}
         try:

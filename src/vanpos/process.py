@@ -576,7 +576,7 @@ def write_products(project: Project, out: Path, imu, forward, final, is_smoothed
             write_kml(out / "track.kml", track, project.name, 0.0)
             written.append("track.kml")
         if o.geojson:
-            write_geojson(out / "track.geojson", track, project.name, 0.0, seconds_of_week(final.times[[0, -1]]))
+            write_geojson(out / "track.geojson", track, project.name, 0.0)
             written.append("track.geojson")
     return written
 

@@ -53,15 +53,18 @@ def write_kml(path, traj: Trajectory, name="vanpos trajectory", every_s=1.0):
         handle.write(text)
 
 
-def write_geojson(path, traj: Trajectory, name="vanpos trajectory", every_s=1.0, week_seconds=None):
+def write_geojson(path, traj: Trajectory, name="vanpos trajectory", every_s=1.0):
     """The trajectory as a GeoJSON LineString feature, one vertex every ``every_s`` seconds, with its
-    time span (GPS s; and seconds of week when ``week_seconds`` is given)."""
+    time span as every vanpos output writes GPS time: ``gps_week`` and ``start_tow_s`` / ``end_tow_s``
+    (seconds of that week; past 604800 after a rollover)."""
+    from vanpos.timescale import SECONDS_PER_WEEK, week_tow
+
     idx = thin_index(traj.time, every_s)
     coords = [[round(float(np.degrees(traj.lla[k, 1])), 9), round(float(np.degrees(traj.lla[k, 0])), 9),
                round(float(traj.lla[k, 2]), 3)] for k in idx]
-    props = {"name": name, "start_gps_s": float(traj.time[0]), "end_gps_s": float(traj.time[-1])}
-    if week_seconds is not None:
-        props["start_tow_s"], props["end_tow_s"] = (float(x) for x in week_seconds)
+    week = int(week_tow(traj.time[0])[0])
+    props = {"name": name, "gps_week": week, "start_tow_s": float(traj.time[0] - week * SECONDS_PER_WEEK),
+             "end_tow_s": float(traj.time[-1] - week * SECONDS_PER_WEEK)}
     doc = {"type": "FeatureCollection", "features": [
         {"type": "Feature", "properties": props, "geometry": {"type": "LineString", "coordinates": coords}}]}
     with atomic_open(path) as handle:
