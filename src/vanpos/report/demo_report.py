@@ -130,9 +130,10 @@ def plots(out, truth, runs, imu_errors, windows, labels):
                         ax.plot(t[off], np.clip(err[r][off, c], -lim, lim), "|", color="red", ms=6,
                                 label="off scale")
                         k = int(np.nanargmax(np.abs(err[r][:, c])))
-                        ax.text(0.99, 0.97, f"off scale: {100 * off.mean():.1f} % of samples, max "
-                                f"{err[r][k, c]:.3g} at t={t[k]:.0f} s", transform=ax.transAxes, ha="right",
-                                va="top", fontsize=7, color="red")
+                        ax.text(0.01, 0.03, f"off scale: {100 * off.mean():.1f} % of samples, max "
+                                f"{err[r][k, c]:.3g} at t={t[k]:.0f} s", transform=ax.transAxes, ha="left",
+                                va="bottom", fontsize=7, color="red",
+                                bbox={"facecolor": "white", "alpha": 0.7, "edgecolor": "none", "pad": 1})
         axes[0, 0].legend(fontsize=8)
         for ax in axes[-1]:
             ax.set_xlabel("time from start [s]")
