@@ -400,5 +400,18 @@ def main(argv=None):
         return 128 + int(exc.args[0])
 
 
+def run():
+    """The ``vanpos`` command: :func:`main`, then an exit without the interpreter's teardown (freeing a
+    run's arrays and compiled code one by one costs ~0.3 s, and every output is already complete and
+    closed by then: the output set committed, the writers joined, the Dask client closed). An exception
+    :func:`main` did not turn into an exit code unwinds as usual, with its traceback."""
+    import os
+
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code if isinstance(code, int) else 0)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()
