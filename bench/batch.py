@@ -129,6 +129,24 @@ def start_external(workers):
     return address, procs
 
 
+SPIN = "s = 0\nfor i in range(25_000_000):\n    s += i * i\n"
+
+
+def machine_scaling(repeat=3):
+    """How much faster two independent CPU-bound processes finish than the two in turn, on this machine: the
+    ceiling of any 2-worker speed-up (below 2 on a VM whose cores are shared)."""
+    def spin(n):
+        start = time.perf_counter()
+        procs = [subprocess.Popen([sys.executable, "-c", SPIN]) for _ in range(n)]
+        for p in procs:
+            p.wait()
+        return time.perf_counter() - start
+
+    one = statistics.median(spin(1) for _ in range(repeat))
+    two = statistics.median(spin(2) for _ in range(repeat))
+    return 2.0 * one / two
+
+
 def worker_peaks(peaks):
     return [rss for (pid, name), rss in peaks.items() if "spawn" in name or "multiprocessing" in name
             or "dask_worker" in name or "worker" in name]
@@ -173,6 +191,8 @@ def main():
               f"{drives['1 worker'] / drives['2 workers']:.2f}x; external scheduler / local, drives phase: "
               f"{drives['external scheduler + 2 workers'] / drives['2 workers']:.2f}")
         print(f"  per drive on 1 worker: {drives['1 worker'] / args.drives:.2f} s")
+        print(f"  this machine: two CPU-bound processes at once finish {machine_scaling():.2f}x faster than in turn "
+              "(the ceiling of a 2-worker speed-up here)")
 
 
 if __name__ == "__main__":
