@@ -202,3 +202,82 @@ def test_a_device_clock_that_is_not_one_is_an_error():
         reset[at:] -= 40.0
         with pytest.raises(VanposInputError, match="reset or jump"):
             fit_device_clock(reset, t_gps)
+
+
+def pos_as_table(pos, csv):
+    """The RTKLIB solution ``pos`` rewritten as a GNSS table (week, seconds of week, lat/lon/height, sigmas,
+    quality, satellites, NED... as ENU velocity with its sigmas): the same numbers in another format. Returns
+    the ``[[gnss]]`` lines that declare it."""
+    from vanpos.io.rtklib_pos import read_pos
+    from vanpos.timescale import week_tow
+
+    sol = read_pos(pos)
+    assert not np.any(sol.cov_ned[:, 0, 1]) and not np.any(sol.cov_v_ned[:, 0, 1])  # no cross terms to lose
+    week, tow = week_tow(sol.time)
+    sd, sd_v = np.sqrt(np.diagonal(sol.cov_ned, axis1=1, axis2=2)), np.sqrt(np.diagonal(sol.cov_v_ned, axis1=1, axis2=2))
+    rows = [(int(week[k]), f"{tow[k]:.6f}", f"{np.degrees(sol.lla[k, 0]):.11f}", f"{np.degrees(sol.lla[k, 1]):.11f}",
+             f"{sol.lla[k, 2]:.5f}", *(f"{x:.6f}" for x in sd[k]), int(sol.quality[k]), int(sol.n_sat[k]),
+             f"{sol.v_n[k, 0]:.6f}", f"{sol.v_n[k, 1]:.6f}", f"{-sol.v_n[k, 2]:.6f}", *(f"{x:.6f}" for x in sd_v[k]))
+            for k in range(len(sol))]
+    _write(csv, "week,tow,lat,lon,h,sdn,sde,sdu,q,ns,vn,ve,vu,sdvn,sdve,sdvu", rows)
+    return (f'file = "{csv}"\nformat = "table"\ncolumns = {{ week = "week", time = "tow", lat = "lat", lon = "lon", '
+            'height = "h", sd_n = "sdn", sd_e = "sde", sd_u = "sdu", quality = "q", n_sat = "ns", vn = "vn", '
+            've = "ve", vu = "vu", sd_vn = "sdvn", sd_ve = "sdve", sd_vu = "sdvu" }\n')
+
+
+def _smoothed_difference_m(out_a, out_b, week):
+    from vanpos.io.trajectory_csv import read_trajectory_csv
+
+    a, b = (read_trajectory_csv(o / "smoothed.csv", week) for o in (out_a, out_b))
+    # with the IMU time offset estimated the samples' times are the stamps less the estimate: equal to a few us
+    assert len(a) == len(b) and np.max(np.abs(a.time - b.time)) < 1e-4
+    lla_b = np.column_stack([np.interp(a.time, b.time, b.lla[:, i]) for i in range(3)])
+    d = geodesy.lla_difference_ned(a.lla, lla_b)
+    dh = np.degrees(np.angle(np.exp(1j * (a.rph - b.rph))))
+    return float(np.max(np.linalg.norm(d, axis=1))), float(np.max(np.abs(dh)))
+
+
+def test_the_simulated_drive_through_the_table_reader_is_the_pos_trajectory(tmp_path):
+    """Both antennas of a simulated drive as tables: the same smoothed trajectory as from the .pos (1 mm)."""
+    from vanpos.process import process_file
+    from vanpos.sim import parse_scenario, simulate, write_dataset
+
+    from .conftest import SHORT_VAN_SCENARIO
+    from .test_process import ODOMETER, project_text
+
+    ds = simulate(parse_scenario(SHORT_VAN_SCENARIO + ODOMETER), np.random.default_rng(21), seed=21)
+    folder = write_dataset(ds, tmp_path / "data")
+    text = project_text(folder, "nonholonomic = true")
+    (tmp_path / "pos.toml").write_text(text.replace('dir = "out"', 'dir = "out_pos"\nreport = false'))
+    for antenna in ("primary", "secondary"):
+        table = pos_as_table(folder / f"gnss_{antenna}.pos", tmp_path / f"{antenna}.csv")
+        text = text.replace(f'file = "{folder / f"gnss_{antenna}.pos"}"\n', table)
+    (tmp_path / "table.toml").write_text(text.replace('dir = "out"', 'dir = "out_table"\nreport = false'))
+    process_file(tmp_path / "pos.toml", progress=lambda m: None)
+    process_file(tmp_path / "table.toml", progress=lambda m: None)
+    position, attitude = _smoothed_difference_m(tmp_path / "out_pos", tmp_path / "out_table",
+                                                int(ds.truth.time[0] // 604800))
+    assert position < 1e-3 and attitude < 1e-4, (position, attitude)
+
+
+def test_the_real_drive_through_the_table_reader_is_the_pos_trajectory(drive_0708, tmp_path):
+    """The real drive's RTKLIB solution as a table: the same smoothed trajectory as from the .pos (1 mm)."""
+    from pathlib import Path
+
+    from vanpos.process import process_file
+
+    example = (Path(__file__).parents[1] / "examples" / "drive_0708.toml").read_text()
+    pos = drive_0708 / "original" / "gnss_1934_sf.pos"
+    text = example.replace('file = "../../shared/data/drive_0708/', f'file = "{drive_0708}/')
+    text = text.replace("report = true", "report = false")
+    (tmp_path / "pos.toml").write_text(text.replace('dir = "drive_0708-out"', 'dir = "out_pos"'))
+    table = pos_as_table(pos, tmp_path / "rover.csv")
+    text = text.replace(f'file = "{pos}"\nformat = "rtklib"                # "rtklib" (.pos), "nmea", "kfgins"\n', table)
+    assert 'format = "table"\ncolumns = { week' in text
+    (tmp_path / "table.toml").write_text(text.replace('dir = "drive_0708-out"', 'dir = "out_table"'))
+    log_pos = process_file(tmp_path / "pos.toml", progress=lambda m: None)
+    log_table = process_file(tmp_path / "table.toml", progress=lambda m: None)
+    position, attitude = _smoothed_difference_m(tmp_path / "out_pos", tmp_path / "out_table", 2374)
+    print(f"real drive, .pos vs table: smoothed position differs by at most {position * 1e3:.4f} mm, attitude "
+          f"{attitude:.2e} deg; verdicts {log_pos.trustworthy} / {log_table.trustworthy}")
+    assert position < 1e-3 and attitude < 1e-4, (position, attitude)

@@ -91,7 +91,8 @@ KEY_DOCS = {
     "gnss.columns": _d("with `table`: `{ key = \"header name\" }` (or 0-based numbers with `header = false`): "
                        "`time`; `lat`, `lon` [deg], `height` [m, ellipsoidal] or `x`, `y`, `z` [ECEF m]; optional "
                        "`week`, `sd_n`, `sd_e` or `sd_h`, `sd_u` [m], `quality` (RTKLIB Q), `n_sat`, `hdop`, `vn`, "
-                       "`ve`, `vd` or `vu` [m/s], or `speed` and `course` [deg from north], `device_time` (the "
+                       "`ve`, `vd` or `vu` [m/s], or `speed` and `course` [deg from north], with `sd_vn`, `sd_ve`, `sd_vu` [m/s], "
+                       "`device_time` (the "
                        "logger's own clock on the same rows: offset and drift are fitted on the pairs, reported in "
                        "`log.json` → `inputs.device_clock`, and map every IMU or odometer table declared with "
                        "`time_reference = \"device\"`)", default="required for `table`"),

@@ -5,7 +5,7 @@
 (``sd_n``, ``sd_e``, ``sd_u`` [m], or one horizontal ``sd_h`` and a vertical ``sd_u``), a fix class
 (``quality``, RTKLIB's Q: 1 fix, 2 float, 4 DGPS, 5 single) and satellites (``n_sat``), an ``hdop``,
 velocity as ``vn``, ``ve`` (``vd`` or ``vu``) [m/s] or as ``speed`` (in ``speed_unit``) and ``course``
-[deg from north]; a ``week`` column for seconds of week; a ``device_time`` column (the logger's clock on the
+[deg from north], with its sigmas ``sd_vn``, ``sd_ve``, ``sd_vu`` [m/s] where the file has them; a ``week`` column for seconds of week; a ``device_time`` column (the logger's clock on the
 same rows, in ``device_time_unit``), from which the device clock is fitted (:func:`vanpos.io.table.fit_device_clock`)
 for the IMU and odometer tables stamped with it. Times as :data:`vanpos.io.table.TIME_REFERENCES`
 in any :data:`~vanpos.io.table.TIME_UNITS` plus an origin.
@@ -32,7 +32,7 @@ ASSUMED_VELOCITY_SD = (0.1, 0.1, 0.2)
 UNKNOWN_SD = 100.0
 """[m/s] sigma of a velocity component the file does not give (speed and course: the vertical)."""
 OPTIONAL = ("week", "sd_n", "sd_e", "sd_h", "sd_u", "quality", "n_sat", "hdop", "vn", "ve", "vd", "vu", "speed",
-            "course", "device_time")
+            "course", "sd_vn", "sd_ve", "sd_vu", "device_time")
 
 
 @dataclass
@@ -133,6 +133,17 @@ def read_gnss_table(path, fmt: GnssTableFormat, repairs=None) -> GnssSolution:
             v_n = np.column_stack([speed * np.cos(course), speed * np.sin(course), np.zeros(n)])
             sd_v = np.array([ASSUMED_VELOCITY_SD[0], ASSUMED_VELOCITY_SD[1], UNKNOWN_SD])
         cov_v = np.broadcast_to(np.diag(sd_v ** 2), (n, 3, 3)).copy()
+        for i, key in enumerate(("sd_vn", "sd_ve", "sd_vu")):  # stated velocity sigmas replace the assumed
+            if key in col:
+                sd = col[key]
+                if np.any(~(sd > 0)):
+                    k = int(np.argmax(~(sd > 0)))
+                    raise VanposInputError(f"expected a sigma > 0, got {sd[k]!r}", path, int(lines[k]),
+                                           f"{field_prefix}.{key}")
+                cov_v[:, i, i] = sd ** 2
+    elif any(k in col for k in ("sd_vn", "sd_ve", "sd_vu")):
+        raise VanposInputError("velocity sigmas without a velocity (vn, ve or speed, course)",
+                               field=f"{field_prefix}.sd_vn")
     clock = None
     if "device_time" in col:
         if fmt.device_time_unit not in TIME_UNITS:
