@@ -70,3 +70,48 @@ report = false
     scale = log.sensor_errors_smoothed_end["odometer_scale"][0]
     print(f"CAN wheel speeds: {used} odometer measurements used, scale {scale * 1e6:.0f} ppm (true 20000)")
     assert used > 1000 and abs(scale - 0.02) < 0.005
+
+
+def test_a_30_s_outage_coasts_on_wheel_speeds_as_on_distance_increments(tmp_path):
+    """The same drive with a 30 s GNSS outage while driving: the forward coast on four CAN wheel speeds is
+    within the figure of the distance-increment odometer (and both well inside the coast without one)."""
+    from vanpos.process import process_file
+    from vanpos.sim import parse_scenario, simulate, write_dataset
+
+    from .conftest import SHORT_VAN_SCENARIO, sim_imu_tables
+    from .test_process import ODOMETER
+
+    ds = simulate(parse_scenario(SHORT_VAN_SCENARIO + ODOMETER), np.random.default_rng(8), seed=8)
+    folder = write_dataset(ds, tmp_path / "data")
+    odo = ds.odometer
+    # the speed over each interval (with the simulated odometer's scale error and resolution) belongs to the
+    # interval's middle: a wheel-speed record of the same wheel
+    speed = odo.distance[1:] / np.diff(odo.time)
+    week = int(odo.time[0] // 604800)
+    tow = 0.5 * (odo.time[1:] + odo.time[:-1]) - week * 604800
+    (tmp_path / "can.csv").write_text("tow,fl,fr,rl,rr\n" + "\n".join(
+        f"{tow[k]:.6f},{speed[k]:.4f},{speed[k]:.4f},{speed[k]:.4f},{speed[k]:.4f}" for k in range(len(tow))) + "\n")
+    base = f"""
+{sim_imu_tables(folder)}[[gnss]]
+name = "primary"
+file = "{folder / 'gnss_primary.pos'}"
+lever_arm_m = [0.0, 0.0, -1.6]
+"""
+    odometers = {
+        "distance": f'[odometer]\nfile = "{folder / "odometer.csv"}"\nlever_arm_m = [-1.5, -0.8, 0.9]\n',
+        "wheels": ('[odometer]\nfile = "can.csv"\nformat = "table"\ngps_week = ' + str(week)
+                   + '\ncolumns = { time = "tow", fl = "fl", fr = "fr", rl = "rl", rr = "rr" }\n'
+                   'lever_arm_m = [-1.5, -0.8, 0.9]\n'),
+        "none": ""}
+    start = ds.truth.time[0] - week * 604800 + 75.0  # cruising, then the first turn
+    outage = f"{start:.3f}:{start + 30.0:.3f}"
+    worst = {}
+    for name, odometer in odometers.items():
+        config = tmp_path / f"{name}.toml"
+        config.write_text(base + odometer + f'[output]\ndir = "out_{name}"\nreport = false\n')
+        log = process_file(config, outages_text=outage, progress=lambda m: None)
+        worst[name] = log.evaluation.forward.mean_of_max_m
+    print(f"30 s outage, forward max horizontal error: distance increments {worst['distance']:.3f} m, wheel speeds "
+          f"{worst['wheels']:.3f} m, no odometer {worst['none']:.3f} m")
+    assert worst["wheels"] <= 1.2 * worst["distance"] + 0.05
+    assert max(worst["wheels"], worst["distance"]) < 0.5 * worst["none"]
