@@ -91,9 +91,22 @@ def _titles(layout):
     return out
 
 
+def _finite(value):
+    """``value`` with every non-finite float (anywhere in its lists and dicts) made None: JSON has no NaN."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    if isinstance(value, np.generic):
+        return _finite(value.item())
+    return value
+
+
 def _json(value):
     # "</" inside a <script> would end it
-    return json.dumps(value, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+    return json.dumps(_finite(value), separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
 
 
 class Page:

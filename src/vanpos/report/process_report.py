@@ -45,11 +45,16 @@ def _tow(t):
     return seconds_of_week(np.asarray(t, dtype=float))
 
 
-def track_states(times, used, forward, windows):
-    """Index into :data:`TRACK_STATES` of each time ``times`` (GPS s): what aided the trajectory there."""
+def track_states(times, used, forward, windows, antenna=None):
+    """Index into :data:`TRACK_STATES` of each time ``times`` (GPS s): what aided the trajectory there.
+    ``used``: the primary antenna's solution as the filter had it; ``antenna``: its name (its position
+    measurements are ``"<antenna> position"``; default: the source of the first position measurement)."""
     m = forward.measurements
     accepted = (m.kind == POSITION) & np.isin(forward.status, (USED, FORCED, RESET))
-    primary = int(m.source[np.flatnonzero(m.kind == POSITION)[0]]) if np.any(m.kind == POSITION) else -1
+    if antenna is not None and f"{antenna} position" in m.sources:
+        primary = m.sources.index(f"{antenna} position")
+    else:
+        primary = int(m.source[np.flatnonzero(m.kind == POSITION)[0]]) if np.any(m.kind == POSITION) else -1
     accepted &= m.source == primary
     fix_t = m.time[accepted]
     state = np.full(len(times), 3)  # coasting unless a recent fix says otherwise
@@ -65,12 +70,12 @@ def track_states(times, used, forward, windows):
     return state
 
 
-def _track_figure(page, final, used, forward, windows, ref, label):
+def _track_figure(page, final, used, forward, windows, ref, label, antenna):
     sel = _every(len(final), TRACK_POINTS)
     t = final.time[sel]
     origin = final.lla[0]
     enu = geodesy.lla2enu(final.lla[sel], origin)
-    state = track_states(t, used, forward, windows)
+    state = track_states(t, used, forward, windows, antenna)
     traces = []
     for s, (_, name, colour) in enumerate(TRACK_STATES):
         on = state == s
@@ -126,6 +131,8 @@ def _estimate_figures(page, fwd, smo, doubts):
     for name, series in fwd.estimates.items():
         b = BLOCK[name]
         unit = b.datasheet[0].replace("_per_", "/").replace("_", " ") if b.datasheet else b.unit
+        scale = np.degrees(1.0) if unit == "rad" else 1.0  # angles in degrees, as everywhere at the edge
+        unit = "deg" if unit == "rad" else unit
         traces = []
         for traj, label, dash in ((fwd, "forward", "solid"), (smo, "smoothed", "dot")):
             if traj is None or name not in traj.estimates:
@@ -133,7 +140,7 @@ def _estimate_figures(page, fwd, smo, doubts):
             s = traj.estimates[name]
             sel = _every(len(s.time))
             t = _tow(s.time[sel])
-            value, sd = b.to_datasheet(s.value[sel]), b.to_datasheet(s.sd[sel])
+            value, sd = b.to_datasheet(s.value[sel]) * scale, b.to_datasheet(s.sd[sel]) * scale
             for i, axis in enumerate(s.axes):
                 colour = f"hsl({(i * 360) // max(len(s.axes), 1)},65%,45%)"
                 if label == "smoothed":
@@ -260,7 +267,8 @@ def write_report(out, log, ref, used, fwd, smo, forward, windows, gate_probabili
     page.definitions(RUN_NAMES)
     final = smo if smo is not None else fwd
     page.heading("Track")
-    _track_figure(page, final, used, forward, windows, ref, "smoothed" if smo is not None else "forward")
+    antenna = (log.inputs.get("gnss") or [{}])[0].get("name")
+    _track_figure(page, final, used, forward, windows, ref, "smoothed" if smo is not None else "forward", antenna)
     page.heading("Sigmas")
     _sigma_figures(page, fwd, smo, doubts)
     page.heading("Estimated sensor and model errors")
