@@ -37,7 +37,8 @@ Position
 
 Time
     GPS time in seconds since the GPS epoch (1980-01-06 00:00:00 GPST), float64, inside the package;
-    GPS week + seconds of week (or calendar GPST) at the file boundary. An IMU time offset ``tau``
+    GPS week + seconds of week (or calendar GPST) at the file boundary — every output writes week +
+    seconds of week, except LAS (adjusted standard GPS time, as its format fixes). An IMU time offset ``tau``
     means the IMU's stamps run late: the GPS time of a sample is its stamp minus ``tau``.
 
 IMU samples
