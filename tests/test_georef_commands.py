@@ -221,3 +221,42 @@ def test_an_exposure_file_with_a_header_only_is_an_error(tmp_path):
     with pytest.raises(VanposInputError, match="no exposure rows") as info:
         read_exposures(path)
     assert str(path) in str(info.value)
+
+
+def test_a_batch_drive_with_a_camera_is_georeferenced_into_the_catalogue(mapping_drive, tmp_path):
+    """`vanpos batch` on the mapping van's project with its camera (the true mount): the drive's folder, its
+    georef folder beside it, and every exposure in the catalogue, found near its true place."""
+    pytest.importorskip("distributed")
+    from vanpos.batch import run_batch
+    from vanpos.catalogue import open_catalogue
+    from vanpos.georef.exterior import exterior_orientation
+
+    folder, ds = mapping_drive
+    exposures = folder / "camera_right_times.csv"
+    text = project_text(folder, "nonholonomic = true", out="drive").replace('preset = "vg600ca"',
+                                                                             'preset = "tactical"')
+    text = text.replace("gnss_error_sd_m = [0.1, 0.1, 0.2]", "gnss_error_sd_m = [0.005, 0.005, 0.01]")
+    text = text.replace('name = "sim"', 'name = "mapping"')
+    text += '\n[georef]\nexports = ["csv"]\n' + _camera_table(exposures, TRUE_BORESIGHT, TRUE_LEVER)
+    (tmp_path / "mapping.toml").write_text(text)
+    catalogue = tmp_path / "fleet.gpkg"
+    rows = run_batch([tmp_path / "mapping.toml"], tmp_path / "out", workers=1, catalogue=str(catalogue),
+                     progress=lambda m: None)
+    assert [(r["drive"], r["status"]) for r in rows] == [("mapping", "done")], rows
+    cam = ds.cameras["right"]
+    assert rows[0]["images"] == len(cam.names)
+    assert (tmp_path / "out" / "mapping" / "smoothed.csv").is_file()
+    assert (tmp_path / "out" / "mapping.georef" / "right" / "exterior.csv").is_file()
+    grid = MappingGrid.for_positions(ds.truth.lla)
+    true_eo = exterior_orientation(ds.truth, cam.times, Mount.from_angles(TRUE_LEVER, TRUE_BORESIGHT,
+                                                                           np.array(AXES["right"], float)),
+                                   grid, cam.names)
+    k = len(cam.names) // 2
+    lat, lon = np.degrees(grid.to_lla(true_eo.xyz[k][None])[0, :2])
+    with open_catalogue(catalogue) as cat:
+        assert [d["images"] for d in cat.drives()] == [len(cam.names)]
+        hits = cat.images_near(lat, lon, 0.5, cam.times[k] - 1.0, cam.times[k] + 1.0)
+    assert [h.name for h in hits] == [cam.names[k]] and hits[0].distance_m < 0.05  # centimetres from the truth
+    again = run_batch([tmp_path / "mapping.toml"], tmp_path / "out", workers=1, catalogue=str(catalogue),
+                      progress=lambda m: None)
+    assert again[0]["status"] == "skipped" and again[0]["images"] == len(cam.names)
