@@ -121,3 +121,43 @@ def test_what_init_cannot_guess_is_an_error(sim, tmp_path):
     with pytest.raises(VanposInputError, match="exists already"):
         write_init(folder / "imu.csv", [folder / "gnss_primary.pos"], tmp_path / "x.toml", progress=lambda m: None)
     assert (tmp_path / "x.toml").read_text() == "# mine"
+
+
+def test_init_reads_a_receiver_csv_and_the_project_runs(sim, tmp_path):
+    """A u-blox-style GNSS CSV (Unix UTC milliseconds, lat / lon / alt, speed in km/h and course, satellites, a
+    fix-type column, no sigma): init recognises its columns, says what it could not tell (the altitude's
+    datum, the fix numbering), and the project it writes runs to the truth."""
+    from vanpos.io.trajectory_csv import read_trajectory_csv
+    from vanpos.timescale import UNIX_TO_GPS_S, gps_to_utc
+
+    folder, ds = sim
+    g = ds.gnss["primary"]
+    ms = (gps_to_utc(g.time) + UNIX_TO_GPS_S) * 1e3
+    speed = np.hypot(g.v_n[:, 0], g.v_n[:, 1]) * 3.6
+    course = np.degrees(np.arctan2(g.v_n[:, 1], g.v_n[:, 0])) % 360.0
+    rows = [f"{ms[k]:.0f},{np.degrees(g.lla[k, 0]):.9f},{np.degrees(g.lla[k, 1]):.9f},{g.lla[k, 2]:.3f},"
+            f"{speed[k]:.3f},{course[k]:.2f},9,3" for k in range(len(g))]
+    (tmp_path / "receiver.csv").write_text("utc_unix_ms,lat,lon,alt,speed_kmh,cog,numSV,fixType\n"
+                                           + "\n".join(rows) + "\n")
+    config = tmp_path / "van.toml"
+    notes, check = write_init(folder / "imu.csv", [tmp_path / "receiver.csv"], config, progress=lambda m: None)
+    text = config.read_text()
+    assert 'format = "table"' in text and 'speed_unit = "km/h"' in text
+    assert 'time = "utc_unix_ms"' in text and 'height = "alt"' in text and 'n_sat = "numSV"' in text
+    assert any("'alt' is taken as the ellipsoidal height" in c for c in check)
+    assert any("'fixType' is not read as the fix class" in c for c in check)
+    config.write_text(text.replace("lever_arm_m = [0.0, 0.0, 0.0]    # CHECK: IMU centre to this antenna",
+                                   "lever_arm_m = [0.0, 0.0, -1.6]    # IMU centre to this antenna", 1))
+    process_file(config, progress=lambda m: None)
+    smoothed = read_trajectory_csv(tmp_path / "van-out" / "smoothed.csv", 1170)
+    _, err = _errors(smoothed, ds.truth)
+    assert np.sqrt(np.mean(err ** 2)) < 1.0, np.sqrt(np.mean(err ** 2))  # no sigma stated: metres-grade at worst
+
+
+def test_init_says_which_gnss_columns_it_missed(tmp_path):
+    (tmp_path / "gnss.csv").write_text("time,northing,easting\n" + "\n".join(f"{i},{i},{i}" for i in range(20)) + "\n")
+    (tmp_path / "imu.csv").write_text("x\n")
+    from vanpos.init import _gnss
+
+    with pytest.raises(VanposInputError, match="no lat, lon, height column recognised"):
+        _gnss(tmp_path / "gnss.csv")

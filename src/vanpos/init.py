@@ -4,7 +4,10 @@ What is read from the data, and how (each guess is written beside its key in the
 
 - **formats**: our IMU CSV and KF-GINS increments by their layout, else a CSV table with a header whose
   columns are recognised by name (``gx``/``gyro_x``/``wx``…, ``ax``/``acc_x``…, ``gps_week`` + ``tow``,
-  Unix seconds, milliseconds); RTKLIB ``.pos`` by its header, NMEA by its ``$`` sentences.
+  Unix seconds, milliseconds); RTKLIB ``.pos`` by its header, NMEA by its ``$`` sentences, else a GNSS
+  CSV table whose columns are recognised by name (:data:`GNSS_COLUMNS`: lat / lon / height, sigmas,
+  satellites, HDOP, NED velocity or speed and course; an ``alt`` column and a fix-type column are said
+  to be checked, not guessed).
 - **units**: from the names' suffixes (``_dps``, ``_g``, ``_mps2``…) or, where they say nothing, from the
   magnitudes: the accelerometer's magnitude at rest is g (1 in g, 9.8 in m/s², 9.8/rate as increments),
   a car never turns at 10 rad/s (so a gyro reaching that counts deg/s).
@@ -210,22 +213,96 @@ def _gnss(path):
         sol = read_nmea(path).solution
         fmt = "nmea"
     else:
-        raise VanposInputError("not an RTKLIB .pos nor an NMEA log; for a GNSS table write the [[gnss]] table by "
-                               "hand (docs/project-file.md, format = \"table\")", path)
+        sol, table_lines, notes = _gnss_table(path, first)
+        fmt = "table"
     q = sorted(set(int(x) for x in sol.quality))
     accept = [x for x in q if x in (1, 2)] or q
-    notes = [f"{fmt}: {len(sol)} epochs, fix classes {q} ({', '.join(f'{k}: {int(np.sum(sol.quality == k))}' for k in q)})"]
-    out = [f'format = "{fmt}"', f"accept_quality = {accept}",
+    notes = (notes if fmt == "table" else []) + [
+        f"{fmt}: {len(sol)} epochs, fix classes {q} ({', '.join(f'{k}: {int(np.sum(sol.quality == k))}' for k in q)})"]
+    out = [f'format = "{fmt}"', *(table_lines if fmt == "table" else []), f"accept_quality = {accept}",
            f"velocity = {'true' if sol.v_n is not None else 'false'}"]
     if sol.v_n is None:
         notes.append("no velocity in the solution: position only (the stops and the course from the positions)")
     else:
         agree = _velocity_agreement(sol)
         if agree is not None and agree > 3.0:
-            out[2] = "velocity = false                 # its velocity disagrees with its own positions (below)"
+            out[-1] = "velocity = false                 # its velocity disagrees with its own positions (below)"
             notes.append(f"the solution's velocity disagrees with the differences of its positions (90th percentile "
                          f"{agree:.1f} sigma while driving): positions only; the velocity still finds the stops")
     return out, notes, sol
+
+
+GNSS_COLUMNS = (
+    ("lat", r"(lat|latitude)(_deg)?"), ("lon", r"(lon|lng|long|longitude)(_deg)?"),
+    ("height", r"(h|height|h_ell|hae|ellipsoidal_height|alt|altitude|h_msl|hmsl|msl)(_m)?"),
+    ("sd_n", r"(sd|std|sigma)_?n(orth)?(_m)?"), ("sd_e", r"(sd|std|sigma)_?e(ast)?(_m)?"),
+    ("sd_u", r"(sd|std|sigma)_?(u|up|v|vert)(_m)?"), ("sd_h", r"(sd|std|sigma)_?(h|hor|horiz|horizontal)(_m)?"),
+    ("n_sat", r"(ns|n_?sats?|nsv|num_?sv|num_?sats?|sats|satellites)"), ("hdop", r"hdop"),
+    ("vn", r"(v_?n|vel_?n|v_?north)(_mps|_m_s)?"), ("ve", r"(v_?e|vel_?e|v_?east)(_mps|_m_s)?"),
+    ("vd", r"(v_?d|vel_?d|v_?down)(_mps|_m_s)?"), ("vu", r"(v_?u|vel_?u|v_?up)(_mps|_m_s)?"),
+    ("speed", r"(speed|spd|ground_?speed|sog|gspeed)"), ("course", r"(course|cog|track|course_over_ground)(_deg)?"))
+"""The columns of a GNSS table ``vanpos init`` recognises, by name (case-insensitive, a unit suffix allowed)."""
+
+
+def _gnss_table(path, first):
+    """(GnssSolution, lines for [[gnss]] after ``format``, notes) of a headed CSV of GNSS fixes."""
+    from vanpos.io.gnss_table import GnssTableFormat, read_gnss_table
+    from vanpos.io.table import Repairs, is_number
+
+    names, delimiter = _split(first)
+    if all(is_number(n) for n in names):
+        raise VanposInputError("not an RTKLIB .pos nor an NMEA log, and a table without a header row: write the "
+                               "[[gnss]] table by hand (docs/project-file.md, format = \"table\")", path)
+    found = {}
+    for key, pattern in GNSS_COLUMNS:
+        name = _find([n for n in names if n not in found.values()], pattern)
+        if name is not None:
+            found[key] = name
+    missing = [k for k in ("lat", "lon", "height") if k not in found]
+    if missing:
+        raise VanposInputError(f"not an RTKLIB .pos nor an NMEA log, and no {', '.join(missing)} column recognised "
+                               f"in the header {names} (expected names like lat / latitude, lon / lng, height / alt): "
+                               "write the [[gnss]] table by hand (docs/project-file.md, format = \"table\")", path)
+    for a, b in (("speed", "course"), ("vn", "ve")):
+        if (a in found) != (b in found):
+            found.pop(a, None), found.pop(b, None)
+    if "vn" in found:
+        found.pop("speed", None), found.pop("course", None)
+    table = _table(path, names, delimiter)
+    time_col, week_col, time_unit, time_ref, t, notes = _time_base(path, names, table, "GNSS")
+    columns = {"time": time_col, **({"week": week_col} if week_col else {}), **found}
+    notes.append("GNSS table columns: " + ", ".join(f"{k} = {v!r}" for k, v in columns.items()))
+    speed_unit = "m/s"
+    if "speed" in found:
+        low = found["speed"].lower()
+        speed_unit = "km/h" if low.endswith(("kmh", "kph", "km_h")) else "knots" if low.endswith(("kn", "knots", "kt")) \
+            else "m/s"
+        notes.append(f"speed unit {speed_unit} (by the name {found['speed']!r}"
+                     + ("; CHECK: no unit in the name, m/s assumed)" if speed_unit == "m/s" and not
+                        low.endswith(("mps", "m_s", "ms")) else ")"))
+    if found["height"].lower().startswith(("alt", "h_msl", "hmsl", "msl")):
+        notes.append(f"CHECK: the height column {found['height']!r} is taken as the ellipsoidal height; if it is "
+                     "above mean sea level (as a receiver's 'altitude' often is) every height is off by the geoid "
+                     "separation (tens of metres): convert it, or give the ellipsoidal height column")
+    quality = next((n for n in names if n.lower() in ("q", "quality", "fix", "fix_type", "fixtype", "fix_quality",
+                                                      "status", "mode")), None)
+    if quality is not None:
+        notes.append(f"CHECK: the column {quality!r} is not read as the fix class: RTKLIB's Q, NMEA GGA's quality "
+                     "and a u-blox fix type number their classes differently; every row is taken as a single "
+                     "fix (quality 5) — map it with columns.quality if it is RTKLIB's Q")
+    if not any(k in found for k in ("sd_n", "sd_h")):
+        notes.append("no sigma columns: the reader assumes the single-fix figure times the HDOP, and the filter's "
+                     "innovations scale it where it is too small")
+    fmt = GnssTableFormat({k: v for k, v in columns.items()}, header=True,
+                          delimiter={"whitespace": None, "tab": "\t"}.get(delimiter, delimiter),
+                          time_unit=time_unit, time_reference=time_ref, speed_unit=speed_unit, quality=5,
+                          field_prefix="columns")
+    sol = read_gnss_table(path, fmt, Repairs())
+    cols = ", ".join(f'{k} = "{v}"' for k, v in columns.items())
+    lines = [f'delimiter = "{delimiter}"', f"columns = {{ {cols} }}", f'time_unit = "{time_unit}"',
+             f'time_reference = "{time_ref}"', *([f'speed_unit = "{speed_unit}"'] if "speed" in found else []),
+             "quality = 5                      # the fix class of every row (no quality column read)"]
+    return sol, lines, notes
 
 
 def _velocity_agreement(sol):
