@@ -156,7 +156,6 @@ def test_init_reads_a_receiver_csv_and_the_project_runs(sim, tmp_path):
 
 def test_init_says_which_gnss_columns_it_missed(tmp_path):
     (tmp_path / "gnss.csv").write_text("time,northing,easting\n" + "\n".join(f"{i},{i},{i}" for i in range(20)) + "\n")
-    (tmp_path / "imu.csv").write_text("x\n")
     from vanpos.init import _gnss
 
     with pytest.raises(VanposInputError, match="no lat, lon, height column recognised"):
