@@ -175,3 +175,13 @@ def test_the_demo_catalogue_is_found_as_the_truth_says(demo_run):
     cat = json.loads((out / "summary.json").read_text())["georef"]["catalogue"]
     assert cat["as_truth"] and cat["found"] and "by the truth (the same" in printed
     assert (out / "georef" / "catalogue.gpkg").stat().st_size > 0
+
+
+def test_a_catalogue_that_is_neither_a_geopackage_nor_postgis_is_refused_before_any_work(tmp_path, capsys):
+    (tmp_path / "geo.toml").write_text('[georef]\ntrajectory = "t.csv"\ncatalogue = "fleet.csv"\n[[scanner]]\n'
+                                       'points = "s.csv"\nlever_arm_m = [0.0, 0.0, 0.0]\n')
+    assert main(["georef", str(tmp_path / "geo.toml")]) == 2
+    err = capsys.readouterr().err
+    assert "geo.toml:3 'georef.catalogue': expected a .gpkg file or a postgresql:// URL" in err
+    assert main(["batch", str(tmp_path / "geo.toml"), "--out", str(tmp_path / "o"), "--catalogue", "x.txt"]) == 2
+    assert "'--catalogue': expected a .gpkg file" in capsys.readouterr().err and not (tmp_path / "o").exists()

@@ -239,6 +239,10 @@ def run_batch(projects, out, workers=None, scheduler=None, catalogue=None, force
     """Process the project files ``projects`` into ``out`` (one folder per drive) on Dask; writes
     ``batch.csv``, ``batch.gpkg`` and ``report.html`` there and returns the rows (one per drive)."""
     out = Path(out)
+    if catalogue is not None:
+        from vanpos.catalogue import check_target
+
+        catalogue = check_target(catalogue, "--catalogue")
     drives = drives_of(expand_projects(projects))
     if out.exists() and not out.is_dir():
         raise VanposInputError("expected a folder for the batch's output, got a file", out, field="--out")

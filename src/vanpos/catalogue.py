@@ -492,15 +492,21 @@ class PostgisCatalogue(Catalogue):
         self.db.close()
 
 
+def check_target(target, field="catalogue"):
+    """``target`` (a .gpkg path or a postgresql:// URL) as text; anything else is an error naming ``field``."""
+    text = str(target)
+    if not (re.match(r"^postgres(ql)?://", text) or text.lower().endswith(".gpkg")):
+        raise VanposInputError(f"expected a .gpkg file or a postgresql:// URL for the catalogue, got {text!r}",
+                               field=field)
+    return text
+
+
 def open_catalogue(target, create=True):
     """The catalogue at ``target``: a ``postgresql://`` (or ``postgres://``) URL, or a GeoPackage path
     (made when absent, unless not ``create``)."""
-    text = str(target)
+    text = check_target(target)
     if re.match(r"^postgres(ql)?://", text):
         return PostgisCatalogue(text)
-    if not text.lower().endswith(".gpkg"):
-        raise VanposInputError(f"expected a .gpkg file or a postgresql:// URL for the catalogue, got {text!r}",
-                               field="catalogue")
     if not create and not Path(text).is_file():
         raise VanposInputError("no such catalogue", text)
     return GeoPackageCatalogue(text)

@@ -98,8 +98,15 @@ def load_georef(path) -> GeorefProject:
                         g.file("points", required=False), [], [])
     geo.trajectory_sigmas = smrmsg
     catalogue = g.get("catalogue", str, None)
-    if catalogue is not None and "://" not in catalogue and not Path(catalogue).is_absolute():
-        catalogue = str(path.parent / catalogue)
+    if catalogue is not None:
+        from vanpos.catalogue import check_target
+
+        try:
+            check_target(catalogue)
+        except VanposInputError as exc:
+            raise g.error("catalogue", exc.reason) from None
+        if "://" not in catalogue and not Path(catalogue).is_absolute():
+            catalogue = str(path.parent / catalogue)
     geo.catalogue = catalogue
     geo.drive = project.name if project is not None else root.table("project").get("name", str, path.stem)
     g.done()

@@ -38,7 +38,9 @@ def run_georef(config, out=None, progress=print, only_points=False, catalogue=No
     if trajectory is not None:
         geo.trajectory = Path(trajectory)
     if catalogue is not None:
-        geo.catalogue = str(catalogue)
+        from vanpos.catalogue import check_target
+
+        geo.catalogue = check_target(catalogue, "--catalogue")
     if only_points:
         if geo.points is None:
             raise VanposInputError("no image measurements to intersect (georef.points)", geo.path, field="georef.points")
