@@ -60,6 +60,7 @@ def test_a_batch_on_two_workers_processes_every_drive_and_reports_the_broken_one
         row = rows[f"van{i}"]
         assert row["verdict"] == ("trustworthy" if log["trustworthy"] else "not trustworthy")
         assert 1900 < float(row["distance_m"]) < 2100 and float(row["duration_s"]) == pytest.approx(300.0, abs=1)
+        assert int(row["gnss_used"]) == log["measurements"]["primary position"]["used"] > 250
     import pyogrio
 
     info = pyogrio.read_info(out / "batch.gpkg")

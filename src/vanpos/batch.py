@@ -150,8 +150,8 @@ def _log_row(log, out):
     imu = log.inputs["imu"]
     start = gps_seconds(imu["gps_week"], imu["start_tow_s"])
     end = start + imu["duration_s"]
-    primary = next(iter(log.measurements.values()), {})
     gnss = log.inputs["gnss"][0]
+    primary = log.measurements.get(f"{gnss['name']} position", {})  # the primary antenna's positions
     track = _read_track(out / "track.geojson")
     from vanpos.catalogue import track_distance_m
 
