@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from vanpos.errors import VanposInputError
-from vanpos.timescale import SECONDS_PER_WEEK
+from vanpos.timescale import week_tow
 
 IMAGE_FIELDS = ("drive", "camera", "name", "gps_week", "gps_tow_s", "lat_deg", "lon_deg", "h_m", "x_m", "y_m",
                 "z_m", "source_epsg", "omega_deg", "phi_deg", "kappa_deg", "yaw_deg", "pitch_deg", "roll_deg",
@@ -48,6 +48,10 @@ DRIVE_FIELDS = ("drive", "project", "start_week", "start_tow_s", "end_week", "en
 """Columns of the drives table (besides its track)."""
 _TEXT = {"drive", "camera", "name", "project", "verdict", "processed_utc"}
 _INT = {"gps_week", "source_epsg", "start_week", "end_week", "doubtful", "images"}
+
+
+TRACK_INTERVAL_S = 1.0
+"""Vertex spacing of a drive's track in the catalogue [s]."""
 
 
 @dataclass
@@ -62,6 +66,20 @@ class DriveRecord:
     verdict: str
     doubtful: int
     track_lla: np.ndarray
+
+    @classmethod
+    def from_track(cls, drive, project, time, track_lla, verdict="", doubtful=0):
+        """The record of a drive whose track (K, 3) is given: its length measured along it."""
+        return cls(drive, str(project), (float(time[0]), float(time[1])), track_distance_m(track_lla), verdict,
+                   int(doubtful), np.asarray(track_lla))
+
+    @classmethod
+    def from_trajectory(cls, drive, project, traj, verdict="", doubtful=0):
+        """The record of a drive from its trajectory: the track a vertex every :data:`TRACK_INTERVAL_S`."""
+        from vanpos.io.track import thin_index
+
+        track = traj.lla[thin_index(traj.time, TRACK_INTERVAL_S)]
+        return cls.from_track(drive, project, (traj.time[0], traj.time[-1]), track, verdict, doubtful)
 
 
 @dataclass
@@ -96,12 +114,6 @@ class Hit:
     gps_tow_s: float
     distance_m: float
     extra: dict = field(default_factory=dict)
-
-
-def _week_tow(t):
-    t = np.asarray(t, dtype=float)
-    week = np.floor(t / SECONDS_PER_WEEK).astype(int)
-    return week, t - week * SECONDS_PER_WEEK
 
 
 # --- WKB and GeoPackage geometry blobs ---------------------------------------------------------------
@@ -195,7 +207,7 @@ class Catalogue:
 def _drive_values(d: DriveRecord, images):
     from datetime import datetime, timezone
 
-    (w0, t0), (w1, t1) = (tuple(x.item() for x in _week_tow(v)) for v in d.time)
+    (w0, t0), (w1, t1) = (tuple(x.item() for x in week_tow(v)) for v in d.time)
     return {"drive": d.drive, "project": d.project, "start_week": w0, "start_tow_s": t0, "end_week": w1,
             "end_tow_s": t1, "duration_s": float(d.time[1] - d.time[0]), "distance_m": float(d.distance_m),
             "verdict": d.verdict, "doubtful": int(d.doubtful), "images": int(sum(len(s.names) for s in images)),
@@ -203,7 +215,7 @@ def _drive_values(d: DriveRecord, images):
 
 
 def _image_rows(drive, s: ImageSet, xyz):
-    week, tow = _week_tow(s.time)
+    week, tow = week_tow(s.time)
     lat, lon = np.degrees(s.lla[:, 0]), np.degrees(s.lla[:, 1])
     for k, name in enumerate(s.names):
         yield (drive, s.camera, str(name), int(week[k]), float(tow[k]), float(lat[k]), float(lon[k]),

@@ -194,6 +194,17 @@ class Trajectory:
     def __len__(self):
         return self.time.shape[0]
 
+    def take(self, index):
+        """The samples ``index`` (indices or a slice) as a new Trajectory: the per-sample fields and the
+        per-sample arrays of ``extra`` taken, ``estimates`` (per epoch) shared."""
+        n = len(self)
+        pick = (lambda a: None if a is None else a[index])
+        out = Trajectory(self.time[index], self.lla[index], self.v_n[index], self.rph[index], pick(self.sd_ned),
+                         pick(self.sd_v_n), pick(self.sd_rph))
+        out.extra = {k: v[index] for k, v in self.extra.items() if isinstance(v, np.ndarray) and len(v) == n}
+        out.estimates = self.estimates
+        return out
+
 
 def sample_ticks(time, rate_hz):
     """Indices of the samples at or first after each tick of a ``rate_hz`` [Hz] grid of ``time`` [s]; None

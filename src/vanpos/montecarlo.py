@@ -53,19 +53,12 @@ def one_run(scenario_source, seed, imu_grade=None):
     for traj in (result.forward.trajectory, result.smoothed):
         grid = np.arange(np.ceil(start), traj.time[-1], GRID_S)
         k = np.clip(np.searchsorted(traj.time, grid), 0, len(traj) - 1)
-        sub = traj.samples(k) if hasattr(traj, "samples") else _take(traj, k)
+        sub = traj.take(k)
         e = errors_against_truth(sub, truth)
         z = np.column_stack([e["position"] / sub.sd_ned, e["attitude"] / sub.sd_rph])
         out.append((traj.time[k] - start, z))
     (t, z_f), (_, z_s) = out
     return t, z_f, z_s
-
-
-def _take(traj, k):
-    from vanpos.containers import Trajectory
-
-    return Trajectory(traj.time[k], traj.lla[k], traj.v_n[k], traj.rph[k], traj.sd_ned[k], traj.sd_v_n[k],
-                      traj.sd_rph[k])
 
 
 def nees_band(runs, dof=3, probability=BAND):
@@ -99,9 +92,10 @@ def summarise(results):
 
 def run_montecarlo(scenario, runs, out, workers=None, scheduler=None, seed=1, imu_grade=None, progress=print):
     """``runs`` seeds (``seed``, ``seed`` + 1, …) of ``scenario`` on Dask; writes ``out`` and returns the statistics."""
-    from vanpos.batch import _client
+    from vanpos.batch import _client, check_workers
     from vanpos.sim import load_scenario
 
+    check_workers(workers)
     if runs < 2:
         raise VanposInputError(f"expected at least 2 runs, got {runs}", field="--runs")
     load_scenario(scenario)  # a bad scenario is an error before any worker starts

@@ -546,14 +546,7 @@ class WholeSource:
 
     def samples(self, index) -> Trajectory:
         """The samples ``index`` of the whole trajectory."""
-        t = self.trajectory
-        if len(index) == self.n:
-            return t
-        pick = (lambda a: None if a is None else a[index])
-        out = Trajectory(t.time[index], t.lla[index], t.v_n[index], t.rph[index], pick(t.sd_ned), pick(t.sd_v_n),
-                         pick(t.sd_rph))
-        out.extra = {k: v[index] for k, v in t.extra.items()}
-        return out
+        return self.trajectory if len(index) == self.n else self.trajectory.take(index)
 
 
 def blocks(source: TrajectorySource, size=None, index=None):

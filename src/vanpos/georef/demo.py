@@ -152,13 +152,9 @@ def catalogue_check(target, drive, traj, eo, eo_true, camera_name):
     exposure) in a window of ±:data:`QUERY_SPAN_S` — and count the same from the true projection
     centres ``eo_true``: the answer is right when the two sets are equal (no true centre lies closer to the
     circle than the exposures' position error)."""
-    from vanpos.catalogue import DriveRecord, ImageSet, open_catalogue, track_distance_m
-    from vanpos.georef.run import TRACK_INTERVAL_S
-    from vanpos.io.track import thin_index
+    from vanpos.catalogue import DriveRecord, ImageSet, open_catalogue
 
-    track = traj.lla[thin_index(traj.time, TRACK_INTERVAL_S)]
-    record = DriveRecord(drive, "built-in scenario mapping-van", (float(traj.time[0]), float(traj.time[-1])),
-                         track_distance_m(track), "", 0, track)
+    record = DriveRecord.from_trajectory(drive, "built-in scenario mapping-van", traj)
     with open_catalogue(target) as cat:
         cat.replace_drive(record, [ImageSet.from_exterior(camera_name, eo)], epsg=eo.grid.epsg)
         k = len(eo.time) // 2

@@ -24,7 +24,7 @@ from vanpos.georef.exterior import ExteriorOrientation
 from vanpos.io.atomic import atomic_open
 from vanpos.io.columns import EXTERIOR, names
 from vanpos.rotation import quat_from_mat
-from vanpos.timescale import week_tow
+from vanpos.timescale import SECONDS_PER_WEEK, week_tow
 
 
 def _horizontal(sd):
@@ -100,7 +100,7 @@ def write_colmap(folder, eo: ExteriorOrientation, camera):
 def write_exterior_csv(path, eo: ExteriorOrientation):
     """vanpos's own exterior-orientation CSV: time, lla, grid xyz, omega-phi-kappa, yaw-pitch-roll, sigmas."""
     week0 = int(week_tow(eo.time[0])[0]) if len(eo.time) else 0
-    tow = eo.time - week0 * 604800.0  # seconds of the first exposure's week (past 604800 after a rollover)
+    tow = eo.time - week0 * SECONDS_PER_WEEK  # seconds of the first exposure's week (past 604800 after a rollover)
     opk, ypr = np.degrees(eo.opk), np.degrees(eo.ypr)
     sd_att = np.degrees(eo.sd_att)
     with atomic_open(path) as handle:

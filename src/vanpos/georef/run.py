@@ -147,15 +147,10 @@ def _georef(geo, out, progress, export, exterior_orientation, intersect):
     return summary, traj, {k: v[0] for k, v in eos.items()}
 
 
-TRACK_INTERVAL_S = 1.0
-"""Vertex spacing of a drive's track in the catalogue."""
-
-
 def append_to_catalogue(geo, traj, eos, progress=print):
     """Replace the drive ``geo.drive``'s rows of the catalogue ``geo.catalogue`` with its track (from
     ``traj``) and the exposures ``eos`` (camera name -> ExteriorOrientation); returns what was written."""
-    from vanpos.catalogue import DriveRecord, ImageSet, catalogue_label, open_catalogue, track_distance_m
-    from vanpos.io.track import thin_index
+    from vanpos.catalogue import DriveRecord, ImageSet, catalogue_label, open_catalogue
 
     verdict = ""
     log = Path(geo.trajectory).parent / "log.json"  # a vanpos run's folder: its verdict
@@ -165,10 +160,7 @@ def append_to_catalogue(geo, traj, eos, progress=print):
             verdict = {True: "trustworthy", False: "not trustworthy"}.get(trustworthy, "")
         except (OSError, ValueError):
             verdict = ""
-    index = thin_index(traj.time, TRACK_INTERVAL_S)
-    track = traj.lla[index]
-    record = DriveRecord(geo.drive, str(geo.path), (float(traj.time[0]), float(traj.time[-1])),
-                         track_distance_m(track), verdict, 0, track)
+    record = DriveRecord.from_trajectory(geo.drive, geo.path, traj, verdict)
     images = [ImageSet.from_exterior(name, eo) for name, eo in eos.items()]
     with open_catalogue(geo.catalogue) as cat:
         cat.replace_drive(record, images)

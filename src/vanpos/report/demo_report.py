@@ -28,20 +28,8 @@ MAX_POINTS = 8000
 
 
 def _thin(traj, points=MAX_POINTS):
-    from vanpos.containers import Trajectory
-
     step = max(1, len(traj) // points)
-    if step == 1:
-        return traj
-    sel = slice(None, None, step)
-    out = Trajectory(traj.time[sel], traj.lla[sel], traj.v_n[sel], traj.rph[sel],
-                     None if traj.sd_ned is None else traj.sd_ned[sel],
-                     None if traj.sd_v_n is None else traj.sd_v_n[sel],
-                     None if traj.sd_rph is None else traj.sd_rph[sel])
-    out.extra = {k: (v[sel] if len(v) == len(traj) else v) for k, v in traj.extra.items()
-                 if isinstance(v, np.ndarray)}
-    out.estimates = traj.estimates
-    return out
+    return traj if step == 1 else traj.take(slice(None, None, step))
 
 
 def plots(out, truth, runs, imu_errors, windows, labels):
