@@ -147,13 +147,15 @@ def _allowed(facts):
     return ""
 
 
-def project_keys_markdown(section):
-    """The markdown table of the keys of ``section`` (a table of the project file)."""
+def project_keys_markdown(section, schema=None):
+    """The markdown table of the keys of ``section`` (a table of the project file); ``schema``: that of
+    :func:`project_schema` (made here when not given)."""
     from vanpos.project_keys import KEY_DOCS
 
-    schema = project_schema()
+    schema = project_schema() if schema is None else schema
+    order = {name: i for i, name in enumerate(KEY_DOCS)}
     rows = ["| key | type | default | allowed | meaning |", "|---|---|---|---|---|"]
-    for (table, key), facts in sorted(schema.items(), key=lambda kv: _order(kv[0])):
+    for (table, key), facts in sorted(schema.items(), key=lambda kv: order.get(f"{kv[0][0]}.{kv[0][1]}", len(order))):
         if table != section:
             continue
         doc = KEY_DOCS[f"{table}.{key}"]
@@ -162,14 +164,6 @@ def project_keys_markdown(section):
                                                            _literal(facts.get("default")))
         rows.append(f"| `{key}` | {kind} | {default} | {_allowed(facts)} | {doc['text']} |")
     return "\n".join(rows)
-
-
-def _order(table_key):
-    from vanpos.project_keys import KEY_DOCS
-
-    names = list(KEY_DOCS)
-    name = f"{table_key[0]}.{table_key[1]}"
-    return names.index(name) if name in names else len(names)
 
 
 def output_columns_markdown(name):
@@ -211,7 +205,8 @@ def blocks():
     """{block name: its generated markdown}."""
     from vanpos.io.columns import OUTPUTS
 
-    out = {f"keys:{s}": project_keys_markdown(s) for s in SECTIONS}
+    schema = project_schema()  # the loaders run once for every table's block
+    out = {f"keys:{s}": project_keys_markdown(s, schema) for s in SECTIONS}
     out.update({f"columns:{name}": output_columns_markdown(name) for name in OUTPUTS})
     out["imu-grades"] = imu_grades_markdown()
     return out
