@@ -113,11 +113,8 @@ def process_drive(name, project_path, out_dir, catalogue=None, force=False, fork
     """The task of one drive (runs on a Dask worker): process it, georeference it when its project has
     cameras or scanners, append it to ``catalogue``; returns its summary row (a dict of
     :data:`SUMMARY_FIELDS` plus ``track`` (K, 3) lon, lat [deg], h [m]). Never raises: a failure is a row.
-    ``fork_writers``: the drive's writers in forked processes beside it (:data:`vanpos.process.FORK_WRITERS`)."""
+    ``fork_writers``: the drive's writers in forked processes beside it (:func:`vanpos.process.run_project`)."""
     started = time.perf_counter()
-    import vanpos.process
-
-    vanpos.process.FORK_WRITERS = fork_writers
     row = {"drive": name, "project": str(project_path), "status": "failed", "error": ""}
     out = Path(out_dir) / name
     try:
@@ -129,12 +126,12 @@ def process_drive(name, project_path, out_dir, catalogue=None, force=False, fork
         if not force and up_to_date(project_inputs(project), out):
             log, status = RunLog.read(out / "log.json"), "skipped"
         else:
-            log, status = run_project(project, out, progress=_quiet), "done"
+            log, status = run_project(project, out, progress=_quiet, fork_writers=fork_writers), "done"
         row.update(_log_row(log, out))
         images = _georef(project_path, out, catalogue, force, log)
         row["images"] = images
         if catalogue is not None and images is None:
-            _track_to_catalogue(catalogue, name, project_path, out, log)
+            _track_to_catalogue(catalogue, name, project_path, row)
         row["status"] = status
     except VanposInputError as exc:
         row["error"] = str(exc)
@@ -145,25 +142,26 @@ def process_drive(name, project_path, out_dir, catalogue=None, force=False, fork
 
 
 def _log_row(log, out):
-    from vanpos.timescale import gps_seconds
+    """The summary fields of a run from its log and its ``track.geojson``; ``span_gps_s`` and ``track_lla``
+    (rad) besides, for the catalogue."""
+    from vanpos.catalogue import track_distance_m
+    from vanpos.timescale import gps_seconds, week_tow
 
     imu = log.inputs["imu"]
-    start = gps_seconds(imu["gps_week"], imu["start_tow_s"])
+    start = float(gps_seconds(imu["gps_week"], imu["start_tow_s"]))
     end = start + imu["duration_s"]
+    (w0, t0), (w1, t1) = week_tow(start), week_tow(end)
     gnss = log.inputs["gnss"][0]
     primary = log.measurements.get(f"{gnss['name']} position", {})  # the primary antenna's positions
     track = _read_track(out / "track.geojson")
-    from vanpos.catalogue import track_distance_m
-
-    lla = np.column_stack([np.radians(track[:, 1]), np.radians(track[:, 0]), track[:, 2]]) if len(track) else \
-        np.zeros((0, 3))
-    return {"start_gps_week": int(start // 604800), "start_gps_tow_s": round(start % 604800, 3),
-            "end_gps_week": int(end // 604800), "end_gps_tow_s": round(end % 604800, 3),
+    lla = np.column_stack([np.radians(track[:, 1]), np.radians(track[:, 0]), track[:, 2]])
+    return {"start_gps_week": int(w0), "start_gps_tow_s": round(float(t0), 3),
+            "end_gps_week": int(w1), "end_gps_tow_s": round(float(t1), 3),
             "duration_s": round(end - start, 3), "distance_m": round(track_distance_m(lla), 1),
             "gnss_epochs": gnss["epochs"], "gnss_used": primary.get("used"), "gnss_rejected": primary.get("rejected"),
             "verdict": {True: "trustworthy", False: "not trustworthy"}.get(log.trustworthy, ""),
             "doubtful": len(log.doubtful), "severe": sum(bool(d.severe) for d in log.doubtful),
-            "output": str(out), "track": track}
+            "output": str(out), "track": track, "span_gps_s": (start, end), "track_lla": lla}
 
 
 def _read_track(path):
@@ -199,22 +197,27 @@ def _georef(project_path, out, catalogue, force, log):
     return summary.get("images", 0)
 
 
-def _track_to_catalogue(catalogue, name, project_path, out, log):
-    from vanpos.catalogue import DriveRecord, open_catalogue, track_distance_m
+def _track_to_catalogue(catalogue, name, project_path, row):
+    """The drive's track (the summary ``row`` of :func:`_log_row`) into the catalogue, without images."""
+    from vanpos.catalogue import DriveRecord, open_catalogue
 
-    track = _read_track(out / "track.geojson")
-    lla = np.column_stack([np.radians(track[:, 1]), np.radians(track[:, 0]), track[:, 2]])
-    row = _log_row(log, out)
-    start = row["start_gps_week"] * 604800.0 + row["start_gps_tow_s"]
-    record = DriveRecord(name, str(project_path), (start, start + row["duration_s"]), track_distance_m(lla),
-                         row["verdict"], row["doubtful"], lla)
+    record = DriveRecord.from_track(name, project_path, row["span_gps_s"], row["track_lla"], row["verdict"],
+                                    row["doubtful"])
     with open_catalogue(catalogue) as cat:
         cat.replace_drive(record, [])
+
+
+def check_workers(workers):
+    """A worker count given is at least 1 (a cluster of none would wait for ever)."""
+    if workers is not None and workers < 1:
+        raise VanposInputError(f"expected at least 1 worker, got {workers}", field="--workers")
 
 
 def _client(scheduler, workers):
     """(client, cluster or None): the scheduler at ``scheduler``, else a LocalCluster of ``workers`` processes."""
     import logging
+
+    check_workers(workers)
 
     try:
         import dask
@@ -239,6 +242,7 @@ def run_batch(projects, out, workers=None, scheduler=None, catalogue=None, force
     """Process the project files ``projects`` into ``out`` (one folder per drive) on Dask; writes
     ``batch.csv``, ``batch.gpkg`` and ``report.html`` there and returns the rows (one per drive)."""
     out = Path(out)
+    check_workers(workers)
     if catalogue is not None:
         from vanpos.catalogue import check_target
 

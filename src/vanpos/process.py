@@ -250,18 +250,20 @@ def integration_options(project: Project, headings=(), odometer=None) -> Integra
     return IntegrationOptions(filter_options, aiding, smoother=f.smoother)
 
 
-def run_project(project: Project, out_dir=None, outages=None, progress=print):
+def run_project(project: Project, out_dir=None, outages=None, progress=print, fork_writers=True):
     """Process ``project`` (a :class:`vanpos.project.Project`) into ``out_dir`` (default: the project's
     output folder), withholding GNSS in the ``outages`` (start, end) windows [GPS s of week] besides
-    the project's own; returns the :class:`~vanpos.runlog.RunLog` (also written as ``log.json``)."""
+    the project's own; returns the :class:`~vanpos.runlog.RunLog` (also written as ``log.json``).
+    ``fork_writers``: write the report and the forward CSV in forked processes beside this one (False: one
+    after the other here — what a batch worker does when the drives already keep every core busy)."""
     out = Path(out_dir) if out_dir is not None else project.output.dir
     from vanpos.io.outputset import OutputSet
 
     with OutputSet(out, field="--out" if out_dir is not None else "output.dir") as outputs:  # checked (and staged) before any work: see vanpos.io.outputset
-        return _run(project, outputs, outages, progress)
+        return _run(project, outputs, outages, progress, fork_writers)
 
 
-def _run(project: Project, outputs, outages, progress):
+def _run(project: Project, outputs, outages, progress, fork_writers=True):
     wall = _time.perf_counter()
     out = outputs.target
     from vanpos.io.outputset import input_checksums
@@ -398,10 +400,10 @@ def _run(project: Project, outputs, outages, progress):
     if project.output.report:
         from vanpos.report.process_report import write_report
 
-        waits.append(_in_background(outputs, _report, write_report, stage, log, ref, gnss_used[0], fwd_source,
+        waits.append(_in_background(outputs, fork_writers, _report, write_report, stage, log, ref, gnss_used[0], fwd_source,
                                     smoothed_source, forward, windows, project))
     if project.output.forward_csv:
-        waits.append(_in_background(outputs, write_forward_csv, stage, fwd_source, project.output.rate_hz))
+        waits.append(_in_background(outputs, fork_writers, write_forward_csv, stage, fwd_source, project.output.rate_hz))
     written = write_products(project, stage, imu, forward, final, smoothed_source is not None)
     progress("5/6 waiting for the plots" if project.output.report else "5/6 waiting for the forward CSV")
     for wait in waits[::-1]:
@@ -445,20 +447,16 @@ def _die_with_parent(parent):
         os._exit(1)
 
 
-FORK_WRITERS = True
-"""Write the report and the forward CSV in forked processes beside the main one (False: one after the
-other here — what a batch worker does when the drives already keep every core busy)."""
-
-
-def _in_background(outputs, job, *args):
+def _in_background(outputs, fork, job, *args):
     """Run ``job(*args)`` (which returns file names) in a forked process while the caller goes on;
     returns a function that waits and gives the names, raising if the job failed. The process is
     adopted by ``outputs`` (:class:`vanpos.io.outputset.OutputSet`: stopped if the run is abandoned) and
-    dies with its parent. Where fork is not available the job runs here and now."""
+    dies with its parent. Without ``fork``, where fork is not available, or in a daemonic process, the
+    job runs here and now."""
     import multiprocessing
 
     # no fork where the system has none, nor from a daemonic process (a Dask worker's: it may not have children)
-    if not FORK_WRITERS or "fork" not in multiprocessing.get_all_start_methods() \
+    if not fork or "fork" not in multiprocessing.get_all_start_methods() \
             or multiprocessing.current_process().daemon:
         names = job(*args)
         return lambda: names
