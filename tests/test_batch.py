@@ -133,3 +133,14 @@ def test_montecarlo_mistakes_are_clear_errors(tmp_path, capsys):
     assert "no such scenario file" in capsys.readouterr().err
     assert main(["montecarlo", "short-van", "--runs", "1", "--out", str(tmp_path / "o")]) == 2
     assert not (tmp_path / "o").exists()
+
+
+def test_counts_and_radii_that_cannot_be_are_clear_errors(fleet, tmp_path, capsys):
+    _, projects = fleet
+    assert main(["batch", str(projects), "--out", str(tmp_path / "o"), "--workers", "0"]) == 2
+    assert "'--workers': expected at least 1 worker, got 0" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+    assert main(["montecarlo", "short-van", "--runs", "3", "--workers", "0", "--out", str(tmp_path / "m")]) == 2
+    assert "expected at least 1 worker" in capsys.readouterr().err
+    assert main(["query", str(tmp_path / "c.gpkg"), "--near", "36.4,127.4", "--radius", "-5"]) == 2
+    assert "'--radius': expected a radius above 0 m, got -5" in capsys.readouterr().err

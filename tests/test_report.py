@@ -3,6 +3,7 @@ error, no network request and every plot drawn (tests/browser.py; skipped, sayin
 Chromium is installed — `.ci/run` installs Debian's)."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -68,7 +69,11 @@ def test_the_process_report_track_says_what_aided_it(process_run):
     # the simulated GNSS is DGPS: 'other GNSS', plus the outage window and no RTK classes
     assert "other GNSS (DGPS, SBAS, single, PPP)" in text and "GNSS withheld (outage window)" in text
     assert "RTK fixed (" not in text
-    assert json.loads((out / "log.json").read_text())["outputs_dir"]
+    # the withheld share of the track is the 15 s window's share of the run
+    share = {m[0]: float(m[1]) for m in re.findall(r'"name":"([^"]+?) \(([0-9.]+) %\)"', text)}
+    span = json.loads((out / "log.json").read_text())["inputs"]["imu"]["duration_s"]
+    assert share["GNSS withheld (outage window)"] == pytest.approx(100 * 15.0 / span, abs=0.5)
+    assert sum(share.values()) == pytest.approx(100.0, abs=0.2)
 
 
 def test_the_demo_and_georef_reports_open_offline_with_every_plot_drawn(demo_run, browser):

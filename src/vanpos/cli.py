@@ -185,6 +185,8 @@ def cmd_query(args):
     from vanpos.catalogue import DRIVE_FIELDS, open_catalogue
 
     writer = csv.writer(sys.stdout, lineterminator="\n")
+    if not 0.0 < args.radius < float("inf"):  # checked before the catalogue is opened
+        raise VanposInputError(f"expected a radius above 0 m, got {args.radius:g}", field="--radius")
     with open_catalogue(args.catalogue, create=False) as cat:
         if args.drives:
             writer.writerow(DRIVE_FIELDS)
