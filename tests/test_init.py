@@ -160,3 +160,16 @@ def test_init_says_which_gnss_columns_it_missed(tmp_path):
 
     with pytest.raises(VanposInputError, match="no lat, lon, height column recognised"):
         _gnss(tmp_path / "gnss.csv")
+
+
+def test_init_says_a_course_in_radians_must_be_checked(sim, tmp_path):
+    folder, ds = sim
+    g = ds.gnss["primary"]
+    rows = [f"{int(t // 604800)},{t % 604800:.3f},{np.degrees(g.lla[k, 0]):.9f},{np.degrees(g.lla[k, 1]):.9f},"
+            f"{g.lla[k, 2]:.3f},{np.hypot(*g.v_n[k, :2]):.3f},{np.arctan2(g.v_n[k, 1], g.v_n[k, 0]) % (2 * np.pi):.4f}"
+            for k, t in enumerate(g.time)]
+    (tmp_path / "gnss.csv").write_text("gps_week,gps_tow_s,lat,lon,height,speed_mps,course_rad\n" + "\n".join(rows) + "\n")
+    from vanpos.init import _gnss
+
+    _, notes, _ = _gnss(tmp_path / "gnss.csv")
+    assert any("CHECK: every value of the course column 'course_rad' lies within ±2π" in n for n in notes)

@@ -280,6 +280,10 @@ def _gnss_table(path, first):
         notes.append(f"speed unit {speed_unit} (by the name {found['speed']!r}"
                      + ("; CHECK: no unit in the name, m/s assumed)" if speed_unit == "m/s" and not
                         low.endswith(("mps", "m_s", "ms")) else ")"))
+    if "course" in found and np.nanmax(np.abs(table[found["course"]])) <= 2.0 * np.pi + 1e-6 and \
+            np.nanmax(table[found["course"]]) - np.nanmin(table[found["course"]]) > 0.5:
+        notes.append(f"CHECK: every value of the course column {found['course']!r} lies within ±2π although it turns: "
+                     "degrees are assumed (the reader's unit); if it is in radians, convert it")
     if found["height"].lower().startswith(("alt", "h_msl", "hmsl", "msl")):
         notes.append(f"CHECK: the height column {found['height']!r} is taken as the ellipsoidal height; if it is "
                      "above mean sea level (as a receiver's 'altitude' often is) every height is off by the geoid "
