@@ -10,6 +10,7 @@ import pytest
 
 from vanpos.containers import GnssSolution
 from vanpos.evaluation import consistency, errors_against_truth
+from vanpos.filter.integrity import doubtful_periods
 from vanpos.filter.integration import AidingOptions, Antenna, IntegrationOptions, NonholonomicAid, OdometerAid, \
     integrate
 from vanpos.filter.options import FilterOptions
@@ -94,8 +95,8 @@ def _no_sigma(g):
     return GnssSolution(g.time, g.lla, cov, g.v_n, cov_v, g.quality, g.n_sat, sigma_source="assumed")
 
 
-def _run(seed, misalignment=True, odometer=True):
-    scenario = parse_scenario(MOVING, path="moving.toml")
+def _run(seed, misalignment=True, odometer=True, text=MOVING):
+    scenario = parse_scenario(text, path="moving.toml")
     ds = simulate(scenario, np.random.default_rng(seed))
     inputs = dataset_inputs(ds, scenario)
     antenna = inputs.antennas[0]
@@ -144,3 +145,94 @@ def test_without_the_vehicle_misalignment_nhc_bends_the_attitude():
     print(f"without mv: inside 3 sigma roll / pitch / heading "
           f"{[round(c[n]['inside_3sd'], 3) for n in ('roll', 'pitch', 'heading')]}")
     assert min(c[n]["inside_3sd"] for n in ("pitch", "heading")) < 0.5
+
+
+def _doubts(result):
+    options = FilterOptions("full21", "auto", vehicle_misalignment_sd=np.radians(5.0))
+    return doubtful_periods(result, options, result.forward.noise)
+
+
+_HEAD = MOVING.split("[[segment]]")[0]
+REVERSING = _HEAD.replace("speed_mps = 18.0", "speed_mps = -6.0") + """
+[[segment]]
+type = "cruise"
+duration_s = 3.0
+[[segment]]
+type = "turn"
+angle_deg = 40.0
+duration_s = 6.0
+[[segment]]
+type = "accelerate"
+speed_mps = -3.0
+duration_s = 3.0
+[[segment]]
+type = "stop"
+duration_s = 3.0
+[[segment]]
+type = "accelerate"
+speed_mps = 15.0
+duration_s = 8.0
+[[segment]]
+type = "turn"
+angle_deg = -60.0
+duration_s = 8.0
+[[segment]]
+type = "cruise"
+duration_s = 20.0
+[[segment]]
+type = "turn"
+angle_deg = 45.0
+duration_s = 6.0
+[[segment]]
+type = "cruise"
+duration_s = 20.0
+"""
+"""Backing out at 6 m/s from the first sample (turning, slowing, stopping), then driving off forward."""
+
+
+@pytest.mark.parametrize("seed, odometer", [(0, True), (1, True), (0, False), (1, False)])
+def test_a_reversing_start_is_told_from_driving_forward(seed, odometer):
+    """The course points against the nose: the heading bank runs both hypotheses and the data decide (with
+    the signed wheel speed, and from the accelerations and turns alone); after it, the issue's bounds hold."""
+    ds, result = _run(seed, odometer=odometer, text=REVERSING)
+    alignment = result.alignment
+    scores = {h["label"]: h["score"] for h in alignment.hypotheses}
+    print(f"seed {seed}, odometer {odometer}: summed NIS {scores}")
+    assert alignment.heading_source == "GNSS course while reversing (+180 deg)" and not alignment.ambiguous
+    assert not any(d.kind == "heading_ambiguous" for d in _doubts(result))
+    for label, traj in (("forward", result.forward.trajectory), ("smoothed", result.smoothed)):
+        err = errors_against_truth(traj, ds.truth)["attitude"]
+        assert not np.any((np.abs(err[:, 2]) > np.radians(90.0)) & (traj.sd_rph[:, 2] < np.radians(10.0)))
+        after = traj.time > traj.time[0] + 20.0
+        rms = np.degrees(np.sqrt(np.mean(err[after] ** 2, axis=0)))
+        c = consistency(traj, ds.truth, after)["attitude"]
+        inside = [c[n]["inside_3sd"] for n in ("roll", "pitch", "heading")]
+        print(f"    {label}: roll / pitch / heading RMS {rms.round(3)} deg, inside 3 sigma {np.round(inside, 3)}")
+        assert min(inside) >= 0.95
+        if label == "smoothed":
+            assert rms[0] <= 1.0 and rms[1] <= 0.5 and rms[2] <= 0.5
+
+
+def test_a_forward_start_is_decided_forward():
+    """The same bank on the issue's forward start: forward, by far (the other hypothesis's summed NIS is
+    many times the measurements' degrees of freedom)."""
+    _, result = _run(0)
+    first, second = result.alignment.hypotheses
+    assert first["chosen"] and not second["chosen"] and not result.alignment.ambiguous
+    assert second["score"] > 10.0 * first["score"]
+
+
+def test_reversing_straight_at_constant_speed_is_ambiguous_and_said():
+    """Backing straight at a constant 6 m/s for 90 s: without a signed wheel speed nothing tells the nose
+    from the tail (every acceleration is zero, the Earth rate is below this IMU's noise), so the run keeps
+    the forward hypothesis and says, severely, that its heading may be 180 degrees off; with the wheel's
+    signed speed the data decide, and rightly."""
+    straight = _HEAD.replace("speed_mps = 18.0", "speed_mps = -6.0") + '[[segment]]\ntype = "cruise"\nduration_s = 90.0\n'
+    _, result = _run(0, odometer=False, text=straight)
+    assert result.alignment.ambiguous and result.alignment.hypotheses[0]["chosen"]
+    assert result.alignment.hypotheses[0]["span_s"] > 80.0  # every span tried, up to the whole run
+    doubt = [d for d in _doubts(result) if d.kind == "heading_ambiguous"]
+    assert len(doubt) == 1 and doubt[0].severe and "180 deg off" in doubt[0].message
+    _, result = _run(0, odometer=True, text=straight)
+    assert not result.alignment.ambiguous
+    assert result.alignment.heading_source == "GNSS course while reversing (+180 deg)"

@@ -88,3 +88,22 @@ def test_impossible_sequences_are_errors():
         parse_scenario("name = ")
     with pytest.raises(VanposInputError, match="no such scenario file"):
         load_scenario("does-not-exist.toml")
+
+
+def test_a_negative_speed_reverses_and_the_gear_changes_only_at_rest():
+    """Reversing: the vehicle moves against its body x axis (its velocity is the heading's opposite), the
+    wheel's distance counts down; forward to reverse needs a stop in between."""
+    reverse = GOOD.replace("speed_mps = 5.0", "speed_mps = -3.0") + \
+        '\n[[segment]]\ntype = "turn"\nangle_deg = 30.0\nduration_s = 4.0\n' \
+        '\n[[segment]]\ntype = "stop"\nduration_s = 3.0\n' \
+        '\n[[segment]]\ntype = "accelerate"\nspeed_mps = 4.0\nduration_s = 3.0\n'
+    motion = parse_scenario(reverse).motion()
+    t = np.array([9.0, 11.0, 19.0])  # reversing straight, reversing in the turn, forward again
+    state = motion.state(t)
+    nose = np.stack([np.cos(state.rph[:, 2]), np.sin(state.rph[:, 2])], axis=1)
+    along = np.einsum("ni,ni->n", nose, state.v_n[:, :2])
+    np.testing.assert_allclose(along[:2], -np.hypot(state.v_n[:2, 0], state.v_n[:2, 1]), rtol=1e-9)
+    assert along[0] == pytest.approx(-3.0, rel=1e-9) and along[2] > 0.0
+    with pytest.raises(VanposInputError, match="between forward and reverse: add a 'stop'") as info:
+        parse_scenario(reverse.replace('type = "stop"\nduration_s = 3.0', 'type = "cruise"\nduration_s = 3.0'))
+    assert info.value.field == "segment[4].speed_mps"

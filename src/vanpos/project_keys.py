@@ -137,8 +137,9 @@ KEY_DOCS = {
                                              "the car is helped by them, not bent (0: not estimated; the reported "
                                              "attitude is always the IMU body frame's)"),
     "aiding.twin_antenna": _d("the antenna baseline in the alignment only (the paper), or `always`"),
-    "aiding.heading_deg": _d("a known parked heading instead of antennas or the course"),
-    "aiding.heading_sd_deg": _d("its sigma"),
+    "aiding.heading_deg": _d("a known initial heading instead of antennas or the course (parked, or at a "
+                             "moving start, where it also settles forward against reversing)"),
+    "aiding.heading_sd_deg": _d("its sigma (a moving start takes the course instead where it is above 30)"),
     # [filter]
     "filter.layout": _d("`full21`, or `paper19` (the paper's: vertical channel reset from GNSS)"),
     "filter.misalignment": _d("estimate the axis misalignments (`mg`, `ma`; sigmas from the noise model)"),

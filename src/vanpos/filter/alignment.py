@@ -42,6 +42,12 @@ class AlignmentResult:
     duration_s: float
     forward: ForwardResult | None
     """The filter run over the window (None for a moving start)."""
+    hypotheses: list | None = None
+    """A moving start's heading hypotheses as :func:`vanpos.filter.integration.heading_bank` weighed them:
+    dicts of ``label``, ``heading_deg``, ``score`` (the probe's summed NIS), ``chosen`` (None: one start)."""
+    ambiguous: bool = False
+    """No hypothesis explained the probe span decisively better than the others (the chosen one is the
+    likelier a priori: driving forward)."""
 
     def as_dict(self):
         """Degrees and datasheet units, for reports (the paper's table 3 and the sensor errors)."""
@@ -52,6 +58,9 @@ class AlignmentResult:
             "fine_deg": dict(zip(("roll", "pitch", "heading"), deg(self.rph).tolist())),
             "sd_deg": dict(zip(("roll", "pitch", "heading"), deg(self.sd_rph).tolist())),
         }
+        if self.hypotheses is not None:
+            out["hypotheses"] = self.hypotheses
+            out["ambiguous"] = self.ambiguous
         for name in ("bg", "ba"):  # gyro_bias_deg_per_h, accel_bias_mg and their sigmas
             block, sl = BLOCK[name], estimate_slice(name)
             out[block.datasheet_key] = block.to_datasheet(self.sensor[sl]).tolist()
@@ -128,13 +137,8 @@ KINEMATIC_TILT_FLOOR = np.radians(1.0)
 ROAD_SLOPE = 0.1
 """Steepest road (10 %): where the GNSS gives no vertical velocity, a moving start takes 0 with the
 speed times this as its sigma."""
-REVERSING_CORRELATION = -0.5
-"""Correlation of the longitudinal accelerometer with the along-track GNSS acceleration below which the
-vehicle is taken to be reversing (its heading is the course plus 180 degrees)."""
-
-
 def kinematic_start(imu: ImuData, gnss: GnssSolution, lever_arm_m, noise: NoiseModel, heading=None,
-                    sd_heading=None, heading_source=None):
+                    sd_heading=None, heading_source=None, reversing=False):
     """Initial conditions for a vehicle already moving: (InitialConditions, IMU row it holds at,
     :class:`AlignmentResult`).
 
@@ -142,9 +146,10 @@ def kinematic_start(imu: ImuData, gnss: GnssSolution, lever_arm_m, noise: NoiseM
     side): the heading is the course (a car does not slip much), or ``heading`` where given; the
     roll and pitch level the IMU's mean specific force against the GNSS acceleration minus gravity
     over the window (``C_nb f_b = a_n - g_n``), not against gravity alone, which would tilt the
-    attitude by the acceleration; the velocity and position are the GNSS's moved to the IMU. A
-    vehicle reversing at the start (its longitudinal accelerometer against the along-track
-    acceleration, :data:`REVERSING_CORRELATION`) is turned by 180 degrees. The sigmas are wide
+    attitude by the acceleration; the velocity and position are the GNSS's moved to the IMU. With
+    ``reversing`` the course start is the hypothesis of a vehicle reversing: its nose against the
+    course (the course plus 180 degrees, levelled for that heading). Which hypothesis holds is
+    decided from the data by :func:`vanpos.filter.integration.heading_bank`. The sigmas are wide
     enough for the linear filter that takes over (:data:`KINEMATIC_HEADING_SD`,
     :data:`KINEMATIC_TILT_FLOOR`).
     """
@@ -175,9 +180,9 @@ def kinematic_start(imu: ImuData, gnss: GnssSolution, lever_arm_m, noise: NoiseM
     if heading is None:
         heading = float(np.arctan2(v_n[i0, 1], v_n[i0, 0]))
         source = "GNSS course while moving"
-        if _reversing(imu, gnss, v_n, t0):
+        if reversing:
             heading = float(rotation.wrap_pi(heading + np.pi))
-            source += " (reversing: +180 deg)"
+            source = "GNSS course while reversing (+180 deg)"
         sd_course = float(np.sqrt(0.5 * (cov_v[i0, 0, 0] + cov_v[i0, 1, 1])) / speed[i0])
         sd_heading = max(KINEMATIC_HEADING_SD, sd_course)
     elif sd_heading is None:
@@ -212,17 +217,3 @@ def kinematic_start(imu: ImuData, gnss: GnssSolution, lever_arm_m, noise: NoiseM
     result = AlignmentResult(float(imu.time[start]), lla, rph, sd_rph, sensor, sd_sensor, rph.copy(), source, 0.0,
                              None)
     return init, start, result
-
-
-def _reversing(imu, gnss, v_n, t0, span_s=20.0):
-    """True when the longitudinal accelerometer runs against the along-track GNSS acceleration over the
-    first ``span_s`` seconds from ``t0`` (a vehicle reversing: its nose points against the course)."""
-    sel = (gnss.time >= t0) & (gnss.time <= t0 + span_s)
-    if np.count_nonzero(sel) < 5:
-        return False
-    t = gnss.time[sel]
-    along = np.gradient(np.hypot(v_n[sel, 0], v_n[sel, 1]), t)
-    f_x = np.interp(t, imu.time, imu.f_b[:, 0])
-    if np.std(along) < 0.05 or np.std(f_x) == 0:
-        return False
-    return bool(np.corrcoef(along, f_x)[0, 1] < REVERSING_CORRELATION)

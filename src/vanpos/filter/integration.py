@@ -16,7 +16,7 @@ from vanpos.containers import GnssSolution, ImuData, Trajectory
 from vanpos.errors import VanposInputError
 from vanpos.filter.alignment import AlignmentResult, fine_align, initial_conditions, kinematic_start
 from vanpos.filter.forward import ForwardResult, ForwardSource, run_forward, whole_trajectory
-from vanpos.filter.measurements import USED, Measurements
+from vanpos.filter.measurements import NOT_REACHED, USED, Measurements
 from vanpos.filter.noise import GnssErrorModel, NoiseModel
 from vanpos.filter.options import FilterOptions
 from vanpos.filter.smoother import SmoothedSource
@@ -269,8 +269,15 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
         init = initial_conditions(imu, start, stop, primary.gnss, primary.lever_arm_m, heading, sd, noise)
     else:  # already moving: a kinematic start from the GNSS course and acceleration
         window, baseline = None, None
-        init, start, alignment = kinematic_start(imu, primary.gnss, primary.lever_arm_m, noise, aid.heading,
-                                                 aid.heading_sd)
+        if aid.heading is not None and (aid.heading_sd is None or aid.heading_sd <= BANK_HEADING_SD):
+            init, start, alignment = kinematic_start(imu, primary.gnss, primary.lever_arm_m, noise, aid.heading,
+                                                     aid.heading_sd)
+        else:  # from the course: driving forward or reversing, weighed on the data
+            candidates = [kinematic_start(imu, primary.gnss, primary.lever_arm_m, noise, reversing=r)
+                          for r in (False, True)]
+            probe = _measurements(imu, primary, {}, static_windows, None, None, candidates[0][2].heading_source,
+                                  aid, filter_options)
+            init, start, alignment = heading_bank(imu, candidates, probe, noise, filter_options)
         source = alignment.heading_source
     if aid.odometer is not None:
         filter_options = replace(filter_options, odometer_scale_sd=aid.odometer.scale_sd)
@@ -299,6 +306,60 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
         forward = run_forward(imu, init, meas, noise, filter_options, start=start)
         smoothing = SmoothedSource(forward)
     return IntegrationResult(alignment, forward, smoothing, gaps, filter_options.gnss_error, factors)
+
+
+BANK_HEADING_SD = np.radians(30.0)
+"""A given heading with a wider sigma than this does not start a moving run: the linear filter cannot
+carry it, and the course does better (:func:`heading_bank`)."""
+BANK_SPANS_S = (60.0, 300.0, np.inf)
+"""[s] the spans over which :func:`heading_bank` runs each hypothesis, the next only where the last left it
+ambiguous: a car accelerates, brakes or turns within a minute, and a wrong nose direction turns every one
+of those into the wrong acceleration; a vehicle that does none of that for minutes gets the whole run."""
+BANK_NIS_CAP = 25.0
+"""Largest NIS per degree of freedom one measurement adds to a hypothesis's score: a wrong hypothesis
+piles up many large ones, an outlier that both see counts once, bounded."""
+BANK_DECISIVE = 2.0 * np.log(1000.0)
+"""Score difference (-2 ln of a likelihood ratio, 1000 to 1) that decides between two hypotheses; less is
+ambiguous and reported."""
+NEVER = 1 << 30
+
+
+def heading_bank(imu, candidates, measurements, noise, options):
+    """The likeliest of the moving-start hypotheses ``candidates`` ((init, start row, AlignmentResult)
+    each, the first the a-priori likelier: driving forward), its AlignmentResult carrying every
+    hypothesis's score.
+
+    A linearised filter cannot start from a heading that may be 180 degrees off, so each hypothesis
+    runs its own filter over the first of :data:`BANK_SPANS_S` from the start with every measurement and without
+    forcing (a wrong one rejects and stays wrong, instead of being pulled in), scored by its summed
+    NIS (each measurement's capped at :data:`BANK_NIS_CAP` per degree of freedom; -2 ln of the
+    likelihood up to the covariances' determinants, alike across hypotheses that differ only in the
+    heading). The lowest wins; a difference under :data:`BANK_DECISIVE` runs them over the next, longer
+    span, and is ambiguous after the last: the first hypothesis is kept and the run says so
+    (:func:`vanpos.filter.integrity.doubtful_periods`).
+    """
+    probe = replace(options, max_rejections=NEVER)
+    start = candidates[0][1]
+    for span in BANK_SPANS_S:
+        stop = min(len(imu), int(np.searchsorted(imu.time, imu.time[start] + span)) + 1)
+        scores = []
+        for init, start, _ in candidates:
+            forward = run_forward(imu, init, measurements, noise, probe, start=start, stop=stop)
+            reached = (forward.status != NOT_REACHED) & np.isfinite(forward.nis)
+            dof = np.maximum(forward.measurements.used_rows[reached], 1)
+            scores.append(float(np.sum(np.minimum(forward.nis[reached], BANK_NIS_CAP * dof))))
+        best = int(np.argmin(scores))
+        margin = min(s - scores[best] for k, s in enumerate(scores) if k != best)
+        if margin >= BANK_DECISIVE or stop == len(imu):
+            break
+    ambiguous = margin < BANK_DECISIVE
+    if ambiguous:
+        best = 0
+    init, start, alignment = candidates[best]
+    span = float(imu.time[stop - 1] - imu.time[start])
+    hypotheses = [{"label": c[2].heading_source, "heading_deg": float(np.degrees(c[2].rph[2])), "score": s,
+                   "span_s": span, "chosen": k == best} for k, (c, s) in enumerate(zip(candidates, scores))]
+    return init, start, replace(alignment, hypotheses=hypotheses, ambiguous=bool(ambiguous))
 
 
 PARKED_START_S = 60.0

@@ -2,7 +2,8 @@
 
 :func:`doubtful_periods` reads an integration's result and lists, in time order, every span a mapping
 engineer should look at: gaps bridged in the IMU record, GNSS jumps the position was re-initialised
-across, runs of rejected or forced measurements, and estimates that left their prior by more than
+across, a moving start whose heading the data cannot decide (forward or reversing), runs of rejected or
+forced measurements, and estimates that left their prior by more than
 :data:`PRIOR_SIGMAS` sigma (a time offset running away, a bias no datasheet allows), and re-alignments of a filter that lost its heading. :func:`verdict`
 turns the list and the innovation statistics into the report's first line.
 
@@ -50,6 +51,15 @@ def doubtful_periods(result, options, noise):
     """Every :class:`Doubt` of an :class:`vanpos.filter.integration.IntegrationResult` run with the
     :class:`~vanpos.filter.options.FilterOptions` ``options`` and the IMU ``noise`` model."""
     out = []
+    alignment = result.alignment
+    if alignment.ambiguous:
+        span = alignment.hypotheses[0]["span_s"]
+        scores = ", ".join(f"{h['label']} {h['score']:.1f}" for h in alignment.hypotheses)
+        out.append(Doubt("heading_ambiguous", alignment.time, alignment.time + span,
+                         f"the moving start's heading is ambiguous: over {span:.0f} s the hypotheses explain the data "
+                         f"alike (summed NIS: {scores}); kept '{alignment.heading_source}', the likelier a priori. "
+                         f"A vehicle reversing all along would have its heading 180 deg off at a small sigma: give "
+                         f"aiding.heading_deg or a signed wheel speed", severe=True))
     for g in result.imu_gaps:
         how = "turning through the GNSS course change" if g.course_bridged else "with the rates either side"
         out.append(Doubt("imu_gap", g.start, g.end, f"{g.duration_s:.2f} s gap in the IMU record ({g.missing} samples "

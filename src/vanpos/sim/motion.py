@@ -8,7 +8,8 @@ two derivatives are continuous at every boundary:
   ``tau = (t - t_start) / T``; the rate ``d / T * 2 sin^2(pi tau)`` has mean ``d / T`` and peaks at twice it;
 * a *bump* of amplitude ``a``: ``q(t) = q0 + a sin^2(pi tau)``, back to ``q0`` at the end (a climb).
 
-The vehicle moves along its body x axis (no side slip): ``v_n = s (cos p cos y, cos p sin y, -sin p)``.
+The vehicle moves along its body x axis (no side slip): ``v_n = s (cos p cos y, cos p sin y, -sin p)``, backwards
+where the speed ``s`` is negative (reversing).
 Position (lla) is the solution of ``d(lla)/dt = D^-1 v_n``, integrated per segment with DOP853 at a
 relative tolerance of 1e-13 and dense output, so it is known at any time.
 

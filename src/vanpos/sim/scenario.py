@@ -9,7 +9,8 @@ Segments (``[[segment]]``, ``type`` one of):
 
 =============  ======================================================================================
 static         ``duration_s``; the vehicle must be at rest.
-accelerate     ``speed_mps`` (target) and ``duration_s`` or ``acceleration_mps2`` (mean).
+accelerate     ``speed_mps`` (target; negative: reversing) and ``duration_s`` or ``acceleration_mps2`` (mean).
+               A vehicle changes between forward and reverse only through a ``stop``.
 stop           ``duration_s`` or ``deceleration_mps2`` (mean): speed to zero.
 cruise         ``duration_s`` at the current speed.
 turn           ``angle_deg`` (positive to the right, clockwise from above) and one of ``duration_s``,
@@ -18,7 +19,8 @@ climb          ``height_m`` (signed) and ``duration_s`` at the current speed: th
                back by a sin^2 bump sized to gain that height.
 =============  ======================================================================================
 
-Rates inside a segment follow a smooth window whose peak is twice the mean (see :mod:`.motion`).
+Speeds are along the body x axis: a negative speed (``[start] speed_mps`` or a target) is a vehicle
+reversing, its nose against its course. Rates inside a segment follow a smooth window whose peak is twice the mean (see :mod:`.motion`).
 """
 
 from dataclasses import dataclass, field
@@ -46,7 +48,7 @@ _SEGMENT_KEYS = {
 }
 
 
-_SIGNED_KEYS = {"angle_deg", "height_m"}
+_SIGNED_KEYS = {"angle_deg", "height_m", "speed_mps"}
 
 
 @dataclass
@@ -141,7 +143,8 @@ class Scenario:
     source: str = "<built-in>"
     cameras: list = field(default_factory=list)
     speed0: float = 0.0
-    """[m/s] speed at the start (0: parked; a drive may start moving)."""
+    """[m/s] speed along the body x axis at the start (0: parked; a drive may start moving, negative:
+    reversing)."""
 
     @property
     def gps_time0(self):
@@ -179,7 +182,7 @@ def _scenario(top) -> Scenario:
     lon = start.get("lon_deg", float, required=True)
     h = start.get("h_m", float, default=0.0)
     heading = start.get("heading_deg", float, default=0.0)
-    speed0 = start.get("speed_mps", float, default=0.0, minimum=0.0)
+    speed0 = start.get("speed_mps", float, default=0.0)
     if not -90.0 < lat < 90.0:
         raise start.error("lat_deg", f"expected a latitude strictly between -90 and 90, got {lat}")
     start.done()
@@ -283,7 +286,7 @@ def _parse_segment(table):
     required, one_of = _SEGMENT_KEYS[kind]
     params = {}
     for key in sorted(required | one_of):
-        # angles and heights are signed, a target speed may be zero, durations and rates are positive
+        # angles, heights and target speeds are signed (a speed may be zero), durations and rates are positive
         value = table.get(key, float, required=key in required,
                           minimum=None if key in _SIGNED_KEYS else 0.0, exclusive=key != "speed_mps")
         if value is not None:
@@ -322,12 +325,15 @@ def build_segments(scenario) -> MotionSegments:
             rate = p.get("acceleration_mps2", p.get("deceleration_mps2"))
             if target == speed:
                 raise fail(f"speed is already {speed} m/s", "speed_mps")
+            if target * speed < 0.0:
+                raise fail(f"from {speed} to {target} m/s changes between forward and reverse: add a 'stop' first",
+                           "speed_mps")
             T = p["duration_s"] if "duration_s" in p else abs(target - speed) / rate
             step[i, SPEED] = target - speed
         elif seg.kind == "cruise":
             T = p["duration_s"]
         elif seg.kind == "turn":
-            if speed <= 0.0:
+            if speed == 0.0:
                 raise fail("a turn needs the vehicle moving; speed is 0 m/s")
             angle = np.radians(p["angle_deg"])
             if "duration_s" in p:
@@ -335,10 +341,10 @@ def build_segments(scenario) -> MotionSegments:
             elif "rate_deg_s" in p:
                 T = abs(p["angle_deg"]) / p["rate_deg_s"]
             else:
-                T = abs(angle) * p["radius_m"] / speed
+                T = abs(angle) * p["radius_m"] / abs(speed)
             step[i, HEADING] = angle
         elif seg.kind == "climb":
-            if speed <= 0.0:
+            if speed == 0.0:
                 raise fail("a climb needs the vehicle moving; speed is 0 m/s")
             T = p["duration_s"]
             bump[i, PITCH] = _climb_amplitude(p["height_m"], speed, T, current[PITCH], fail)
