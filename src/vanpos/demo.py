@@ -122,8 +122,10 @@ def run_demo(out="vanpos-demo", seed=1, progress=print, twin_antenna="alignment"
     progress(f"3/{STEPS} RTS smoother over it")
     smoothed = smooth(full.forward)
     progress(f"4/{STEPS} forward filters: the paper's 19 states, and the plain 21")
+    # the paper's method: zero velocity while parked, not the zero angular rate vanpos adds there
     paper = integrate(imu, antennas, windows, noise,
-                      IntegrationOptions(FilterOptions("paper19", misalignment=False), smoother=False))
+                      IntegrationOptions(FilterOptions("paper19", misalignment=False), AidingOptions(zero_rate=False),
+                                         smoother=False))
     plain = integrate(imu, antennas, windows, noise,
                       IntegrationOptions(FilterOptions("full21", misalignment=False), smoother=False))
     progress(f"5/{STEPS} pure INS from the fine alignment; the misaligned IMU ({MISALIGNED_GRADE}) with 36 states")

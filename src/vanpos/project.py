@@ -77,6 +77,7 @@ class Aiding:
     zero_velocity: str
     zero_velocity_windows: list
     zero_velocity_sd_mps: float
+    zero_rate: bool
     nonholonomic: bool
     nonholonomic_lever_arm_m: tuple
     nonholonomic_sd_mps: tuple
@@ -360,6 +361,7 @@ def load_project(path) -> Project:
         zero_velocity=s.get("zero_velocity", str, "auto", choices=("auto", "windows", "off")),
         zero_velocity_windows=s.windows("zero_velocity_windows"),
         zero_velocity_sd_mps=s.get("zero_velocity_sd_mps", float, 0.01, minimum=0.0, exclusive=True),
+        zero_rate=s.get("zero_rate", bool, True),
         nonholonomic=s.get("nonholonomic", bool, True),
         nonholonomic_lever_arm_m=_lever(s, "nonholonomic_lever_arm_m", (0.0, 0.0, 0.0)),
         nonholonomic_sd_mps=s.vector("nonholonomic_sd_mps", 2, (0.1, 0.1), nonnegative=True),

@@ -128,6 +128,9 @@ KEY_DOCS = {
     "aiding.zero_velocity": _d("`auto` (stops from the GNSS speed and body rate), `windows`, `off`"),
     "aiding.zero_velocity_windows": _d("`[[start, end], …]` GPS seconds of week, with `windows`"),
     "aiding.zero_velocity_sd_mps": _d("sigma of a zero-velocity measurement [m/s]"),
+    "aiding.zero_rate": _d("zero angular rate in the same stops: the gyro's mean rate over each 0.1 s is the Earth "
+                           "rate (sigma: the gyro's white noise, or the stop's scatter where larger), which holds the "
+                           "gyro biases and the heading while parked"),
     "aiding.nonholonomic": _d("the non-holonomic constraint (no sideways or vertical slip)"),
     "aiding.nonholonomic_lever_arm_m": _d("IMU to the point that does not slide (rear axle on the road), body axes"),
     "aiding.nonholonomic_sd_mps": _d("lateral, vertical sigma [m/s]"),

@@ -96,10 +96,10 @@ def initial_conditions(imu: ImuData, start, stop, gnss: GnssSolution, lever_arm_
 
 def fine_align(imu: ImuData, gnss: GnssSolution, lever_arm_m, window, noise: NoiseModel, heading,
                sd_heading, baseline=None, heading_source="given", options: FilterOptions = FilterOptions(),
-               zero_velocity_sd_mps=0.01) -> AlignmentResult:
+               zero_velocity_sd_mps=0.01, zero_rate=True) -> AlignmentResult:
     """Fine alignment over the static ``window`` (start, end) [GPS s].
 
-    Measurements: zero velocity at 10 Hz, the GNSS position, and the twin-antenna ``baseline``
+    Measurements: zero velocity at 10 Hz (and zero angular rate with ``zero_rate``), the GNSS position, and the twin-antenna ``baseline``
     (a :class:`vanpos.filter.integration.TwinAntennaBaseline`) where given. ``options``: the run's
     filter options, less the blocks a parked vehicle cannot observe (:meth:`FilterOptions.parked`).
     """
@@ -114,6 +114,8 @@ def fine_align(imu: ImuData, gnss: GnssSolution, lever_arm_m, window, noise: Noi
     meas.add_gnss("alignment", gnss, lever_arm_m, velocity=False,
                   correlated=options.gnss_error)
     meas.add_zero_velocity(imu.time[start:stop], [window], sd_mps=zero_velocity_sd_mps)
+    if zero_rate:
+        meas.add_zero_rate(imu, [window], noise.gyro.noise_density)
     if baseline is not None:
         baseline.add_to(meas, "alignment baseline", window)
     fwd = run_forward(imu, init, meas, noise, options, start=start, stop=stop)

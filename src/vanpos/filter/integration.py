@@ -20,7 +20,8 @@ from vanpos.filter.measurements import NOT_REACHED, USED, Measurements
 from vanpos.filter.noise import GnssErrorModel, NoiseModel
 from vanpos.filter.options import FilterOptions
 from vanpos.filter.smoother import SmoothedSource
-from vanpos.ins.alignment import baseline_angles, baseline_headings, coarse_level, course_heading, mean_heading
+from vanpos.ins.alignment import baseline_angles, baseline_headings, coarse_level, course_heading, heading_change, \
+    mean_heading
 from vanpos.ins.gaps import bridge_gaps
 from vanpos.rotation import wrap_pi
 
@@ -92,7 +93,9 @@ class AidingOptions:
     """Which aids the run uses and how (SI units, radians).
 
     ``gnss_velocity``: use the primary antenna's velocity too (where its solution has one);
-    ``zero_velocity_sd_mps``: sigma of the zero-velocity updates in the static windows;
+    ``zero_velocity_sd_mps``: sigma of the zero-velocity updates in the static windows; ``zero_rate``:
+    zero angular rate there too (the gyro biases and the heading held while parked,
+    :meth:`Measurements.add_zero_rate`);
     ``twin_antenna``: where two antennas give a baseline, use it in the alignment only
     (``"alignment"``, the paper's use) or over the whole run (``"always"``); ``heading`` /
     ``heading_sd``: a known initial heading [rad] and its sigma; ``headings``: heading measurements
@@ -104,6 +107,7 @@ class AidingOptions:
 
     gnss_velocity: bool = True
     zero_velocity_sd_mps: float = 0.01
+    zero_rate: bool = True
     twin_antenna: str = "alignment"
     heading: float | None = None
     heading_sd: float | None = None
@@ -186,8 +190,10 @@ def alignment_heading(imu: ImuData, antennas, window, heading=None, sd_heading=N
 
     Returns (heading, sd, :class:`TwinAntennaBaseline` or None, source). The filter gets the antennas
     as baseline azimuth and elevation (exact for any mounting); the starting heading converts their
-    mean azimuth with the levelled roll and pitch. A course heading starts the parked van with a wide
-    sigma (:data:`COURSE_START_SD`); :func:`integrate` then measures it when the van first moves.
+    mean azimuth with the levelled roll and pitch. A course heading is the first course after the window
+    less the gyro's heading change since the window's end (:func:`vanpos.ins.alignment.heading_change`),
+    and starts the parked van with a wide sigma (:data:`COURSE_START_SD`); :func:`integrate` then
+    measures the course when the van first moves.
     """
     if heading is not None:
         return float(heading), float(sd_heading if sd_heading is not None else np.radians(1.0)), None, "given"
@@ -209,8 +215,13 @@ def alignment_heading(imu: ImuData, antennas, window, heading=None, sd_heading=N
         baseline_b = np.asarray(primary.lever_arm_m) - np.asarray(secondary.lever_arm_m)
         return mean, sd_mean, TwinAntennaBaseline(t_b, azimuth, elevation, sd_az, sd_el, baseline_b), \
             f"twin antennas {primary.name}-{secondary.name} (eq. 1)"
-    _, course, _ = course_heading(antennas[0].gnss)
-    return course, COURSE_START_SD, None, "GNSS course"
+    # the course once moving, turned back by what the gyro turned since the stop: a van pulling out turns,
+    # and a GNSS outage as it moves off puts the first course far from the stop
+    t_course, course, _ = course_heading(antennas[0].gnss, after=window[1])
+    start = int(np.searchsorted(imu.time, window[0]))
+    stop = int(np.searchsorted(imu.time, window[1], side="right"))
+    return float(wrap_pi(course - heading_change(imu, start, stop, window[1], t_course))), COURSE_START_SD, None, \
+        "GNSS course"
 
 
 def parked_heading(headings, window, min_count=3):
@@ -263,7 +274,7 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
         if compass is not None:
             source = compass[2]
         alignment = fine_align(imu, primary.gnss, primary.lever_arm_m, window, noise, heading, sd,
-                               baseline, source, filter_options, aid.zero_velocity_sd_mps)
+                               baseline, source, filter_options, aid.zero_velocity_sd_mps, aid.zero_rate)
         start = int(np.searchsorted(imu.time, window[0]))
         stop = int(np.searchsorted(imu.time, window[1], side="right"))
         init = initial_conditions(imu, start, stop, primary.gnss, primary.lever_arm_m, heading, sd, noise)
@@ -276,14 +287,15 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
             candidates = [kinematic_start(imu, primary.gnss, primary.lever_arm_m, noise, reversing=r)
                           for r in (False, True)]
             probe = _measurements(imu, primary, {}, static_windows, None, None, candidates[0][2].heading_source,
-                                  aid, filter_options)
+                                  aid, filter_options, noise)
             init, start, alignment = heading_bank(imu, candidates, probe, noise, filter_options)
         source = alignment.heading_source
     if aid.odometer is not None:
         filter_options = replace(filter_options, odometer_scale_sd=aid.odometer.scale_sd)
     factors = {}
     for attempt in range(ADAPT_ROUNDS + 1):
-        meas = _measurements(imu, primary, factors, static_windows, window, baseline, source, aid, filter_options)
+        meas = _measurements(imu, primary, factors, static_windows, window, baseline, source, aid, filter_options,
+                             noise)
         forward = run_forward(imu, init, meas, noise, filter_options, start=start)
         if not aid.adapt_gnss or attempt == ADAPT_ROUNDS:
             break
@@ -411,10 +423,10 @@ def epoch_factors(gnss: GnssSolution, per_quality):
     return np.array([per_quality.get(int(q), 1.0) for q in quality])
 
 
-def _measurements(imu, primary, factors, static_windows, window, baseline, source, aid, filter_options):
+def _measurements(imu, primary, factors, static_windows, window, baseline, source, aid, filter_options, noise):
     """Every measurement of the run: the primary's GNSS (its white position noise and its velocity noise
-    times the ``factors`` {source: {quality: factor}}), zero velocity, the baseline, the vehicle aids,
-    headings, heights, and the course heading where the alignment took its heading from the course."""
+    times the ``factors`` {source: {quality: factor}}), zero velocity (and zero rate, the gyro's white noise
+    from the IMU ``noise`` model), the baseline, the vehicle aids, headings, heights, and the course heading where the alignment took its heading from the course."""
     meas = Measurements.empty()
     gnss = primary.gnss
     meas.add_gnss(primary.name, gnss, primary.lever_arm_m, velocity=aid.gnss_velocity,
@@ -422,6 +434,8 @@ def _measurements(imu, primary, factors, static_windows, window, baseline, sourc
                   white_factor=epoch_factors(gnss, factors.get(f"{primary.name} position", {})),
                   velocity_factor=epoch_factors(gnss, factors.get(f"{primary.name} velocity", {})))
     meas.add_zero_velocity(imu.time, static_windows, sd_mps=aid.zero_velocity_sd_mps)
+    if aid.zero_rate:
+        meas.add_zero_rate(imu, static_windows, noise.gyro.noise_density)
     if baseline is not None:
         baseline.add_to(meas, "twin-antenna baseline", window if aid.twin_antenna == "alignment" else None)
     nonholonomic, odometer = aid.nonholonomic, aid.odometer
@@ -440,6 +454,6 @@ def _measurements(imu, primary, factors, static_windows, window, baseline, sourc
     for series in aid.heights:
         meas.add_height(series.name, series.time, series.height_m, series.sd_m, series.lever_arm_m)
     if source == "GNSS course":  # the heading itself, measured when the van first moves
-        t_course, course, sd_course = course_heading(gnss)
+        t_course, course, sd_course = course_heading(gnss, after=window[1])
         meas.add_heading("GNSS course heading", [t_course], [course], np.hypot(sd_course, COURSE_SLIP_SD))
     return meas

@@ -42,7 +42,7 @@ POS, VEL, ATT, BG, BA, SG, SA, GNSS, MG, MA, DT, ODO, LEVER, DTR, MV = range(len
 # The measurement-kind codes the dispatcher branches on and the status codes it writes: compile-time
 # constants of this file (a branch needs one), equal to vanpos.filter.measurements' KIND_TABLE codes
 # and statuses, which a test holds.
-_POSITION, _VELOCITY, _ZERO_VELOCITY, _HEADING, _BASELINE, _BODY_VELOCITY, _ODOMETER, _HEIGHT = range(8)
+_POSITION, _VELOCITY, _ZERO_VELOCITY, _HEADING, _BASELINE, _BODY_VELOCITY, _ODOMETER, _HEIGHT, _ZERO_RATE = range(9)
 _USED, _REJECTED, _NOT_REACHED, _FORCED, _RESET, _REALIGN = 1, 0, -1, 2, 3, 4
 WORK_ROWS = 8
 """Rows of the (WORK_ROWS, 3) scratch array the h-functions share."""
@@ -279,6 +279,32 @@ def _h_zero_velocity(v_n, off, z, H):
 
 
 @njit(cache=True)
+def _h_zero_rate(lla, C_nb, value, estimates, off, pairs, work, z, H):
+    """A parked vehicle does not turn: the mean measured rate ``value`` (3,) over the interval, corrected
+    by the estimated gyro errors, is the Earth rate in b, ``u - C_bn omega_ie_n = 0``. Estimates' columns
+    as in :func:`_h_body_velocity` (``d u / d bg = -I``, the column minus it); the scale factor's and the
+    misalignment's columns take the true rate of a parked vehicle, the Earth rate (as the parked error
+    model does: the measured rate there is noise and the bias, which would read as excitation); the
+    filter's ``C_bn (I + [phi x])`` gives ``H_att = C_bn [omega_ie_n x]``."""
+    u, w_n, w_b = work[0], work[1], work[2]
+    _compensate(value, estimates, 0, off[SG] - off[BG], off[MG] - off[BG], 1.0, u)
+    w_n[0], w_n[1], w_n[2] = _RATE * math.cos(lla[0]), 0.0, -_RATE * math.sin(lla[0])
+    _rotate_t(C_nb, w_n, w_b)
+    a, bg, sg, mg = off[ATT], off[BG], off[SG], off[MG]
+    for i in range(3):
+        z[i] = u[i] - w_b[i]
+        H[i, bg + i] = 1.0
+        H[i, sg + i] = w_b[i]
+        for j in range(3):
+            cw = 0.0
+            for k in range(3):
+                cw += C_nb[k, i] * _skew(w_n, k, j)
+            H[i, a + j] = cw
+    for p in range(pairs.shape[0]):
+        H[pairs[p, 0], mg + p] = w_b[pairs[p, 1]]
+
+
+@njit(cache=True)
 def _h_heading(C_nb, value, off, z, H):
     """Heading of the body x axis ``atan2(C10, C00)``; its error is ``-(E^-1 phi)[2]`` with ``E`` the
     z-y-x Euler-rate matrix."""
@@ -399,6 +425,8 @@ def measurement_model(kind, lla, v_n, a_n, C_nb, lever_arm_m, omega_ib_b, value,
         _h_height(lla, C_nb, lever_arm_m, value, off, v_n, work, z, H)
     elif kind == _ZERO_VELOCITY:
         _h_zero_velocity(v_n, off, z, H)
+    elif kind == _ZERO_RATE:
+        _h_zero_rate(lla, C_nb, value, estimates, off, pairs, work, z, H)
     elif kind == _HEADING:
         _h_heading(C_nb, value, off, z, H)
     elif kind == _BASELINE:

@@ -83,12 +83,15 @@ KIND_TABLE = (
     MeasurementKind(7, "height", ("h",), ("m",),
                     "ellipsoidal height of the point at the lever arm: a known height (a surveyed "
                     "benchmark, a road of known profile) or a calibrated barometer", "pos", 0, 1.0),
+    MeasurementKind(8, "zero_rate", ("x", "y", "z"), ("rad/s",) * 3,
+                    "a parked vehicle does not turn: the gyro's mean rate over an interval, corrected by the "
+                    "estimated gyro errors, is the Earth rate in b (value: the measured mean rate)"),
 )
 """Every measurement kind, by code (the code is the row's index)."""
 KIND = {k.name: k for k in KIND_TABLE}
-POSITION, VELOCITY, ZERO_VELOCITY, HEADING, BASELINE, BODY_VELOCITY, ODOMETER, HEIGHT = (
+POSITION, VELOCITY, ZERO_VELOCITY, HEADING, BASELINE, BODY_VELOCITY, ODOMETER, HEIGHT, ZERO_RATE = (
     KIND[name].code for name in ("position", "velocity", "zero_velocity", "heading", "baseline", "body_velocity",
-                                 "odometer", "height"))
+                                 "odometer", "height", "zero_rate"))
 if any(k.code != i for i, k in enumerate(KIND_TABLE)):
     raise AssertionError("KIND_TABLE codes must be 0, 1, 2, ... in order")
 
@@ -385,6 +388,34 @@ class Measurements:
             n = len(t)
             self.add("zero velocity", ZERO_VELOCITY, t, np.zeros((n, 3)),
                      np.broadcast_to(np.eye(3) * sd_mps ** 2, (n, 3, 3)), np.zeros(3))
+        return self
+
+
+    def add_zero_rate(self, imu, windows, rate_noise_density, rate_hz=10.0):
+        """Zero angular rate inside each parked (start, end) window [GPS s]: the gyro's mean rate over each
+        ``1 / rate_hz`` s interval of the ``imu`` (:class:`~vanpos.containers.ImuData`) is the Earth rate.
+        Each axis's sigma is the larger of the white noise's over the interval (``rate_noise_density``, the
+        gyro's root-PSD [rad/s/sqrt(Hz)], a scalar or per axis) and the scatter of the window's interval
+        means about their mean (a running engine shakes the van). A window too short for five intervals
+        gives none: its scatter cannot be told."""
+        density = np.broadcast_to(np.asarray(rate_noise_density, dtype=float), (3,))
+        for start, end in windows:
+            edges = np.searchsorted(imu.time, np.arange(start, end + 1e-9, 1.0 / rate_hz))
+            edges = edges[(edges > 0) & (edges < len(imu))]
+            if len(edges) < 6:
+                continue
+            cum_theta = np.vstack([np.zeros(3), np.cumsum(imu.dtheta_b, axis=0)])
+            cum_dt = np.concatenate([[0.0], np.cumsum(imu.dt)])
+            # rows (a, b] of each interval: the increments that end inside it
+            span = cum_dt[edges[1:] + 1] - cum_dt[edges[:-1] + 1]
+            keep = span > 0
+            rate = (cum_theta[edges[1:] + 1] - cum_theta[edges[:-1] + 1])[keep] / span[keep, None]
+            t = imu.time[edges[1:][keep]]
+            if len(t) < 5:
+                continue
+            var = np.maximum(density ** 2 / np.median(span[keep]), np.var(rate, axis=0, ddof=1))
+            cov = np.broadcast_to(np.diag(var), (len(t), 3, 3))
+            self.add("zero rate", ZERO_RATE, t, rate, cov, np.zeros(3))
         return self
 
 

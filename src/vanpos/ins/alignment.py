@@ -11,6 +11,19 @@ from vanpos.containers import GnssSolution, ImuData
 from vanpos.errors import VanposInputError
 
 
+def heading_change(imu: ImuData, start, stop, t0, t1):
+    """[rad] the heading change the gyro integrates from ``t0`` to ``t1`` [s] after the vehicle was parked
+    over IMU rows ``start:stop``: the rates less their parked mean (the gyro bias and the Earth rate,
+    which hardly change in a minute), turned into a heading rate with the parked roll and pitch,
+    ``(w_y sin(roll) + w_z cos(roll)) / cos(pitch)``. The course a vehicle takes after pulling out, less
+    this, is its heading while it was parked."""
+    roll, pitch, _ = coarse_level(imu, start, stop)
+    parked_rate = imu.dtheta_b[start + 1:stop].sum(axis=0) / np.sum(imu.dt[start + 1:stop])
+    rows = slice(int(np.searchsorted(imu.time, t0, side="right")), int(np.searchsorted(imu.time, t1, side="right")))
+    turn = imu.dtheta_b[rows].sum(axis=0) - parked_rate * np.sum(imu.dt[rows])
+    return float((turn[1] * np.sin(roll) + turn[2] * np.cos(roll)) / np.cos(pitch))
+
+
 def coarse_level(imu: ImuData, start, stop):
     """Roll and pitch [rad] from the mean specific force over IMU rows ``start:stop`` (parked).
 
@@ -84,17 +97,19 @@ def gnss_velocity(gnss: GnssSolution):
     return v, cov
 
 
-def course_heading(gnss: GnssSolution, min_speed_mps=3.0):
-    """Heading [rad] from the GNSS course at the first epoch faster than ``min_speed_mps``.
+def course_heading(gnss: GnssSolution, min_speed_mps=3.0, after=-np.inf):
+    """Heading [rad] from the GNSS course at the first epoch after ``after`` [GPS s] faster than
+    ``min_speed_mps``.
 
     Holds for a vehicle that does not slip sideways; returns (time, heading, sd) with the sigma from
     the velocity's horizontal sigma over the speed.
     """
     v_n, cov_v = gnss_velocity(gnss)
     speed = np.hypot(v_n[:, 0], v_n[:, 1])
-    moving = np.flatnonzero(speed >= min_speed_mps)
+    moving = np.flatnonzero((speed >= min_speed_mps) & (gnss.time > after))
     if len(moving) == 0:
-        raise VanposInputError(f"the vehicle never moves faster than {min_speed_mps} m/s: no course heading",
+        raise VanposInputError(f"the vehicle never moves faster than {min_speed_mps} m/s"
+                               f"{'' if np.isinf(after) else ' after the stop it aligns in'}: no course heading",
                                field="gnss velocity")
     i = moving[0]
     sd_v = np.sqrt(0.5 * (cov_v[i, 0, 0] + cov_v[i, 1, 1]))

@@ -1,0 +1,162 @@
+"""A GNSS outage as the van pulls out of its first stop (the real drive's first outage window is one),
+on simulation with truth: consumer MEMS (0.5 deg/s turn-on gyro bias), RTK-like fixes, no heading source
+but the course, a 90 degree turn inside the outage.
+
+Two things made the forward coast honest here (before them its horizontal error reached 138 m at 66 sigma):
+the parked heading taken from the first course *after* the stop is turned back by what the gyro turned in
+between (:func:`vanpos.ins.alignment.heading_change`), and the stop holds the gyro biases through the zero
+angular rate (:meth:`vanpos.filter.measurements.Measurements.add_zero_rate`), so the heading does not drift
+while parked and the coast starts from a measured z bias."""
+
+import numpy as np
+import pytest
+
+from vanpos.evaluation import errors_against_truth
+from vanpos.filter.integration import AidingOptions, IntegrationOptions, NonholonomicAid, integrate
+from vanpos.filter.options import FilterOptions
+from vanpos.ins.alignment import course_heading, heading_change
+from vanpos.sim import parse_scenario, simulate
+from vanpos.simulated import dataset_inputs
+
+EARLY = """
+name = "early-outage"
+[start]
+gps_week = 2300
+gps_tow_s = 300000.0
+lat_deg = 40.0
+lon_deg = -105.0
+h_m = 1600.0
+heading_deg = 130.0
+[imu]
+rate_hz = 100.0
+grade = "consumer_mems"
+[gnss]
+rate_hz = 4.0
+quality = 1
+sd_white_ned_m = [0.01, 0.01, 0.02]
+sd_correlated_ned_m = [0.005, 0.005, 0.01]
+correlation_time_s = 30.0
+sd_velocity_ned_mps = [0.02, 0.02, 0.04]
+[[gnss.antenna]]
+name = "rover"
+lever_arm_m = [0.0, -0.05, 0.0]
+[[outage]]
+start_s = 38.0
+end_s = 53.0
+[[outage]]
+start_s = 83.0
+end_s = 98.0
+[[segment]]
+type = "static"
+duration_s = 36.0
+[[segment]]
+type = "accelerate"
+speed_mps = 8.0
+duration_s = 6.0
+[[segment]]
+type = "turn"
+angle_deg = 90.0
+duration_s = 6.0
+[[segment]]
+type = "accelerate"
+speed_mps = 14.0
+duration_s = 5.0
+[[segment]]
+type = "cruise"
+duration_s = 10.0
+[[segment]]
+type = "turn"
+angle_deg = -60.0
+duration_s = 8.0
+[[segment]]
+type = "cruise"
+duration_s = 20.0
+[[segment]]
+type = "turn"
+angle_deg = 120.0
+duration_s = 10.0
+[[segment]]
+type = "cruise"
+duration_s = 20.0
+"""
+SEEDS = range(6)
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return parse_scenario(EARLY, path="early.toml")
+
+
+def _run(scenario, seed, zero_rate=True):
+    ds = simulate(scenario, np.random.default_rng(seed))
+    inputs = dataset_inputs(ds, scenario)
+    aid = AidingOptions(nonholonomic=NonholonomicAid((0.0, 0.0, 0.0)), zero_rate=zero_rate)
+    options = FilterOptions("full21", "auto", vehicle_misalignment_sd=np.radians(5.0))
+    return ds, inputs, integrate(ds.imu, inputs.antennas, inputs.static_windows, inputs.noise,
+                                 IntegrationOptions(options, aid))
+
+
+def test_the_course_after_an_outage_is_turned_back_to_the_stop(scenario):
+    """The first course comes 17 s and a 90 degree turn after the stop; less the gyro's turn it is the
+    parked heading to the gyro's scale factor and noise (0.5 % of 90 degrees)."""
+    ds = simulate(scenario, np.random.default_rng(0))
+    inputs = dataset_inputs(ds, scenario)
+    window, imu = inputs.static_windows[0], ds.imu
+    t_course, course, _ = course_heading(inputs.antennas[0].gnss, after=window[1])
+    assert t_course - window[1] > 15.0
+    start, stop = np.searchsorted(imu.time, window[0]), np.searchsorted(imu.time, window[1], side="right")
+    turn = heading_change(imu, start, stop, window[1], t_course)
+    parked = ds.truth.rph[np.searchsorted(ds.truth.time, window[1]), 2]
+    error = np.angle(np.exp(1j * (course - turn - parked)))
+    print(f"course {np.degrees(course):.2f} deg, gyro turn {np.degrees(turn):.2f} deg, parked heading error "
+          f"{np.degrees(error):.3f} deg")
+    assert abs(np.degrees(turn) - 90.0) < 1.0 and abs(np.degrees(error)) < 1.0
+
+
+def test_the_coast_out_of_the_first_stop_is_honest(scenario):
+    """Over both outage windows and six seeds: at least 95 % of the forward north / east errors inside
+    3 sigma and the heading never beyond 3.5 sigma. (The down channel is not yet honest here: see the
+    closing note of this stop.)"""
+    inside, worst_heading, worst_m = [], 0.0, 0.0
+    for seed in SEEDS:
+        ds, _, result = _run(scenario, seed)
+        traj = result.forward.trajectory
+        err = errors_against_truth(traj, ds.truth)
+        t0 = ds.truth.time[0]
+        sel = np.zeros(len(traj.time), bool)
+        for a, b in scenario.outages:
+            sel |= (traj.time >= t0 + a) & (traj.time <= t0 + b)
+        inside.append(np.mean(np.abs(err["position"][sel, :2]) <= 3.0 * traj.sd_ned[sel, :2], axis=0))
+        worst_heading = max(worst_heading, float(np.max(np.abs(err["attitude"][sel, 2]) / traj.sd_rph[sel, 2])))
+        worst_m = max(worst_m, float(np.max(np.hypot(err["position"][sel, 0], err["position"][sel, 1]))))
+    inside = np.mean(inside, axis=0)
+    print(f"inside 3 sigma N / E {inside.round(3)}, worst heading {worst_heading:.2f} sigma, worst horizontal "
+          f"{worst_m:.2f} m")
+    assert np.all(inside >= 0.95) and worst_heading <= 3.5
+
+
+def test_a_stop_holds_the_gyro_bias_and_the_heading(scenario):
+    """Parked 36 s: with the zero rate the z gyro bias is measured to a small fraction of its 0.5 deg/s
+    prior (here to 10 deg/h) and the heading's sigma does not grow while parked; without it the bias stays
+    near its prior and the heading's sigma grows by the bias sigma times the stop's length (honest, but the
+    coast that follows starts from it)."""
+    ds, inputs, held = _run(scenario, 1)
+    _, _, free = _run(scenario, 1, zero_rate=False)
+    window = inputs.static_windows[0]
+    k = np.searchsorted(held.forward.trajectory.time, window[1])
+    history = ds.imu_errors.gyro.bias_history
+    true_bias = float(history[np.searchsorted(ds.imu.time, window[1]), 2])
+    for label, result in (("zero rate", held), ("without", free)):
+        traj = result.forward.trajectory
+        bg = traj.estimates["bg"]
+        e = np.searchsorted(bg.time, window[1])
+        print(f"{label}: z gyro bias {np.degrees(bg.value[e, 2]) * 3600:.0f} +- {np.degrees(bg.sd[e, 2]) * 3600:.0f} "
+              f"deg/h (true {np.degrees(true_bias) * 3600:.0f}), heading "
+              f"sigma {np.degrees(traj.sd_rph[k, 2]):.2f} deg at the stop's end")
+    bg_held = held.forward.trajectory.estimates["bg"]
+    e = np.searchsorted(bg_held.time, window[1])
+    assert bg_held.sd[e, 2] < 0.05 * inputs.noise.gyro.bias_sd
+    assert abs(bg_held.value[e, 2] - true_bias) < 3.0 * bg_held.sd[e, 2]
+    traj = held.forward.trajectory
+    assert traj.sd_rph[k, 2] <= traj.sd_rph[0, 2] + np.radians(0.1)
+    assert free.forward.trajectory.sd_rph[k, 2] > traj.sd_rph[k, 2] + np.radians(3.0)
