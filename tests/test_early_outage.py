@@ -2,11 +2,13 @@
 on simulation with truth: consumer MEMS (0.5 deg/s turn-on gyro bias), RTK-like fixes, no heading source
 but the course, a 90 degree turn inside the outage.
 
-Two things made the forward coast honest here (before them its horizontal error reached 138 m at 66 sigma):
-the parked heading taken from the first course *after* the stop is turned back by what the gyro turned in
-between (:func:`vanpos.ins.alignment.heading_change`), and the stop holds the gyro biases through the zero
-angular rate (:meth:`vanpos.filter.measurements.Measurements.add_zero_rate`), so the heading does not drift
-while parked and the coast starts from a measured z bias."""
+What made the coast honest here (before, its horizontal error reached 138 m at 66 sigma): the parked heading
+taken from the first course *after* the stop is turned back by what the gyro turned in between
+(:func:`vanpos.ins.alignment.heading_change`) and starts with the course's few degrees of sigma instead of
+20 (a linearised filter with a 20 degree heading sigma invents tilt information when the van accelerates);
+the stop holds the gyro biases through the zero angular rate
+(:meth:`vanpos.filter.measurements.Measurements.add_zero_rate`), so the coast starts from a measured z
+bias; and a start levelled several degrees off is linearised again (:data:`vanpos.filter.integration.RELINEARISE_DEG`)."""
 
 import numpy as np
 import pytest
@@ -79,7 +81,7 @@ duration_s = 10.0
 type = "cruise"
 duration_s = 20.0
 """
-SEEDS = range(6)
+SEEDS = range(9)
 
 
 @pytest.fixture(scope="module")
@@ -114,25 +116,37 @@ def test_the_course_after_an_outage_is_turned_back_to_the_stop(scenario):
 
 
 def test_the_coast_out_of_the_first_stop_is_honest(scenario):
-    """Over both outage windows and six seeds: at least 95 % of the forward north / east errors inside
-    3 sigma and the heading never beyond 3.5 sigma. (The down channel is not yet honest here: see the
-    closing note of this stop.)"""
-    inside, worst_heading, worst_m = [], 0.0, 0.0
+    """Over both outage windows and nine seeds, forward and smoothed: at least 95 % of the north / east /
+    down and roll / pitch / heading errors inside 3 sigma in each window on average over the seeds, at least
+    80 % in every one, and the forward heading never beyond 3.5 sigma. Seeds whose levelling sat on a
+    40-80 mg accelerometer bias (tilt 3-5 degrees off at the stop's end) are linearised again from the
+    first pass's smoothed start; before that their smoothed pitch was 0 % inside 3 sigma after the turn."""
+    inside = {}
+    worst_heading, worst_m, relinearised = 0.0, 0.0, []
     for seed in SEEDS:
         ds, _, result = _run(scenario, seed)
-        traj = result.forward.trajectory
-        err = errors_against_truth(traj, ds.truth)
+        relinearised.append(result.relinearised_deg)
         t0 = ds.truth.time[0]
-        sel = np.zeros(len(traj.time), bool)
-        for a, b in scenario.outages:
-            sel |= (traj.time >= t0 + a) & (traj.time <= t0 + b)
-        inside.append(np.mean(np.abs(err["position"][sel, :2]) <= 3.0 * traj.sd_ned[sel, :2], axis=0))
-        worst_heading = max(worst_heading, float(np.max(np.abs(err["attitude"][sel, 2]) / traj.sd_rph[sel, 2])))
-        worst_m = max(worst_m, float(np.max(np.hypot(err["position"][sel, 0], err["position"][sel, 1]))))
-    inside = np.mean(inside, axis=0)
-    print(f"inside 3 sigma N / E {inside.round(3)}, worst heading {worst_heading:.2f} sigma, worst horizontal "
-          f"{worst_m:.2f} m")
-    assert np.all(inside >= 0.95) and worst_heading <= 3.5
+        for label, traj in (("forward", result.forward.trajectory), ("smoothed", result.smoothed)):
+            err = errors_against_truth(traj, ds.truth)
+            for w, (a, b) in enumerate(scenario.outages):
+                sel = (traj.time >= t0 + a) & (traj.time <= t0 + b)
+                inside.setdefault((label, w), []).append(np.concatenate([
+                    np.mean(np.abs(err["position"][sel]) <= 3.0 * traj.sd_ned[sel], axis=0),
+                    np.mean(np.abs(err["attitude"][sel]) <= 3.0 * traj.sd_rph[sel], axis=0)]))
+                if label == "forward":
+                    worst_heading = max(worst_heading,
+                                        float(np.max(np.abs(err["attitude"][sel, 2]) / traj.sd_rph[sel, 2])))
+                    worst_m = max(worst_m, float(np.max(np.hypot(err["position"][sel, 0], err["position"][sel, 1]))))
+    print(f"relinearised [deg moved]: {[None if r is None else round(r, 2) for r in relinearised]}")
+    for key, rows in inside.items():
+        rows = np.array(rows)
+        print(f"{key}: inside 3 sigma N/E/D/roll/pitch/heading mean {rows.mean(axis=0).round(3)}, "
+              f"worst seed {rows.min(axis=0).round(2)}")
+        assert np.all(rows.mean(axis=0) >= 0.95) and np.all(rows.min(axis=0) >= 0.8), key
+    print(f"worst forward heading {worst_heading:.2f} sigma, worst forward horizontal {worst_m:.2f} m")
+    assert worst_heading <= 3.5
+    assert any(r is not None for r in relinearised) and any(r is None for r in relinearised)
 
 
 def test_a_stop_holds_the_gyro_bias_and_the_heading(scenario):

@@ -358,7 +358,7 @@ def _run(project: Project, outputs, outages, progress, fork_writers=True):
                 "sha256": checksums()},
         outages=[{"start_tow_s": a, "end_tow_s": b} for a, b in windows],
         stops=[dict(zip(("start_tow_s", "end_tow_s"), seconds_of_week(np.array(w)).tolist())) for w in stops],
-        state=forward.layout.description, alignment=result.alignment.as_dict(),
+        state=forward.layout.description, alignment=result.alignment.as_dict() | {"relinearised_deg": result.relinearised_deg},
         measurements=forward.measurement_summary(), innovations=_innovation_statistics(forward),
         rejected=_week_seconds(forward.rejected()[:500]), forced=_week_seconds(forward.rejected(FORCED)[:500]),
         sensor_errors_forward_end=_sensor_summary(fwd_source),

@@ -34,6 +34,14 @@ def mat_from_rph(rph):
     return Rotation.from_euler(_EULER_SEQUENCE, _rph_to_zyx(rph)).as_matrix()
 
 
+def angle_between_rph(rph_a, rph_b):
+    """[rad] the angle of the rotation from attitude ``rph_b`` to ``rph_a`` ((roll, pitch, heading) [rad]
+    each)."""
+    a = Rotation.from_euler(_EULER_SEQUENCE, _rph_to_zyx(rph_a))
+    b = Rotation.from_euler(_EULER_SEQUENCE, _rph_to_zyx(rph_b))
+    return float((a * b.inv()).magnitude())
+
+
 def rph_from_mat(mat):
     """C_nb -> (roll, pitch, heading) [rad]; heading wrapped to [0, 2 pi)."""
     return _rph_of(Rotation.from_matrix(mat))

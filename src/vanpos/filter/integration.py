@@ -14,7 +14,8 @@ import numpy as np
 
 from vanpos.containers import GnssSolution, ImuData, Trajectory
 from vanpos.errors import VanposInputError
-from vanpos.filter.alignment import AlignmentResult, fine_align, initial_conditions, kinematic_start
+from vanpos.filter.alignment import KINEMATIC_HEADING_SD, AlignmentResult, fine_align, initial_conditions, \
+    kinematic_start
 from vanpos.filter.forward import ForwardResult, ForwardSource, run_forward, whole_trajectory
 from vanpos.filter.measurements import NOT_REACHED, USED, Measurements
 from vanpos.filter.noise import GnssErrorModel, NoiseModel
@@ -23,13 +24,9 @@ from vanpos.filter.smoother import SmoothedSource
 from vanpos.ins.alignment import baseline_angles, baseline_headings, coarse_level, course_heading, heading_change, \
     mean_heading
 from vanpos.ins.gaps import bridge_gaps
-from vanpos.rotation import wrap_pi
+from vanpos.rotation import angle_between_rph, wrap_pi
 
 
-COURSE_START_SD = np.radians(20.0)
-"""Sigma of a parked heading taken from the course once moving: the van may turn as it pulls out."""
-COURSE_SLIP_SD = np.radians(2.0)
-"""Allowance for side slip and crabbing in a course-over-ground heading measurement."""
 
 
 @dataclass
@@ -150,6 +147,9 @@ class IntegrationResult:
     """The correlated GNSS error model the run carried (the default one derived from the solution, where asked)."""
     gnss_scale: dict = field(default_factory=dict)
     """Source name -> {quality flag: factor} applied to the stated covariances (only those above 1)."""
+    relinearised_deg: float | None = None
+    """How far [deg] the first pass's smoothed start attitude lay from the start where the run was
+    linearised again from it (:data:`RELINEARISE_DEG`); None where it was not."""
     _smoothed: Trajectory | None = None
 
     @property
@@ -185,15 +185,18 @@ class TwinAntennaBaseline:
                           self.sd_elevation, self.baseline_b)
 
 
-def alignment_heading(imu: ImuData, antennas, window, heading=None, sd_heading=None):
+def alignment_heading(imu: ImuData, antennas, window, heading=None, sd_heading=None, noise: NoiseModel | None = None):
     """Heading for the alignment: given, else from two antennas over ``window``, else from the course.
 
     Returns (heading, sd, :class:`TwinAntennaBaseline` or None, source). The filter gets the antennas
     as baseline azimuth and elevation (exact for any mounting); the starting heading converts their
     mean azimuth with the levelled roll and pitch. A course heading is the first course after the window
-    less the gyro's heading change since the window's end (:func:`vanpos.ins.alignment.heading_change`),
-    and starts the parked van with a wide sigma (:data:`COURSE_START_SD`); :func:`integrate` then
-    measures the course when the van first moves.
+    less the gyro's heading change since the window's end (:func:`vanpos.ins.alignment.heading_change`):
+    a van pulls out turning, and a GNSS outage as it moves off puts the first course far from the stop.
+    Its sigma (:func:`course_heading_sd`) is the course's, the car's slip and the IMU's mounting
+    (:data:`~vanpos.filter.alignment.KINEMATIC_HEADING_SD` at least), and what the gyro's ``noise`` model
+    allows over the turn; the filter starts from it, as from a given heading, and is not told the course
+    again.
     """
     if heading is not None:
         return float(heading), float(sd_heading if sd_heading is not None else np.radians(1.0)), None, "given"
@@ -215,13 +218,28 @@ def alignment_heading(imu: ImuData, antennas, window, heading=None, sd_heading=N
         baseline_b = np.asarray(primary.lever_arm_m) - np.asarray(secondary.lever_arm_m)
         return mean, sd_mean, TwinAntennaBaseline(t_b, azimuth, elevation, sd_az, sd_el, baseline_b), \
             f"twin antennas {primary.name}-{secondary.name} (eq. 1)"
-    # the course once moving, turned back by what the gyro turned since the stop: a van pulling out turns,
-    # and a GNSS outage as it moves off puts the first course far from the stop
-    t_course, course, _ = course_heading(antennas[0].gnss, after=window[1])
+    t_course, course, sd_course = course_heading(antennas[0].gnss, after=window[1])
     start = int(np.searchsorted(imu.time, window[0]))
     stop = int(np.searchsorted(imu.time, window[1], side="right"))
-    return float(wrap_pi(course - heading_change(imu, start, stop, window[1], t_course))), COURSE_START_SD, None, \
-        "GNSS course"
+    turn = heading_change(imu, start, stop, window[1], t_course)
+    sd = course_heading_sd(sd_course, turn, t_course - window[1], window[1] - window[0], noise)
+    return float(wrap_pi(course - turn)), sd, None, "GNSS course"
+
+
+def course_heading_sd(sd_course, turn, elapsed_s, parked_s, noise: NoiseModel | None):
+    """[rad] sigma of a parked heading from a course ``elapsed_s`` after a stop of ``parked_s`` less the
+    gyro's ``turn`` since: the course's ``sd_course`` with the car's slip and the IMU's mounting
+    (together :data:`~vanpos.filter.alignment.KINEMATIC_HEADING_SD`), and from the gyro's ``noise`` model
+    the scale factor over the turn, the white noise's random walk, and the bias left after the stop's
+    mean rate (its white noise over the stop, and its walk since) over the elapsed time."""
+    var = sd_course ** 2 + KINEMATIC_HEADING_SD ** 2
+    if noise is not None:
+        g = noise.gyro
+        density = float(np.max(g.noise_density))
+        walk = float(np.max(g.bias_walk))
+        bias_left = density ** 2 / max(parked_s, 1e-3) + walk ** 2 * elapsed_s / 3.0
+        var += (g.scale_factor_sd * turn) ** 2 + density ** 2 * elapsed_s + bias_left * elapsed_s ** 2
+    return float(np.sqrt(var))
 
 
 def parked_heading(headings, window, min_count=3):
@@ -270,7 +288,7 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
         compass = parked_heading(aid.headings, window) if heading is None and len(antennas) < 2 else None
         if compass is not None:
             heading, sd_heading = compass[0], compass[1]
-        heading, sd, baseline, source = alignment_heading(imu, antennas, window, heading, sd_heading)
+        heading, sd, baseline, source = alignment_heading(imu, antennas, window, heading, sd_heading, noise)
         if compass is not None:
             source = compass[2]
         alignment = fine_align(imu, primary.gnss, primary.lever_arm_m, window, noise, heading, sd,
@@ -286,15 +304,14 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
         else:  # from the course: driving forward or reversing, weighed on the data
             candidates = [kinematic_start(imu, primary.gnss, primary.lever_arm_m, noise, reversing=r)
                           for r in (False, True)]
-            probe = _measurements(imu, primary, {}, static_windows, None, None, candidates[0][2].heading_source,
-                                  aid, filter_options, noise)
+            probe = _measurements(imu, primary, {}, static_windows, None, None, aid, filter_options, noise)
             init, start, alignment = heading_bank(imu, candidates, probe, noise, filter_options)
         source = alignment.heading_source
     if aid.odometer is not None:
         filter_options = replace(filter_options, odometer_scale_sd=aid.odometer.scale_sd)
     factors = {}
     for attempt in range(ADAPT_ROUNDS + 1):
-        meas = _measurements(imu, primary, factors, static_windows, window, baseline, source, aid, filter_options,
+        meas = _measurements(imu, primary, factors, static_windows, window, baseline, aid, filter_options,
                              noise)
         forward = run_forward(imu, init, meas, noise, filter_options, start=start)
         if not aid.adapt_gnss or attempt == ADAPT_ROUNDS:
@@ -307,19 +324,30 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
             for q, f in per_quality.items():
                 factors.setdefault(name, {})[q] = factors.get(name, {}).get(q, 1.0) * f
     smoothing = SmoothedSource(forward) if options.smoother else None
-    if not parked_start and smoothing is not None:
-        # A moving start is linearised again: the forward filter reruns from the first pass's smoothed
-        # attitude, velocity and sensor errors at the start, the priors' sigmas unchanged (one Gauss-Newton
-        # step). Started several degrees and tens of mg off, the first pass can settle on a wrong vertical
-        # channel (pitch, accelerometer bias, vehicle pitch) with small sigmas.
+    relinearised = None
+    if smoothing is not None:
+        # Linearised again where the start was far off: the forward filter reruns from the first pass's
+        # smoothed attitude, velocity and sensor errors at the start, the priors' sigmas unchanged (one
+        # Gauss-Newton step). Started several degrees and tens of mg off (a moving start always is; a
+        # consumer MEMS levelled on a 50-80 mg bias is too), the first pass settles with small sigmas on a
+        # tilt and accelerometer bias its first-order error model got wrong by the neglected terms.
         first = smoothing.samples([0])
-        init = replace(init, rph=first.rph[0].copy(), v_n=first.v_n[0].copy(), sensor=first.extra["sensor"][0].copy())
-        forward = smoothing = None
-        forward = run_forward(imu, init, meas, noise, filter_options, start=start)
-        smoothing = SmoothedSource(forward)
-    return IntegrationResult(alignment, forward, smoothing, gaps, filter_options.gnss_error, factors)
+        moved = float(np.degrees(angle_between_rph(first.rph[0], init.rph)))
+        if not parked_start or moved > RELINEARISE_DEG:
+            relinearised = moved
+            init = replace(init, rph=first.rph[0].copy(), v_n=first.v_n[0].copy(),
+                           sensor=first.extra["sensor"][0].copy())
+            forward = smoothing = None
+            forward = run_forward(imu, init, meas, noise, filter_options, start=start)
+            smoothing = SmoothedSource(forward)
+    return IntegrationResult(alignment, forward, smoothing, gaps, filter_options.gnss_error, factors,
+                             relinearised_deg=relinearised)
 
 
+RELINEARISE_DEG = 1.0
+"""A parked start whose first pass's smoothed start attitude lies further than this from the levelled
+one is run again from it: the error model's neglected second-order terms (half the angle squared) reach
+0.01 deg there, a tenth of the tilt sigma a GNSS-aided MEMS settles at. Moving starts always are."""
 BANK_HEADING_SD = np.radians(30.0)
 """A given heading with a wider sigma than this does not start a moving run: the linear filter cannot
 carry it, and the course does better (:func:`heading_bank`)."""
@@ -423,10 +451,10 @@ def epoch_factors(gnss: GnssSolution, per_quality):
     return np.array([per_quality.get(int(q), 1.0) for q in quality])
 
 
-def _measurements(imu, primary, factors, static_windows, window, baseline, source, aid, filter_options, noise):
+def _measurements(imu, primary, factors, static_windows, window, baseline, aid, filter_options, noise):
     """Every measurement of the run: the primary's GNSS (its white position noise and its velocity noise
     times the ``factors`` {source: {quality: factor}}), zero velocity (and zero rate, the gyro's white noise
-    from the IMU ``noise`` model), the baseline, the vehicle aids, headings, heights, and the course heading where the alignment took its heading from the course."""
+    from the IMU ``noise`` model), the baseline, the vehicle aids, headings and heights."""
     meas = Measurements.empty()
     gnss = primary.gnss
     meas.add_gnss(primary.name, gnss, primary.lever_arm_m, velocity=aid.gnss_velocity,
@@ -453,7 +481,4 @@ def _measurements(imu, primary, factors, static_windows, window, baseline, sourc
         meas.add_heading(series.name, series.time, series.heading, series.sd)
     for series in aid.heights:
         meas.add_height(series.name, series.time, series.height_m, series.sd_m, series.lever_arm_m)
-    if source == "GNSS course":  # the heading itself, measured when the van first moves
-        t_course, course, sd_course = course_heading(gnss, after=window[1])
-        meas.add_heading("GNSS course heading", [t_course], [course], np.hypot(sd_course, COURSE_SLIP_SD))
     return meas
