@@ -162,3 +162,91 @@ def test_gnss_that_does_not_overlap_the_imu_is_an_error_saying_so(van):
     week_later = GnssSolution(g.time + 604800.0, g.lla, g.cov_ned, g.v_n, g.cov_v_ned, g.quality, g.n_sat)
     with pytest.raises(VanposInputError, match="does not overlap the IMU data.*wrong GPS week"):
         _run(ds, inputs, antennas=[Antenna("primary", week_later, inputs.antennas[0].lever_arm_m)])
+
+
+REVERSING_OUT = """
+name = "reversing-out"
+[start]
+gps_week = 1170
+gps_tow_s = 259200.0
+lat_deg = 36.385
+lon_deg = 127.362
+h_m = 70.0
+heading_deg = 0.0
+[imu]
+rate_hz = 50.0
+grade = "vg600ca"
+[gnss]
+rate_hz = 1.0
+quality = 4
+sd_white_ned_m = [0.25, 0.25, 0.5]
+sd_correlated_ned_m = [0.1, 0.1, 0.2]
+correlation_time_s = 60.0
+sd_velocity_ned_mps = [0.03, 0.03, 0.05]
+[[gnss.antenna]]
+name = "primary"
+lever_arm_m = [0.0, 0.0, -1.6]
+[[segment]]
+type = "static"
+duration_s = 60.0
+[[segment]]
+type = "accelerate"
+speed_mps = -7.0
+duration_s = 8.0
+[[segment]]
+type = "cruise"
+duration_s = 20.0
+[[segment]]
+type = "turn"
+angle_deg = 45.0
+duration_s = 8.0
+[[segment]]
+type = "cruise"
+duration_s = 20.0
+[[segment]]
+type = "stop"
+duration_s = 6.0
+[[segment]]
+type = "static"
+duration_s = 5.0
+[[segment]]
+type = "accelerate"
+speed_mps = 10.0
+duration_s = 8.0
+[[segment]]
+type = "turn"
+angle_deg = -90.0
+duration_s = 10.0
+[[segment]]
+type = "cruise"
+duration_s = 40.0
+"""
+
+
+def test_a_filter_lost_while_reversing_is_realigned_nose_against_the_course():
+    """Given the parked heading 180 deg off, the van backs out: the course points the way it moves, its
+    nose the other way. The filter's own velocity, integrated from the body's accelerations, points
+    backwards in b whatever the heading error, so the re-alignment turns the nose against the course.
+    (Turned to the course, as before, the heading stayed 180 deg off and this filter diverged.)"""
+    from vanpos.filter.measurements import REALIGN
+    from vanpos.sim import parse_scenario
+
+    scenario = parse_scenario(REVERSING_OUT, path="reversing-out.toml")
+    ds = simulate(scenario, np.random.default_rng(3))
+    inputs = dataset_inputs(ds, scenario)
+    options = IntegrationOptions(FilterOptions("full21", inputs.gnss_error),
+                                 AidingOptions(heading=np.radians(180.0), heading_sd=np.radians(1.0)), smoother=False)
+    fwd = integrate(ds.imu, inputs.antennas, inputs.static_windows, inputs.noise, options).forward
+    t0 = ds.truth.time[0]
+    realigned = fwd.measurements.time[fwd.status == REALIGN] - t0
+    err = np.degrees(np.abs(errors_against_truth(fwd.trajectory, ds.truth)["attitude"][:, 2]))
+    sd = np.degrees(fwd.trajectory.sd_rph[:, 2])
+    t = fwd.trajectory.time - t0
+    assert len(realigned) >= 1 and realigned[0] < 80.0  # soon after it backs out at 60 s
+    after = t > realigned[0] + 0.5
+    reversing = after & (t < 116.0)
+    print(f"re-aligned at {realigned.round(1)} s; heading error while still reversing up to "
+          f"{err[reversing].max():.2f} deg (at most {np.max(err[reversing] / sd[reversing]):.2f} sigma), over the "
+          f"last 30 s up to {err[t > t[-1] - 30.0].max():.2f} deg")
+    assert err[reversing].max() < 15.0 and np.all(err[after] <= 3.0 * sd[after] + 0.5)
+    assert err[t > t[-1] - 30.0].max() < 2.0

@@ -797,9 +797,15 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
                 if realign:
                     # Lost: turn the heading to the course and take the measured velocity, growing their
                     # variances by the change (process noise: the smoother does not carry the old heading
-                    # across), instead of forcing the measurement into the wrong attitude.
+                    # across), instead of forcing the measurement into the wrong attitude. The nose goes
+                    # against the course where the filter's own velocity points backwards in b: integrated
+                    # from the body's accelerations, its sense of travel holds whatever the heading error
+                    # (a vehicle reversing).
                     dcm_from_quat(state[6:10], C)
-                    turn = math.atan2(m_value[r0 + 1], m_value[r0]) - math.atan2(C[1, 0], C[0, 0])
+                    course = math.atan2(m_value[r0 + 1], m_value[r0])
+                    if C[0, 0] * state[3] + C[1, 0] * state[4] + C[2, 0] * state[5] < 0.0:
+                        course += math.pi
+                    turn = course - math.atan2(C[1, 0], C[0, 0])
                     turn = math.atan2(math.sin(turn), math.cos(turn))
                     dxp[:] = 0.0
                     dxp[att + 2] = turn
