@@ -99,7 +99,8 @@ def fine_align(imu: ImuData, gnss: GnssSolution, lever_arm_m, window, noise: Noi
                zero_velocity_sd_mps=0.01, zero_rate=True) -> AlignmentResult:
     """Fine alignment over the static ``window`` (start, end) [GPS s].
 
-    Measurements: zero velocity at 10 Hz (and zero angular rate with ``zero_rate``), the GNSS position, and the twin-antenna ``baseline``
+    Measurements: zero velocity at 10 Hz (and zero angular rate with ``zero_rate``), the GNSS position,
+    and the twin-antenna ``baseline``
     (a :class:`vanpos.filter.integration.TwinAntennaBaseline`) where given. ``options``: the run's
     filter options, less the blocks a parked vehicle cannot observe (:meth:`FilterOptions.parked`).
     """

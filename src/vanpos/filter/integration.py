@@ -27,8 +27,6 @@ from vanpos.ins.gaps import bridge_gaps
 from vanpos.rotation import angle_between_rph, wrap_pi
 
 
-
-
 @dataclass
 class Antenna:
     """A GNSS antenna: its solution and the lever arm from the IMU to it in b [m]."""
@@ -306,7 +304,6 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
                           for r in (False, True)]
             probe = _measurements(imu, primary, {}, static_windows, None, None, aid, filter_options, noise)
             init, start, alignment = heading_bank(imu, candidates, probe, noise, filter_options)
-        source = alignment.heading_source
     if aid.odometer is not None:
         filter_options = replace(filter_options, odometer_scale_sd=aid.odometer.scale_sd)
     factors = {}
@@ -362,6 +359,7 @@ BANK_DECISIVE = 2.0 * np.log(1000.0)
 """Score difference (-2 ln of a likelihood ratio, 1000 to 1) that decides between two hypotheses; less is
 ambiguous and reported."""
 NEVER = 1 << 30
+"""``max_rejections`` of a hypothesis's probe: a wrong start is never forced in."""
 
 
 def heading_bank(imu, candidates, measurements, noise, options):
@@ -370,8 +368,8 @@ def heading_bank(imu, candidates, measurements, noise, options):
     hypothesis's score.
 
     A linearised filter cannot start from a heading that may be 180 degrees off, so each hypothesis
-    runs its own filter over the first of :data:`BANK_SPANS_S` from the start with every measurement and without
-    forcing (a wrong one rejects and stays wrong, instead of being pulled in), scored by its summed
+    runs its own filter over the first of :data:`BANK_SPANS_S` from the start with every measurement
+    and without forcing (a wrong one rejects and stays wrong, instead of being pulled in), scored by its summed
     NIS (each measurement's capped at :data:`BANK_NIS_CAP` per degree of freedom; -2 ln of the
     likelihood up to the covariances' determinants, alike across hypotheses that differ only in the
     heading). The lowest wins; a difference under :data:`BANK_DECISIVE` runs them over the next, longer
@@ -383,8 +381,8 @@ def heading_bank(imu, candidates, measurements, noise, options):
     for span in BANK_SPANS_S:
         stop = min(len(imu), int(np.searchsorted(imu.time, imu.time[start] + span)) + 1)
         scores = []
-        for init, start, _ in candidates:
-            forward = run_forward(imu, init, measurements, noise, probe, start=start, stop=stop)
+        for init, row, _ in candidates:
+            forward = run_forward(imu, init, measurements, noise, probe, start=row, stop=stop)
             reached = (forward.status != NOT_REACHED) & np.isfinite(forward.nis)
             dof = np.maximum(forward.measurements.used_rows[reached], 1)
             scores.append(float(np.sum(np.minimum(forward.nis[reached], BANK_NIS_CAP * dof))))
