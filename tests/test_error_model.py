@@ -14,7 +14,7 @@ from scipy.spatial.transform import Rotation
 from vanpos.filter import kernel
 from vanpos.filter.layout import BLOCKS, MISALIGNMENT_PAIRS, N_ESTIMATES, N_PHYSICAL, block_slice, estimate_slice
 from vanpos.filter.measurements import BASELINE, FORCED, HEADING, HEIGHT, KIND_TABLE, NOT_REACHED, ODOMETER, REALIGN, RESET, \
-    POSITION, REJECTED, USED, ZERO_RATE
+    ODOMETER_UNSIGNED, POSITION, REJECTED, USED, ZERO_RATE
 from vanpos.geodesy import lla_difference_ned
 from vanpos.ins.strapdown import initial_state, integrate_states
 from vanpos.rotation import mat_from_rph
@@ -128,6 +128,8 @@ def test_measurement_jacobian_matches_differences(moving, kind):
     C_true = Rotation.from_quat(true[6:10], scalar_first=True).as_matrix()
     if kind == ODOMETER:
         value[0] = 1.02 * (C_true.T @ true[3:6])[0]  # a 2 % long odometer
+    if kind == ODOMETER_UNSIGNED:
+        value[0] = 1.02 * abs((C_true.T @ true[3:6])[0])
     # the zero rate corrects its measured mean rate with the estimated gyro errors themselves
     estimated = ("gnss", "odo", "lever") + (("bg", "sg", "mg") if kind == ZERO_RATE else ())
     if kind == ZERO_RATE:  # parked: the rate is the Earth's
@@ -167,7 +169,8 @@ def test_the_kernel_and_the_registries_agree():
 
     assert [BLOCKS[name] for name in kernel.KERNEL_BLOCKS] == OFF.tolist()
     assert (kernel._POSITION, kernel._VELOCITY, kernel._ZERO_VELOCITY, kernel._HEADING, kernel._BASELINE,
-            kernel._BODY_VELOCITY, kernel._ODOMETER, kernel._HEIGHT, kernel._ZERO_RATE) == tuple(k.code for k in KIND_TABLE)
+            kernel._BODY_VELOCITY, kernel._ODOMETER, kernel._HEIGHT, kernel._ZERO_RATE, kernel._ODOMETER_UNSIGNED) == \
+        tuple(k.code for k in KIND_TABLE)
     assert (kernel._USED, kernel._REJECTED, kernel._NOT_REACHED, kernel._FORCED, kernel._RESET, kernel._REALIGN) == \
         (USED, REJECTED, NOT_REACHED, FORCED, RESET, REALIGN)
     assert _VERTICAL_NAV_STATE == {"pos": strapdown.HEIGHT, "vel": strapdown.VD}

@@ -8,11 +8,12 @@ twice: see :func:`vanpos.filter.integration.integrate`)."""
 import numpy as np
 import pytest
 
-from vanpos.containers import GnssSolution
+from vanpos.containers import GnssSolution, OdometerData
 from vanpos.evaluation import consistency, errors_against_truth
 from vanpos.filter.integrity import doubtful_periods
 from vanpos.filter.integration import AidingOptions, Antenna, IntegrationOptions, NonholonomicAid, OdometerAid, \
     integrate
+from vanpos.filter.measurements import KIND, USED
 from vanpos.filter.options import FilterOptions
 from vanpos.io.nmea import SD_BY_QUALITY
 from vanpos.sim import parse_scenario, simulate
@@ -95,15 +96,16 @@ def _no_sigma(g):
     return GnssSolution(g.time, g.lla, cov, g.v_n, cov_v, g.quality, g.n_sat, sigma_source="assumed")
 
 
-def _run(seed, misalignment=True, odometer=True, text=MOVING):
+def _run(seed, misalignment=True, odometer=True, text=MOVING, unsigned=False, signed=None):
     scenario = parse_scenario(text, path="moving.toml")
     ds = simulate(scenario, np.random.default_rng(seed))
     inputs = dataset_inputs(ds, scenario)
     antenna = inputs.antennas[0]
     wheel = tuple(scenario.odometer.lever_arm_m)
+    data = OdometerData(ds.odometer.time, np.abs(ds.odometer.distance)) if unsigned else ds.odometer
     # the simulated car does not slide at its reference point, the IMU's: the non-holonomic point is there
     aid = AidingOptions(nonholonomic=NonholonomicAid((0.0, 0.0, 0.0)),
-                        odometer=OdometerAid(ds.odometer, wheel, 0.05, 0.02) if odometer else None)
+                        odometer=OdometerAid(data, wheel, 0.05, 0.02, signed=signed) if odometer else None)
     options = FilterOptions("full21", "auto", vehicle_misalignment_sd=np.radians(5.0) if misalignment else None)
     result = integrate(ds.imu, [Antenna(antenna.name, _no_sigma(antenna.gnss), antenna.lever_arm_m)], [],
                        inputs.noise, IntegrationOptions(options, aid))
@@ -236,3 +238,32 @@ def test_reversing_straight_at_constant_speed_is_ambiguous_and_said():
     _, result = _run(0, odometer=True, text=straight)
     assert not result.alignment.ambiguous
     assert result.alignment.heading_source == "GNSS course while reversing (+180 deg)"
+
+
+def test_a_reversing_start_with_a_wheel_speed_without_a_sign():
+    """A CAN bus's wheel speed has no sign: the same backing-out drive with the odometer's increments all
+    positive. With no negative value the odometer is taken as a speed without a sign (the norm of the
+    wheel's velocity), which agrees with both hypotheses, and the accelerations decide; read as signed it
+    contradicts the reversing car (rejected, forced, and the smoothed heading turned 180 degrees)."""
+    ds, result = _run(0, text=REVERSING, unsigned=True)
+    assert result.alignment.heading_source == "GNSS course while reversing (+180 deg)"
+    m = result.forward.measurements
+    odometer = m.source == m.sources.index("odometer")
+    assert np.all(m.kind[odometer] == KIND["odometer_unsigned"].code)
+    rejected = float(np.mean(result.forward.status[odometer] != USED))
+    traj = result.smoothed
+    err = errors_against_truth(traj, ds.truth)["attitude"]
+    after = traj.time > traj.time[0] + 20.0
+    rms = np.degrees(np.sqrt(np.mean(err[after] ** 2, axis=0)))
+    c = consistency(traj, ds.truth, after)["attitude"]
+    inside = [c[n]["inside_3sd"] for n in ("roll", "pitch", "heading")]
+    _, wrong = _run(0, text=REVERSING, unsigned=True, signed=True)
+    w = wrong.forward.measurements
+    wrong_rejected = float(np.mean(wrong.forward.status[w.source == w.sources.index("odometer")] != USED))
+    wrong_err = np.degrees(np.abs(errors_against_truth(wrong.smoothed, ds.truth)["attitude"][:, 2])).max()
+    print(f"without a sign: odometer not used {rejected:.3f}, smoothed RMS {rms.round(3)} deg, inside 3 sigma "
+          f"{np.round(inside, 3)}; read as signed: not used {wrong_rejected:.3f}, smoothed heading error up to "
+          f"{wrong_err:.1f} deg")
+    assert rejected < 0.02 and min(inside) >= 0.95
+    assert rms[0] <= 1.0 and rms[1] <= 0.5 and rms[2] <= 0.5
+    assert wrong_rejected > 0.1

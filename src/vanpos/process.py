@@ -239,7 +239,7 @@ def integration_options(project: Project, headings=(), odometer=None) -> Integra
     odo = None
     if odometer is not None:
         o = project.odometer
-        odo = OdometerAid(odometer, o.lever_arm_m, o.sd_mps, o.scale_sd, o.min_interval_s)
+        odo = OdometerAid(odometer, o.lever_arm_m, o.sd_mps, o.scale_sd, o.min_interval_s, o.signed)
     aiding = AidingOptions(
         gnss_velocity=project.gnss[0].velocity, zero_velocity_sd_mps=ai.zero_velocity_sd_mps, zero_rate=ai.zero_rate,
         twin_antenna=ai.twin_antenna, heading=None if ai.heading_deg is None else np.radians(ai.heading_deg),

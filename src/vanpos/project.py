@@ -68,6 +68,7 @@ class OdometerInput:
     scale_sd: float
     min_interval_s: float
     table: object | None = None  # OdometerTableFormat for format = "table"
+    signed: bool | None = None
 
 
 @dataclass
@@ -351,7 +352,8 @@ def load_project(path) -> Project:
         odometer = OdometerInput(s.file("file"), _lever(s, "lever_arm_m", (0.0, 0.0, 0.0)),
                                  s.get("sd_mps", float, 0.05, minimum=0.0, exclusive=True),
                                  s.get("scale_sd", float, 0.01, minimum=0.0, exclusive=True),
-                                 s.get("min_interval_s", float, 0.1, minimum=0.0))
+                                 s.get("min_interval_s", float, 0.1, minimum=0.0),
+                                 signed=s.get("signed", bool, None))
         if odo_format == "table":
             odometer.table = _odometer_table(s)
         s.done()

@@ -112,6 +112,9 @@ KEY_DOCS = {
     "odometer.sd_mps": _d("speed sigma [m/s]"),
     "odometer.scale_sd": _d("prior sigma of the scale-factor state `odo`"),
     "odometer.min_interval_s": _d("increments are summed over at least this"),
+    "odometer.signed": _d("whether the wheel speed counts down when reversing (an encoder with a direction); "
+                          "`false` for a speed without a sign (a CAN bus's); absent: signed where any value is "
+                          "negative, else without a sign"),
     "odometer.columns": _d("with `table`: `time` and one of `distance` (increments [m]), `speed`, or the wheel "
                            "speeds `fl`, `fr`, `rl`, `rr` (a car's CAN bus); optional `week`; speeds are "
                            "integrated between rows by the trapezoid rule", default="required for `table`"),

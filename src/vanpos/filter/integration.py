@@ -51,13 +51,15 @@ class NonholonomicAid:
 @dataclass
 class OdometerAid:
     """Odometer speed at the wheel point ``lever_arm_m`` (IMU to it, b [m]) with sigma ``sd_mps``, and
-    its scale factor estimated from ``scale_sd`` [-] (the state ``odo``)."""
+    its scale factor estimated from ``scale_sd`` [-] (the state ``odo``); ``signed``: whether it counts
+    down when reversing (None: signed where any increment is negative, :meth:`Measurements.add_odometer`)."""
 
     data: object
     lever_arm_m: tuple = (0.0, 0.0, 0.0)
     sd_mps: float = 0.05
     scale_sd: float = 0.01
     min_interval_s: float = 0.1
+    signed: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -471,7 +473,8 @@ def _measurements(imu, primary, factors, static_windows, window, baseline, aid, 
             nhc_sd = None
             meas.add_nonholonomic(imu.time, nonholonomic.lever_arm_m, nonholonomic.sd_mps, nonholonomic.rate_hz,
                                   static_windows)
-        meas.add_odometer(odometer.data, odometer.lever_arm_m, odometer.sd_mps, nhc_sd, odometer.min_interval_s)
+        meas.add_odometer(odometer.data, odometer.lever_arm_m, odometer.sd_mps, nhc_sd, odometer.min_interval_s,
+                          odometer.signed)
     elif nonholonomic is not None:
         meas.add_nonholonomic(imu.time, nonholonomic.lever_arm_m, nonholonomic.sd_mps, nonholonomic.rate_hz,
                               static_windows)

@@ -42,7 +42,8 @@ POS, VEL, ATT, BG, BA, SG, SA, GNSS, MG, MA, DT, ODO, LEVER, DTR, MV = range(len
 # The measurement-kind codes the dispatcher branches on and the status codes it writes: compile-time
 # constants of this file (a branch needs one), equal to vanpos.filter.measurements' KIND_TABLE codes
 # and statuses, which a test holds.
-_POSITION, _VELOCITY, _ZERO_VELOCITY, _HEADING, _BASELINE, _BODY_VELOCITY, _ODOMETER, _HEIGHT, _ZERO_RATE = range(9)
+_POSITION, _VELOCITY, _ZERO_VELOCITY, _HEADING, _BASELINE, _BODY_VELOCITY, _ODOMETER, _HEIGHT, _ZERO_RATE, \
+    _ODOMETER_UNSIGNED = range(10)
 _USED, _REJECTED, _NOT_REACHED, _FORCED, _RESET, _REALIGN = 1, 0, -1, 2, 3, 4
 WORK_ROWS = 8
 """Rows of the (WORK_ROWS, 3) scratch array the h-functions share."""
@@ -431,16 +432,16 @@ def measurement_model(kind, lla, v_n, a_n, C_nb, lever_arm_m, omega_ib_b, value,
         _h_heading(C_nb, value, off, z, H)
     elif kind == _BASELINE:
         _h_baseline(C_nb, lever_arm_m, value, off, z, H)
-    elif kind == _BODY_VELOCITY or kind == _ODOMETER:
+    elif kind == _BODY_VELOCITY or kind == _ODOMETER or kind == _ODOMETER_UNSIGNED:
         _h_body_velocity(v_n, C_nb, lever_arm_m, omega_ib_b, value, estimates, off, pairs, work, z, H)
-        if kind == _ODOMETER:
-            # The wheel's speed, the norm of its velocity (signed by the forward component): the attitude
-            # and the vehicle misalignment do not enter it, so a slope's second-order effect on the forward
-            # component is not taken as first-order information about them. Measured (1 + k) v, corrected by
-            # the estimate: v (1 + k) / (1 + k_hat) = v (1 + dk).
+        if kind != _BODY_VELOCITY:
+            # The wheel's speed, the norm of its velocity (signed by the forward component, or without a
+            # sign): the attitude and the vehicle misalignment do not enter it, so a slope's second-order
+            # effect on the forward component is not taken as first-order information about them. Measured
+            # (1 + k) v, corrected by the estimate: v (1 + k) / (1 + k_hat) = v (1 + dk).
             q = work[2]
             speed = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2])
-            sign = 1.0 if q[0] >= 0.0 else -1.0
+            sign = 1.0 if q[0] >= 0.0 or kind == _ODOMETER_UNSIGNED else -1.0
             if speed > 0.0:
                 for c in range(H.shape[1]):
                     H[0, c] = sign * (q[0] * H[0, c] + q[1] * H[1, c] + q[2] * H[2, c]) / speed

@@ -86,12 +86,16 @@ KIND_TABLE = (
     MeasurementKind(8, "zero_rate", ("x", "y", "z"), ("rad/s",) * 3,
                     "a parked vehicle does not turn: the gyro's mean rate over an interval, corrected by the "
                     "estimated gyro errors, is the Earth rate in b (value: the measured mean rate)"),
+    MeasurementKind(9, "odometer_unsigned", ("x", "y", "z"), ("m/s",) * 3,
+                    "as odometer, for a wheel speed without a sign (a CAN bus's): row x the norm of the wheel "
+                    "point's velocity, forward or reversing"),
 )
 """Every measurement kind, by code (the code is the row's index)."""
 KIND = {k.name: k for k in KIND_TABLE}
-POSITION, VELOCITY, ZERO_VELOCITY, HEADING, BASELINE, BODY_VELOCITY, ODOMETER, HEIGHT, ZERO_RATE = (
-    KIND[name].code for name in ("position", "velocity", "zero_velocity", "heading", "baseline", "body_velocity",
-                                 "odometer", "height", "zero_rate"))
+POSITION, VELOCITY, ZERO_VELOCITY, HEADING, BASELINE, BODY_VELOCITY, ODOMETER, HEIGHT, ZERO_RATE, \
+    ODOMETER_UNSIGNED = (KIND[name].code for name in ("position", "velocity", "zero_velocity", "heading", "baseline",
+                                                      "body_velocity", "odometer", "height", "zero_rate",
+                                                      "odometer_unsigned"))
 if any(k.code != i for i, k in enumerate(KIND_TABLE)):
     raise AssertionError("KIND_TABLE codes must be 0, 1, 2, ... in order")
 
@@ -345,11 +349,16 @@ class Measurements:
         return self.add("non-holonomic constraint", BODY_VELOCITY, t, np.zeros((len(t), 3)), cov,
                         np.asarray(lever_arm_m, dtype=float), (0, 1, 1))
 
-    def add_odometer(self, odometer, lever_arm_m, sd_mps=0.05, nonholonomic_sd_mps=None, min_interval_s=0.0):
+    def add_odometer(self, odometer, lever_arm_m, sd_mps=0.05, nonholonomic_sd_mps=None, min_interval_s=0.0,
+                     signed=None):
         """Odometer speed (distance increment over its interval, at the interval's middle) of the
         wheel point at ``lever_arm_m`` (IMU to it, b [m]), sigma ``sd_mps``; with ``nonholonomic_sd_mps``
         (lateral, vertical) the same rows carry the non-holonomic constraint. Increments are summed
-        over at least ``min_interval_s`` (a fine-grained odometer counts few ticks per sample)."""
+        over at least ``min_interval_s`` (a fine-grained odometer counts few ticks per sample).
+        ``signed``: the increments count down when the vehicle reverses (an encoder with a direction);
+        False: a speed without a sign, the norm of the wheel's velocity either way (a CAN bus's wheel
+        speed); None: signed where any increment is negative, else without a sign (the same for a
+        vehicle that only drives forward)."""
         time = np.asarray(odometer.time, dtype=float)
         dist = np.asarray(odometer.distance, dtype=float)
         if len(time) < 2:
@@ -374,7 +383,10 @@ class Measurements:
             use = (1, 1, 1)
         else:
             cov[:, 1, 1] = cov[:, 2, 2] = 1.0
-        return self.add("odometer", ODOMETER, t, value, cov, np.asarray(lever_arm_m, dtype=float), use)
+        if signed is None:
+            signed = bool(np.any(dist < 0.0))
+        return self.add("odometer", ODOMETER if signed else ODOMETER_UNSIGNED, t, value, cov,
+                        np.asarray(lever_arm_m, dtype=float), use)
 
     def add_zero_velocity(self, imu_time, windows, sd_mps=0.01, rate_hz=10.0):
         """Zero-velocity updates every ``1 / rate_hz`` s inside each (start, end) window [GPS s]."""
