@@ -267,3 +267,29 @@ def test_a_reversing_start_with_a_wheel_speed_without_a_sign():
     assert rejected < 0.02 and min(inside) >= 0.95
     assert rms[0] <= 1.0 and rms[1] <= 0.5 and rms[2] <= 0.5
     assert wrong_rejected > 0.1
+
+
+def test_a_hypothesis_whose_filter_diverges_loses_and_all_diverging_is_an_error():
+    """A hypothesis whose filter leaves the finite numbers is not the drive: the bank scores it out; where
+    every one does, the run stops with the filter's own error, not a traceback."""
+    from dataclasses import replace
+
+    from vanpos.errors import FilterDiverged
+    from vanpos.filter.alignment import kinematic_start
+    from vanpos.filter.integration import heading_bank
+    from vanpos.filter.measurements import Measurements
+
+    scenario = parse_scenario(MOVING, path="moving.toml")
+    ds = simulate(scenario, np.random.default_rng(0))
+    inputs = dataset_inputs(ds, scenario)
+    antenna = inputs.antennas[0]
+    gnss = _no_sigma(antenna.gnss)
+    good = kinematic_start(ds.imu, gnss, antenna.lever_arm_m, inputs.noise)
+    broken = (replace(good[0], rph=np.full(3, np.nan)), good[1], replace(good[2], heading_source="broken"))
+    meas = Measurements.empty().add_gnss(antenna.name, gnss, antenna.lever_arm_m)
+    options = FilterOptions("full21", None)
+    _, _, alignment = heading_bank(ds.imu, [broken, good], meas, inputs.noise, options)
+    assert alignment.heading_source == good[2].heading_source and not alignment.ambiguous
+    assert alignment.hypotheses[0]["score"] == np.inf
+    with pytest.raises(FilterDiverged, match="every moving-start hypothesis"):
+        heading_bank(ds.imu, [broken, broken], meas, inputs.noise, options)

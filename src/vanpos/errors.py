@@ -1,4 +1,5 @@
-"""The one exception type for a user's mistake: it names the file, line, field and what was expected."""
+"""The one exception type for a user's mistake: it names the file, line, field and what was expected (and
+its one kind, :class:`FilterDiverged`, for a run whose state left the finite numbers)."""
 
 
 class VanposInputError(ValueError):
@@ -30,3 +31,8 @@ class VanposInputError(ValueError):
         if self.field is not None:
             where.append(f"'{self.field}'")
         return (": ".join([" ".join(where), self.reason]) if where else self.reason)
+
+
+class FilterDiverged(VanposInputError):
+    """The filter's state is no longer finite: the input contradicts itself beyond what the model carries
+    (units, axes, lever arms or sigmas). A moving start's heading hypotheses catch it for the wrong one."""

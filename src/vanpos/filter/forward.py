@@ -16,7 +16,7 @@ from scipy.special import chdtri
 
 from vanpos import rotation
 from vanpos.containers import EstimateSeries, ImuData, Trajectory
-from vanpos.errors import VanposInputError
+from vanpos.errors import FilterDiverged, VanposInputError
 from vanpos.filter import kernel
 from vanpos.filter.layout import BLOCK_TABLE, BLOCKS, MISALIGNMENT_PAIRS, N_ESTIMATES, \
     N_PHYSICAL, SENSOR_BLOCKS, StateLayout, block_slice, estimate_slice
@@ -323,9 +323,9 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
         finite = np.isfinite(block[0]).all(axis=1) & np.isfinite(block[1]).all(axis=1) & np.isfinite(block[2]).all(axis=1)
         if not finite.all():
             k = k0 + int(np.argmin(finite))
-            raise VanposInputError(f"the filter diverged at GPS {time[k]:.3f} s (week second {time[k] % 604800.0:.3f}): "
-                                   "the state is no longer finite; check the IMU's units and axes, the lever arms and "
-                                   "the GNSS sigmas", field="filter")
+            raise FilterDiverged(f"the filter diverged at GPS {time[k]:.3f} s (week second {time[k] % 604800.0:.3f}): "
+                                 "the state is no longer finite; check the IMU's units and axes, the lever arms and "
+                                 "the GNSS sigmas", field="filter")
         nav.append(lla=block[0], v_n=block[1], q_nb=block[2])
         ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_est = (x[:count] for x in epoch_out)
         records.append(P_minus=ep_Pm, P_plus=ep_Pp, Phi_top=ep_Phi, Phi_diag=ep_Phi_diag)

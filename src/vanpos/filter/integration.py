@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from vanpos.containers import GnssSolution, ImuData, Trajectory
-from vanpos.errors import VanposInputError
+from vanpos.errors import FilterDiverged, VanposInputError
 from vanpos.filter.alignment import KINEMATIC_HEADING_SD, AlignmentResult, fine_align, initial_conditions, \
     kinematic_start
 from vanpos.filter.forward import ForwardResult, ForwardSource, run_forward, whole_trajectory
@@ -384,10 +384,17 @@ def heading_bank(imu, candidates, measurements, noise, options):
         stop = min(len(imu), int(np.searchsorted(imu.time, imu.time[start] + span)) + 1)
         scores = []
         for init, row, _ in candidates:
-            forward = run_forward(imu, init, measurements, noise, probe, start=row, stop=stop)
+            try:
+                forward = run_forward(imu, init, measurements, noise, probe, start=row, stop=stop)
+            except FilterDiverged:  # a hypothesis whose filter leaves the finite numbers is not the drive
+                scores.append(np.inf)
+                continue
             reached = (forward.status != NOT_REACHED) & np.isfinite(forward.nis)
             dof = np.maximum(forward.measurements.used_rows[reached], 1)
             scores.append(float(np.sum(np.minimum(forward.nis[reached], BANK_NIS_CAP * dof))))
+        if not np.any(np.isfinite(scores)):
+            raise FilterDiverged(f"every moving-start hypothesis's filter diverged within {span:.0f} s of the start "
+                                 "(the IMU's units and axes, the lever arms, the GNSS sigmas?)", field="filter")
         best = int(np.argmin(scores))
         margin = min(s - scores[best] for k, s in enumerate(scores) if k != best)
         if margin >= BANK_DECISIVE or stop == len(imu):
