@@ -293,3 +293,36 @@ def test_a_hypothesis_whose_filter_diverges_loses_and_all_diverging_is_an_error(
     assert alignment.hypotheses[0]["score"] == np.inf
     with pytest.raises(FilterDiverged, match="every moving-start hypothesis"):
         heading_bank(ds.imu, [broken, broken], meas, inputs.noise, options)
+
+
+def test_vanpos_process_says_which_way_a_moving_start_went(tmp_path, capsys):
+    """End to end: the backing-out drive written as files (IMU table, RTKLIB .pos), `vanpos process` on it
+    prints the chosen hypothesis with both scores, and log.json and the report carry them."""
+    import json
+
+    from vanpos.cli import main
+    from vanpos.sim import write_dataset
+
+    from .test_process import sim_imu_tables
+
+    ds = simulate(parse_scenario(REVERSING, path="reversing.toml"), np.random.default_rng(0), seed=0)
+    folder = write_dataset(ds, tmp_path / "sim")
+    (folder / "rev.toml").write_text(f"""
+[project]
+name = "rev"
+{sim_imu_tables(folder)}[[gnss]]
+name = "ublox"
+file = "{folder / 'gnss_ublox.pos'}"
+lever_arm_m = [0.5, 0.0, -1.2]
+[aiding]
+nonholonomic = true
+[output]
+dir = "out"
+""")
+    assert main(["process", str(folder / "rev.toml")]) == 0
+    printed = capsys.readouterr().out
+    assert "moving start: GNSS course while reversing (+180 deg) (summed NIS over 60 s" in printed, printed
+    log = json.loads((folder / "out" / "log.json").read_text())
+    chosen = [h for h in log["alignment"]["hypotheses"] if h["chosen"]]
+    assert [h["label"] for h in chosen] == ["GNSS course while reversing (+180 deg)"]
+    assert "hypotheses[1].chosen" in (folder / "out" / "report.html").read_text()

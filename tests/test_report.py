@@ -121,3 +121,16 @@ def test_plotted_numbers_keep_their_precision_and_gaps():
     p = Page("</script>")
     p.figure([{"type": "scatter", "x": [0], "y": [1], "name": "</script><b>"}], {})
     assert "</script><b>" not in p.html().split("<script>")[-1].replace("</script>\n</body>", "")
+
+
+def test_log_sections_list_of_dicts_as_rows():
+    """A moving start's heading hypotheses (a list of dicts in log.json) are table rows, one per field, not
+    a Python repr."""
+    from vanpos.report.process_report import _flat
+
+    rows = _flat({"hypotheses": [{"label": "forward", "score": 110929.446, "chosen": False},
+                                 {"label": "reversing", "score": 7985.9, "chosen": True}], "ambiguous": False})
+    assert rows == [("hypotheses[0].label", "forward"), ("hypotheses[0].score", "110929"),
+                    ("hypotheses[0].chosen", "False"), ("hypotheses[1].label", "reversing"),
+                    ("hypotheses[1].score", "7985.9"), ("hypotheses[1].chosen", "True"), ("ambiguous", "False")]
+    assert _flat({"gyro": [1.5, None, 2]}) == [("gyro", "1.5, , 2")]

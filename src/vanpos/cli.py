@@ -128,6 +128,12 @@ def cmd_process(args):
             line += (f" at the start, drifting {est.drift_ppm:.0f} ppm (sigma {est.drift_sd_ppm:.0f}): "
                      f"{est.at_end_s * 1e3:.1f} ms at the end")
         print(line)
+    hypotheses = (log.alignment or {}).get("hypotheses")
+    if hypotheses:
+        scores = ", ".join(f"{h['label']} {h['score']:.0f}" for h in hypotheses)
+        chosen = next(h["label"] for h in hypotheses if h["chosen"])
+        print(f"moving start: {chosen} (summed NIS over {hypotheses[0]['span_s']:.0f} s: {scores}"
+              f"{'; AMBIGUOUS' if log.alignment.get('ambiguous') else ''})")
     for name, m in log.measurements.items():
         extra = "".join(f", {m[k]} {k}" for k in ("reset", "realign") if m.get(k))
         print(f"  {name}: {m['used']} used, {m['rejected']} rejected, {m['forced']} forced{extra}")

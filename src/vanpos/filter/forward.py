@@ -133,6 +133,11 @@ class ForwardResult:
     (E, 3, 3) after and before the update, and the diagonal of the covariance after it (E, n)."""
     _trajectory: Trajectory | None = None
 
+    def release(self):
+        """Close the run's record files now (a rerun replaces it), not when it is collected."""
+        self.records.close()
+        self.nav.close()
+
     @property
     def P_minus(self):
         """(E, n (n + 1) / 2) packed covariances before each update (a map of the file for long runs)."""

@@ -318,7 +318,8 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
         found = gnss_variance_factors(forward, primary.name, primary.gnss)
         if not found:
             break
-        forward = None  # the rerun replaces it: not two runs' records in memory at once
+        forward.release()  # the rerun replaces it: not two runs' records in memory at once
+        forward = None
         for name, per_quality in found.items():
             for q, f in per_quality.items():
                 factors.setdefault(name, {})[q] = factors.get(name, {}).get(q, 1.0) * f
@@ -336,6 +337,7 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
             relinearised = moved
             init = replace(init, rph=first.rph[0].copy(), v_n=first.v_n[0].copy(),
                            sensor=first.extra["sensor"][0].copy())
+            forward.release()
             forward = smoothing = None
             forward = run_forward(imu, init, meas, noise, filter_options, start=start)
             smoothing = SmoothedSource(forward)

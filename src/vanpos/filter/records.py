@@ -71,6 +71,15 @@ class RecordStore:
             self._files[name] = handle
             self._blocks[name] = []
 
+    def close(self):
+        """Drop the rows and close the temporary files now, not when the store is collected."""
+        if self._files is not None:
+            for handle in self._files.values():
+                handle.close()
+            self._files = None
+        self._blocks = {name: [] for name in self.fields}
+        self.rows = self._bytes = 0
+
     def read(self, name, start, stop):
         """Rows ``start:stop`` of field ``name`` (a copy in memory)."""
         start, stop = max(0, start), min(self.rows, stop)

@@ -208,11 +208,17 @@ def _verdict(page, log):
 
 
 def _flat(value, prefix=""):
-    """(key, text) rows of a nested dict / list of numbers, for a two-column table."""
+    """(key, text) rows of a nested dict / list of numbers / list of dicts (one row group per item,
+    ``key[i].field``), for a two-column table."""
     if isinstance(value, dict):
         rows = []
         for k, v in value.items():
             rows += _flat(v, f"{prefix}{k}" if not prefix else f"{prefix}.{k}")
+        return rows
+    if isinstance(value, (list, tuple)) and value and all(isinstance(v, dict) for v in value):
+        rows = []
+        for i, v in enumerate(value):
+            rows += _flat(v, f"{prefix}[{i}]")
         return rows
     if isinstance(value, (list, tuple)) and value and all(isinstance(v, (int, float)) or v is None for v in value):
         return [(prefix, ", ".join("" if v is None else f"{v:.6g}" if isinstance(v, float) else str(v)
