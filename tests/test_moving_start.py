@@ -326,3 +326,28 @@ dir = "out"
     chosen = [h for h in log["alignment"]["hypotheses"] if h["chosen"]]
     assert [h["label"] for h in chosen] == ["GNSS course while reversing (+180 deg)"]
     assert "hypotheses[1].chosen" in (folder / "out" / "report.html").read_text()
+
+
+def test_a_moving_start_too_uncertain_for_the_linear_filter_is_said():
+    """Position-only fixes (2 m, 10 Hz, no velocity: the course and acceleration from differences of
+    positions 0.2 s apart) leave the moving start's heading sigma at tens of degrees. The linearised filter
+    that takes over cannot carry that (here: smoothed heading RMS 8 deg at 0 % inside 3 sigma), so the run
+    says so, severely, over its whole span; the same drive with the receiver's velocity says nothing of it."""
+    scenario = parse_scenario(MOVING, path="moving.toml")
+    ds = simulate(scenario, np.random.default_rng(0))
+    inputs = dataset_inputs(ds, scenario)
+    antenna = inputs.antennas[0]
+    fixes = _no_sigma(antenna.gnss)
+    positions = GnssSolution(fixes.time, fixes.lla, fixes.cov_ned, None, None, fixes.quality, fixes.n_sat,
+                             sigma_source="assumed")
+    options = FilterOptions("full21", "auto", vehicle_misalignment_sd=np.radians(5.0))
+    aid = AidingOptions(nonholonomic=NonholonomicAid((0.0, 0.0, 0.0)))
+    for gnss, expected in ((positions, True), (fixes, False)):
+        result = integrate(ds.imu, [Antenna(antenna.name, gnss, antenna.lever_arm_m)], [], inputs.noise,
+                           IntegrationOptions(options, aid))
+        doubts = [d for d in doubtful_periods(result, options, inputs.noise) if d.kind == "start_uncertain"]
+        print(f"velocity {gnss.v_n is not None}: start sigma {np.degrees(result.alignment.sd_rph).round(1)} deg, "
+              f"doubt {bool(doubts)}")
+        assert bool(doubts) == expected
+        if expected:
+            assert doubts[0].severe and doubts[0].end == result.forward.trajectory.time[-1]

@@ -199,8 +199,9 @@ def kinematic_start(imu: ImuData, gnss: GnssSolution, lever_arm_m, noise: NoiseM
     guess = np.array([np.arctan2(-f_b[1], -f_b[2]), np.arctan2(f_b[0], np.hypot(f_b[1], f_b[2]))])
     roll, pitch = least_squares(residual, guess).x
     rph = np.array([rotation.wrap_pi(roll), pitch, heading])
-    # tilt sigma: the GNSS acceleration's (velocity sigma over the window), the accelerometer bias, the floor
-    sd_v = float(np.sqrt(np.max(np.diagonal(cov_v[near], axis1=1, axis2=2))))
+    # tilt sigma: the GNSS horizontal acceleration's (velocity sigma over the window; a vertical error
+    # changes the specific force's size, not its direction), the accelerometer bias, the floor
+    sd_v = float(np.sqrt(np.max(np.diagonal(cov_v[near], axis1=1, axis2=2)[:, :2])))
     sd_a = sd_v * np.sqrt(12.0 / np.count_nonzero(near)) / (2.0 * w)
     sd_tilt = float(max(np.hypot(sd_a, noise.accel.bias_sd) / g, KINEMATIC_TILT_FLOOR))
     C_nb = rotation.mat_from_rph(rph)

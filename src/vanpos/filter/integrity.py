@@ -2,7 +2,8 @@
 
 :func:`doubtful_periods` reads an integration's result and lists, in time order, every span a mapping
 engineer should look at: gaps bridged in the IMU record, GNSS jumps the position was re-initialised
-across, a moving start whose heading the data cannot decide (forward or reversing), runs of rejected or
+across, a moving start whose heading the data cannot decide (forward or reversing) or whose attitude is too
+uncertain for the linearised filter, runs of rejected or
 forced measurements, and estimates that left their prior by more than
 :data:`PRIOR_SIGMAS` sigma (a time offset running away, a bias no datasheet allows), and re-alignments of a filter that lost its heading. :func:`verdict`
 turns the list and the innovation statistics into the report's first line.
@@ -28,6 +29,12 @@ MIN_REJECTED_RUN = 3
 SEVERE_JUMP_M = 1.0
 """A GNSS jump at least this large makes the run untrustworthy until checked: one side of it is wrong by
 more than a mapping tolerance (smaller ones are carried by the grown sigma)."""
+LINEAR_START_HEADING_SD = np.radians(20.0)
+"""A moving start's heading sigma beyond which the linearised filter that takes over is not to be trusted
+(the issue's 20-180 degrees): a course from noisy position-only fixes."""
+LINEAR_START_TILT_SD = np.radians(10.0)
+"""A moving start's roll / pitch sigma beyond which the same holds: levelling against an acceleration the
+GNSS gives only roughly (position-only fixes: their second difference)."""
 SENSOR_BLOCKS_WARN = ("bg", "ba", "sg", "sa", "mg", "ma")
 """Blocks whose excursion from the datasheet prior is a warning only: a sensor-error estimate absorbs
 unmodelled errors without moving the trajectory much, a time offset, lever arm or odometer scale off its
@@ -52,6 +59,15 @@ def doubtful_periods(result, options, noise):
     :class:`~vanpos.filter.options.FilterOptions` ``options`` and the IMU ``noise`` model."""
     out = []
     alignment = result.alignment
+    if alignment.forward is None and (alignment.sd_rph[2] > LINEAR_START_HEADING_SD
+                                      or max(alignment.sd_rph[:2]) > LINEAR_START_TILT_SD):
+        sd = np.degrees(alignment.sd_rph)
+        out.append(Doubt("start_uncertain", alignment.time, float(result.forward.trajectory.time[-1]),
+                         f"the moving start's attitude is too uncertain for the linearised filter that takes over "
+                         f"(sigma roll / pitch / heading {sd[0]:.0f} / {sd[1]:.0f} / {sd[2]:.0f} deg, more than "
+                         f"{np.degrees(LINEAR_START_TILT_SD):.0f} / {np.degrees(LINEAR_START_HEADING_SD):.0f}): its "
+                         "sigmas may be far too small after it; GNSS velocity (or a course and speed), a parked "
+                         "start or aiding.heading_deg decide it", severe=True))
     if alignment.ambiguous:
         span = alignment.hypotheses[0]["span_s"]
         scores = ", ".join(f"{h['label']} {h['score']:.1f}" for h in alignment.hypotheses)
