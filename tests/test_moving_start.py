@@ -328,18 +328,49 @@ dir = "out"
     assert "hypotheses[1].chosen" in (folder / "out" / "report.html").read_text()
 
 
-def test_a_moving_start_too_uncertain_for_the_linear_filter_is_said():
-    """Position-only fixes (2 m, 10 Hz, no velocity: the course and acceleration from differences of
-    positions 0.2 s apart) leave the moving start's heading sigma at tens of degrees. The linearised filter
-    that takes over cannot carry that (here: smoothed heading RMS 8 deg at 0 % inside 3 sigma), so the run
-    says so, severely, over its whole span; the same drive with the receiver's velocity says nothing of it."""
-    scenario = parse_scenario(MOVING, path="moving.toml")
+@pytest.mark.parametrize("text", [MOVING, REVERSING], ids=["forward", "reversing"])
+def test_a_moving_start_from_position_only_fixes(text):
+    """Position-only fixes (2 m, 10 Hz, no velocity): the course and acceleration come from positions a second
+    either side, not from neighbouring epochs (whose difference is 14 m/s of noise: the start's heading sigma
+    was 37 deg, its smoothed heading 8 deg RMS at 0 % inside 3 sigma, and the reversing drive was called
+    forward). Now: the bank decides, and the attitude after 20 s is within the issue's bounds, honestly."""
+    scenario = parse_scenario(text, path="moving.toml")
     ds = simulate(scenario, np.random.default_rng(0))
     inputs = dataset_inputs(ds, scenario)
     antenna = inputs.antennas[0]
     fixes = _no_sigma(antenna.gnss)
     positions = GnssSolution(fixes.time, fixes.lla, fixes.cov_ned, None, None, fixes.quality, fixes.n_sat,
                              sigma_source="assumed")
+    options = FilterOptions("full21", "auto", vehicle_misalignment_sd=np.radians(5.0))
+    result = integrate(ds.imu, [Antenna(antenna.name, positions, antenna.lever_arm_m)], [], inputs.noise,
+                       IntegrationOptions(options, AidingOptions(nonholonomic=NonholonomicAid((0.0, 0.0, 0.0)))))
+    reversing = text is REVERSING
+    assert ("reversing" in result.alignment.heading_source) == reversing
+    assert not [d for d in doubtful_periods(result, options, inputs.noise) if d.severe]
+    for label, traj in (("forward", result.forward.trajectory), ("smoothed", result.smoothed)):
+        err = errors_against_truth(traj, ds.truth)["attitude"]
+        after = traj.time > traj.time[0] + 20.0
+        rms = np.degrees(np.sqrt(np.mean(err[after] ** 2, axis=0)))
+        c = consistency(traj, ds.truth, after)["attitude"]
+        inside = [c[n]["inside_3sd"] for n in ("roll", "pitch", "heading")]
+        print(f"{'reversing' if reversing else 'forward'}, position-only, {label}: RMS {rms.round(3)} deg, inside 3 "
+              f"sigma {np.round(inside, 3)}")
+        assert min(inside) >= 0.95
+        if label == "smoothed":
+            assert rms[0] <= 1.0 and rms[1] <= 0.5 and rms[2] <= 0.5
+
+
+def test_a_moving_start_too_uncertain_for_the_linear_filter_is_said():
+    """Position-only fixes stated at 15 m (a phone's): the course over two seconds at 18 m/s is tens of degrees
+    uncertain, more than the linearised filter that takes over can carry, so the run says so, severely, over
+    its whole span; the same drive with the receiver's velocity says nothing of it."""
+    scenario = parse_scenario(MOVING, path="moving.toml")
+    ds = simulate(scenario, np.random.default_rng(0))
+    inputs = dataset_inputs(ds, scenario)
+    antenna = inputs.antennas[0]
+    fixes = _no_sigma(antenna.gnss)
+    positions = GnssSolution(fixes.time, fixes.lla, fixes.cov_ned * 7.5 ** 2, None, None, fixes.quality,
+                             fixes.n_sat, sigma_source="assumed")
     options = FilterOptions("full21", "auto", vehicle_misalignment_sd=np.radians(5.0))
     aid = AidingOptions(nonholonomic=NonholonomicAid((0.0, 0.0, 0.0)))
     for gnss, expected in ((positions, True), (fixes, False)):
