@@ -416,16 +416,16 @@ class Measurements:
             edges = edges[(edges > 0) & (edges < len(imu))]
             if len(edges) < 6:
                 continue
-            cum_theta = np.vstack([np.zeros(3), np.cumsum(imu.dtheta_b, axis=0)])
-            cum_dt = np.concatenate([[0.0], np.cumsum(imu.dt)])
-            # rows (a, b] of each interval: the increments that end inside it
-            span = cum_dt[edges[1:] + 1] - cum_dt[edges[:-1] + 1]
-            keep = span > 0
-            rate = (cum_theta[edges[1:] + 1] - cum_theta[edges[:-1] + 1])[keep] / span[keep, None]
-            t = imu.time[edges[1:][keep]]
-            if len(t) < 5:
+            # interval i holds the increments ending inside it: rows edges[i] + 1 .. edges[i + 1]
+            keep = np.diff(edges) > 0
+            if np.count_nonzero(keep) < 5:
                 continue
-            var = np.maximum(density ** 2 / np.median(span[keep]), np.var(rate, axis=0, ddof=1))
+            first = edges[:-1][keep] + 1
+            rows = slice(first[0], edges[-1] + 1)
+            span = np.add.reduceat(imu.dt[rows], first - first[0])
+            rate = np.add.reduceat(imu.dtheta_b[rows], first - first[0], axis=0) / span[:, None]
+            t = imu.time[edges[1:][keep]]
+            var = np.maximum(density ** 2 / np.median(span), np.var(rate, axis=0, ddof=1))
             cov = np.broadcast_to(np.diag(var), (len(t), 3, 3))
             self.add("zero rate", ZERO_RATE, t, rate, cov, np.zeros(3))
         return self
