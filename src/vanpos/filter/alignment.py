@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vanpos import earth, geodesy, rotation
+from vanpos import earth, rotation
 from vanpos.containers import GnssSolution, ImuData
 from vanpos.errors import VanposInputError
 from vanpos.filter.forward import ForwardResult, InitialConditions, run_forward
@@ -48,6 +48,11 @@ class AlignmentResult:
     ambiguous: bool = False
     """No hypothesis explained the probe span decisively better than the others (the chosen one is the
     likelier a priori: driving forward)."""
+
+    @property
+    def moving(self):
+        """A moving start (:func:`kinematic_start`): no parked window filtered."""
+        return self.forward is None
 
     def as_dict(self):
         """Degrees and datasheet units, for reports (the paper's table 3 and the sensor errors)."""
@@ -140,22 +145,6 @@ KINEMATIC_TILT_FLOOR = np.radians(1.0)
 ROAD_SLOPE = 0.1
 """Steepest road (10 %): where the GNSS gives no vertical velocity, a moving start takes 0 with the
 speed times this as its sigma."""
-def _baseline_velocity(gnss: GnssSolution, half_width_s):
-    """(N, 3) NED velocity of a position-only solution from the positions ``half_width_s`` either side of each
-    epoch (the first and last epochs within it), and its (N, 3, 3) covariance: a baseline of seconds, not of
-    neighbouring epochs, whose difference at 10 Hz of 2 m fixes is 14 m/s of noise."""
-    t = gnss.time
-    lo = np.clip(np.searchsorted(t, t - half_width_s), 0, len(t) - 1)
-    hi = np.clip(np.searchsorted(t, t + half_width_s, side="right") - 1, 0, len(t) - 1)
-    span = np.maximum(t[hi] - t[lo], 1e-9)[:, None]
-    v = geodesy.lla_difference_ned(gnss.lla[hi], gnss.lla[lo]) / span
-    var = (np.diagonal(gnss.cov_ned, axis1=1, axis2=2)[hi] + np.diagonal(gnss.cov_ned, axis1=1, axis2=2)[lo]) / span ** 2
-    cov = np.zeros((len(t), 3, 3))
-    for i in range(3):
-        cov[:, i, i] = var[:, i]
-    return v, cov
-
-
 def kinematic_start(imu: ImuData, gnss: GnssSolution, lever_arm_m, noise: NoiseModel, heading=None,
                     sd_heading=None, heading_source=None, reversing=False):
     """Initial conditions for a vehicle already moving: (InitialConditions, IMU row it holds at,
@@ -175,7 +164,7 @@ def kinematic_start(imu: ImuData, gnss: GnssSolution, lever_arm_m, noise: NoiseM
     from scipy.optimize import least_squares
 
     w = KINEMATIC_WINDOW_S
-    v_n, cov_v = gnss_velocity(gnss) if gnss.v_n is not None else _baseline_velocity(gnss, w)
+    v_n, cov_v = gnss_velocity(gnss, baseline_s=2.0 * w)
     speed = np.hypot(v_n[:, 0], v_n[:, 1])
     usable = (speed >= KINEMATIC_MIN_SPEED) & (gnss.time - w >= imu.time[0]) & (gnss.time + w <= imu.time[-1])
     candidates = np.flatnonzero(usable)

@@ -59,8 +59,8 @@ def doubtful_periods(result, options, noise):
     :class:`~vanpos.filter.options.FilterOptions` ``options`` and the IMU ``noise`` model."""
     out = []
     alignment = result.alignment
-    if alignment.forward is None and (alignment.sd_rph[2] > LINEAR_START_HEADING_SD
-                                      or max(alignment.sd_rph[:2]) > LINEAR_START_TILT_SD):
+    if alignment.moving and (alignment.sd_rph[2] > LINEAR_START_HEADING_SD
+                             or max(alignment.sd_rph[:2]) > LINEAR_START_TILT_SD):
         sd = np.degrees(alignment.sd_rph)
         out.append(Doubt("start_uncertain", alignment.time, float(result.forward.trajectory.time[-1]),
                          f"the moving start's attitude is too uncertain for the linearised filter that takes over "

@@ -79,21 +79,34 @@ def mean_heading(heading):
     return float(mean), float(np.std(scatter) / np.sqrt(max(len(heading) - 1, 1)))
 
 
-def gnss_velocity(gnss: GnssSolution):
-    """(N, 3) NED velocity of the solution: its own, or central differences of the positions where it has
-    none (position-only GNSS), with their (N, 3, 3) covariance (the positions' sigmas as if independent)."""
+def gnss_velocity(gnss: GnssSolution, baseline_s=None):
+    """(N, 3) NED velocity of the solution: its own, or differences of the positions where it has none
+    (position-only GNSS), with their (N, 3, 3) covariance (the positions' sigmas as if independent).
+    The differences are central over the neighbouring epochs, or with ``baseline_s`` over the first and
+    last epochs within ``baseline_s`` / 2 either side: at 10 Hz the neighbours' difference of 2 m fixes is
+    14 m/s of noise, a second either side's 1.4 m/s."""
     if gnss.v_n is not None:
         return gnss.v_n, gnss.cov_v_ned
     if len(gnss) < 3:
         raise VanposInputError("fewer than three GNSS epochs: no velocity for a moving start", field="gnss")
-    d = geodesy.lla_difference_ned(gnss.lla[2:], gnss.lla[:-2])
-    span = (gnss.time[2:] - gnss.time[:-2])[:, None]
-    v = np.vstack([d[:1] / span[:1], d / span, d[-1:] / span[-1:]])
+    t = gnss.time
+    k = np.arange(len(t))
     var = np.diagonal(gnss.cov_ned, axis1=1, axis2=2)
-    sd = np.sqrt(2.0 * var) / np.concatenate([span[:1], span, span[-1:]])
+    if baseline_s is None:  # the ends take their neighbour's central difference
+        lo = np.clip(k - 1, 0, len(t) - 3)
+        hi = lo + 2
+        var_sum = 2.0 * var
+    else:
+        lo = np.minimum(np.searchsorted(t, t - 0.5 * baseline_s), k)
+        hi = np.maximum(np.searchsorted(t, t + 0.5 * baseline_s, side="right") - 1, k)
+        short = hi == lo  # a lone epoch: its neighbours
+        lo[short], hi[short] = np.maximum(k[short] - 1, 0), np.minimum(k[short] + 1, len(t) - 1)
+        var_sum = var[lo] + var[hi]
+    span = (t[hi] - t[lo])[:, None]
+    v = geodesy.lla_difference_ned(gnss.lla[hi], gnss.lla[lo]) / span
     cov = np.zeros((len(gnss), 3, 3))
     for i in range(3):
-        cov[:, i, i] = sd[:, i] ** 2
+        cov[:, i, i] = var_sum[:, i] / span[:, 0] ** 2
     return v, cov
 
 
