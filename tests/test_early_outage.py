@@ -174,3 +174,30 @@ def test_a_stop_holds_the_gyro_bias_and_the_heading(scenario):
     traj = held.forward.trajectory
     assert traj.sd_rph[k, 2] <= traj.sd_rph[0, 2] + np.radians(0.1)
     assert free.forward.trajectory.sd_rph[k, 2] > traj.sd_rph[k, 2] + np.radians(3.0)
+
+
+def test_zero_rate_measures_each_interval_mean_with_an_honest_sigma():
+    """On a parked record with a known bias and white noise: one measurement per 0.1 s of the window, each
+    the mean rate of the increments that end inside its interval; the sigma at least the white noise's over
+    0.1 s, and the window's scatter where an idling engine shakes more (here the rows of the y axis)."""
+    from vanpos.containers import ImuData
+    from vanpos.filter.measurements import ZERO_RATE, Measurements
+
+    rng = np.random.default_rng(4)
+    rate_hz, density = 100.0, 1e-3  # [rad/s/sqrt(Hz)]
+    time = 1000.0 + np.arange(0, 30 * rate_hz + 1) / rate_hz
+    bias = np.array([2e-3, -1e-3, 5e-3])
+    rates = bias + rng.normal(0.0, density * np.sqrt(rate_hz), (len(time), 3))
+    rates[:, 1] += 0.05 * np.sin(2 * np.pi * 0.3 * time)  # a slow shake: scatter beyond the white noise
+    imu = ImuData(time, rates / rate_hz, np.tile([0.0, 0.0, -9.8 / rate_hz], (len(time), 1)))
+    meas = Measurements.empty().add_zero_rate(imu, [(1002.0, 1022.0)], density, rate_hz=10.0)
+    packed = meas.pack()
+    assert np.all(packed.kind == ZERO_RATE) and len(packed) == 200
+    value = packed.value.reshape(-1, 3)
+    # the first interval (1002.0, 1002.1]: rows 201..210 (stamps 1002.01 .. 1002.10)
+    np.testing.assert_allclose(value[0], rates[201:211].mean(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(value[:, [0, 2]].mean(axis=0), bias[[0, 2]], atol=4 * density / np.sqrt(20.0))
+    sd = np.sqrt(packed.cov[packed.cov_start[0]:packed.cov_start[1]].reshape(3, 3).diagonal())
+    white = density / np.sqrt(0.1)
+    assert sd[0] == pytest.approx(white, rel=0.15) and sd[2] == pytest.approx(white, rel=0.15)
+    assert sd[1] > 5 * white  # the shake's scatter, not the datasheet's noise
