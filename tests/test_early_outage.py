@@ -4,7 +4,7 @@ but the course, a 90 degree turn inside the outage.
 
 What made the coast honest here (before, its horizontal error reached 138 m at 66 sigma): the parked heading
 taken from the first course *after* the stop is turned back by what the gyro turned in between
-(:func:`vanpos.ins.alignment.heading_change`) and starts with the course's few degrees of sigma instead of
+(:func:`vanpos.filter.integration.parked_course`) and starts with the course's few degrees of sigma instead of
 20 (a linearised filter with a 20 degree heading sigma invents tilt information when the van accelerates);
 the stop holds the gyro biases through the zero angular rate
 (:meth:`vanpos.filter.measurements.Measurements.add_zero_rate`), so the coast starts from a measured z
@@ -16,7 +16,8 @@ import pytest
 from vanpos.evaluation import errors_against_truth
 from vanpos.filter.integration import AidingOptions, IntegrationOptions, NonholonomicAid, integrate
 from vanpos.filter.options import FilterOptions
-from vanpos.ins.alignment import course_heading, heading_change
+from vanpos.filter.integration import parked_course
+from vanpos.ins.alignment import heading_change
 from vanpos.sim import parse_scenario, simulate
 from vanpos.simulated import dataset_inputs
 
@@ -104,14 +105,14 @@ def test_the_course_after_an_outage_is_turned_back_to_the_stop(scenario):
     ds = simulate(scenario, np.random.default_rng(0))
     inputs = dataset_inputs(ds, scenario)
     window, imu = inputs.static_windows[0], ds.imu
-    t_course, course, _ = course_heading(inputs.antennas[0].gnss, after=window[1])
-    assert t_course - window[1] > 15.0
+    heading, sd, t_course, baseline = parked_course(imu, inputs.antennas[0].gnss, window, inputs.noise)
+    assert t_course - window[1] > 15.0 and baseline is None  # the receiver's velocity
     start, stop = np.searchsorted(imu.time, window[0]), np.searchsorted(imu.time, window[1], side="right")
     turn = heading_change(imu, start, stop, window[1], t_course)
     parked = ds.truth.rph[np.searchsorted(ds.truth.time, window[1]), 2]
-    error = np.angle(np.exp(1j * (course - turn - parked)))
-    print(f"course {np.degrees(course):.2f} deg, gyro turn {np.degrees(turn):.2f} deg, parked heading error "
-          f"{np.degrees(error):.3f} deg")
+    error = np.angle(np.exp(1j * (heading - parked)))
+    print(f"course at {t_course - window[1]:.2f} s after the stop, gyro turn {np.degrees(turn):.2f} deg, parked "
+          f"heading error {np.degrees(error):.3f} deg (sigma {np.degrees(sd):.2f})")
     assert abs(np.degrees(turn) - 90.0) < 1.0 and abs(np.degrees(error)) < 1.0
 
 

@@ -12,7 +12,7 @@ from vanpos.containers import GnssSolution, OdometerData
 from vanpos.evaluation import consistency, errors_against_truth
 from vanpos.filter.integrity import doubtful_periods
 from vanpos.filter.integration import AidingOptions, Antenna, IntegrationOptions, NonholonomicAid, OdometerAid, \
-    integrate
+    integrate, parked_course
 from vanpos.filter.measurements import KIND, USED
 from vanpos.filter.options import FilterOptions
 from vanpos.io.nmea import SD_BY_QUALITY
@@ -358,6 +358,67 @@ def test_a_moving_start_from_position_only_fixes(text):
         assert min(inside) >= 0.95
         if label == "smoothed":
             assert rms[0] <= 1.0 and rms[1] <= 0.5 and rms[2] <= 0.5
+
+
+PARKED = MOVING.replace("speed_mps = 18.0\n", "").replace("""[[segment]]
+type = "cruise"
+duration_s = 8.0""", """[[segment]]
+type = "static"
+duration_s = 30.0
+[[segment]]
+type = "accelerate"
+speed_mps = 18.0
+duration_s = 8.0""", 1)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_parked_start_from_position_only_fixes(seed):
+    """The same car parked for 30 s first, u-blox fixes without velocity: the course of the neighbouring
+    epochs as it pulls out is 14 m/s of noise over 3 m/s, so the parked heading was 64-120 deg off at a sigma
+    of 31-62 deg and after it 0-54 % of the heading errors inside 3 sigma, with no doubt said. Now the course
+    comes from a longer difference at speed (:func:`vanpos.filter.integration.parked_course`): its sigma is a
+    few degrees, the heading error inside it, and the attitude after the first 50 s honest."""
+    scenario = parse_scenario(PARKED, path="parked.toml")
+    ds = simulate(scenario, np.random.default_rng(seed))
+    inputs = dataset_inputs(ds, scenario)
+    antenna = inputs.antennas[0]
+    fixes = _no_sigma(antenna.gnss)
+    positions = GnssSolution(fixes.time, fixes.lla, fixes.cov_ned, None, None, fixes.quality, fixes.n_sat,
+                             sigma_source="assumed")
+    window = inputs.static_windows[0]
+    heading, sd, t_course, baseline = parked_course(ds.imu, positions, window, inputs.noise)
+    parked = ds.truth.rph[np.searchsorted(ds.truth.time, window[1]), 2]
+    error = np.degrees(np.angle(np.exp(1j * (heading - parked))))
+    print(f"seed {seed}: course {t_course - window[1]:.1f} s after the stop over {baseline} s, parked heading error "
+          f"{error:.2f} deg, sigma {np.degrees(sd):.2f}")
+    assert baseline is not None and np.degrees(sd) < 10.0 and abs(error) < 3.0 * np.degrees(sd)
+    options = FilterOptions("full21", "auto", vehicle_misalignment_sd=np.radians(5.0))
+    result = integrate(ds.imu, [Antenna(antenna.name, positions, antenna.lever_arm_m)], inputs.static_windows,
+                       inputs.noise, IntegrationOptions(options, AidingOptions(nonholonomic=NonholonomicAid())))
+    assert not result.alignment.moving
+    assert not [d for d in doubtful_periods(result, options, inputs.noise) if d.severe]
+    for label, traj in (("forward", result.forward.trajectory), ("smoothed", result.smoothed)):
+        err = errors_against_truth(traj, ds.truth)["attitude"]
+        after = traj.time > window[1] + 20.0
+        rms = np.degrees(np.sqrt(np.mean(err[after] ** 2, axis=0)))
+        c = consistency(traj, ds.truth, after)["attitude"]
+        inside = [c[n]["inside_3sd"] for n in ("roll", "pitch", "heading")]
+        print(f"    {label}: RMS {rms.round(3)} deg, inside 3 sigma {np.round(inside, 3)}")
+        assert min(inside) >= 0.95 and rms[2] <= 0.5
+
+
+def test_a_start_too_uncertain_for_the_linear_filter_is_said_parked_too():
+    """A parked start given a heading at 45 deg sigma (a user's rough guess) is flagged like a moving one."""
+    scenario = parse_scenario(PARKED, path="parked.toml")
+    ds = simulate(scenario, np.random.default_rng(0))
+    inputs = dataset_inputs(ds, scenario)
+    options = FilterOptions("full21", "auto", vehicle_misalignment_sd=np.radians(5.0))
+    aid = AidingOptions(nonholonomic=NonholonomicAid(), heading=float(ds.truth.rph[0, 2]) + 0.5,
+                        heading_sd=np.radians(45.0))
+    result = integrate(ds.imu, inputs.antennas, inputs.static_windows, inputs.noise,
+                       IntegrationOptions(options, aid, smoother=False))
+    doubts = [d for d in doubtful_periods(result, options, inputs.noise) if d.kind == "start_uncertain"]
+    assert len(doubts) == 1 and doubts[0].severe and "parked start" in doubts[0].message
 
 
 def test_a_moving_start_too_uncertain_for_the_linear_filter_is_said():

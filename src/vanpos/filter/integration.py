@@ -21,7 +21,7 @@ from vanpos.filter.measurements import NOT_REACHED, USED, Measurements
 from vanpos.filter.noise import GnssErrorModel, NoiseModel
 from vanpos.filter.options import FilterOptions
 from vanpos.filter.smoother import SmoothedSource
-from vanpos.ins.alignment import baseline_angles, baseline_headings, coarse_level, course_heading, heading_change, \
+from vanpos.ins.alignment import baseline_angles, baseline_headings, coarse_level, gnss_velocity, heading_changes, \
     mean_heading
 from vanpos.ins.gaps import bridge_gaps
 from vanpos.rotation import angle_between_rph, wrap_pi
@@ -185,7 +185,8 @@ class TwinAntennaBaseline:
                           self.sd_elevation, self.baseline_b)
 
 
-def alignment_heading(imu: ImuData, antennas, window, heading=None, sd_heading=None, noise: NoiseModel | None = None):
+def alignment_heading(imu: ImuData, antennas, window, heading=None, sd_heading=None, noise: NoiseModel | None = None,
+                      time_offset_sd=None):
     """Heading for the alignment: given, else from two antennas over ``window``, else from the course.
 
     Returns (heading, sd, :class:`TwinAntennaBaseline` or None, source). The filter gets the antennas
@@ -218,12 +219,73 @@ def alignment_heading(imu: ImuData, antennas, window, heading=None, sd_heading=N
         baseline_b = np.asarray(primary.lever_arm_m) - np.asarray(secondary.lever_arm_m)
         return mean, sd_mean, TwinAntennaBaseline(t_b, azimuth, elevation, sd_az, sd_el, baseline_b), \
             f"twin antennas {primary.name}-{secondary.name} (eq. 1)"
-    t_course, course, sd_course = course_heading(antennas[0].gnss, after=window[1])
+    heading, sd, _, _ = parked_course(imu, antennas[0].gnss, window, noise, time_offset_sd)
+    return heading, sd, None, "GNSS course"
+
+
+PARKED_COURSE_SPAN_S = 120.0
+"""[s] how long after the stop :func:`parked_course` looks for its course: a van is under way within two
+minutes of pulling out, and the gyro's terms grow with the time since."""
+PARKED_COURSE_BASELINES_S = (None, 1.0, 2.0, 4.0)
+"""[s] the position differences :func:`parked_course` tries where the fixes have no velocity: the
+neighbouring epochs, then the first and last epochs within half of each either side (2 m fixes at 10 Hz:
+14, 2.8, 1.4 and 0.7 m/s of noise)."""
+NEARLY_BEST = 1.1
+""":func:`parked_course` takes the first course whose heading sigma is within this factor of the best
+one: as good, and nearer the stop."""
+
+
+def parked_course(imu: ImuData, gnss: GnssSolution, window, noise: NoiseModel | None = None,
+                  time_offset_sd=None):
+    """(heading, sd, time, baseline) of the parked heading in ``window`` from the course after it, less the
+    gyro's heading change since the window's end (:func:`vanpos.ins.alignment.heading_changes`).
+
+    Every epoch up to :data:`PARKED_COURSE_SPAN_S` after the stop moving at 3 m/s or more is a candidate,
+    with the receiver's velocity or, from position-only fixes, each of the differences of
+    :data:`PARKED_COURSE_BASELINES_S`. A candidate's sigma (:func:`course_heading_sd`) is its course's
+    noise, the slip and mounting floor, the gyro's terms over the turn and the time since, for position
+    differences the chord's (a difference over a span is a mean course there: the gyro's heading range
+    over the span over sqrt(12), as if anywhere in it) and the IMU's residual time offset ``time_offset_sd`` [s] times the
+    heading rate there. The first candidate within :data:`NEARLY_BEST` of the smallest sigma is taken:
+    the first course after the stop where that is good (an RTK solution's neighbouring epochs), a
+    later, faster and straighter one over a longer span where it is not (2 m fixes without velocity:
+    tens of degrees at the first epoch, 2-5 degrees at speed)."""
     start = int(np.searchsorted(imu.time, window[0]))
     stop = int(np.searchsorted(imu.time, window[1], side="right"))
-    turn = heading_change(imu, start, stop, window[1], t_course)
-    sd = course_heading_sd(sd_course, turn, t_course - window[1], window[1] - window[0], noise)
-    return float(wrap_pi(course - turn)), sd, None, "GNSS course"
+    t = np.asarray(gnss.time)
+    after = (t > window[1]) & (t <= min(window[1] + PARKED_COURSE_SPAN_S, imu.time[-1]))
+    step = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    best = None
+    for baseline in (None,) if gnss.v_n is not None else PARKED_COURSE_BASELINES_S:
+        v_n, cov_v = gnss_velocity(gnss, baseline_s=baseline)
+        speed = np.hypot(v_n[:, 0], v_n[:, 1])
+        k = np.flatnonzero(after & (speed >= COURSE_MIN_SPEED_MPS))
+        if len(k) == 0:
+            continue
+        half = 0.5 * (baseline if baseline is not None else (2.0 * step if gnss.v_n is None else step))
+        tk = t[k]
+        turn, lo, hi = (heading_changes(imu, start, stop, window[1], np.maximum(x, window[1]))
+                        for x in (tk, tk - half, tk + half))
+        sd_course = np.sqrt(0.5 * (cov_v[k, 0, 0] + cov_v[k, 1, 1])) / speed[k]
+        extra = np.abs(hi - lo) / np.sqrt(12.0) if gnss.v_n is None else np.zeros(len(k))
+        if time_offset_sd:
+            extra = np.hypot(extra, np.abs(hi - lo) / (2.0 * half) * time_offset_sd)
+        sd = np.array([course_heading_sd(np.hypot(c, e), u, te - window[1], window[1] - window[0], noise)
+                       for c, e, u, te in zip(sd_course, extra, turn, tk)])
+        course = np.arctan2(v_n[k, 1], v_n[k, 0])
+        first = int(np.flatnonzero(sd <= NEARLY_BEST * sd.min())[0])
+        if best is None or sd[first] < best[1] / NEARLY_BEST:
+            best = (float(wrap_pi(course[first] - turn[first])), float(sd[first]), float(tk[first]), baseline)
+    if best is None:
+        raise VanposInputError(f"the vehicle never moves faster than {COURSE_MIN_SPEED_MPS} m/s within "
+                               f"{PARKED_COURSE_SPAN_S:.0f} s after the stop it aligns in: no course heading; give "
+                               "aiding.heading_deg", field="gnss velocity")
+    return best
+
+
+COURSE_MIN_SPEED_MPS = 3.0
+"""[m/s] slowest GNSS course taken for a heading: below it a car's course turns with its steering faster
+than the fixes follow."""
 
 
 def course_heading_sd(sd_course, turn, elapsed_s, parked_s, noise: NoiseModel | None):
@@ -288,7 +350,8 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
         compass = parked_heading(aid.headings, window) if heading is None and len(antennas) < 2 else None
         if compass is not None:
             heading, sd_heading = compass[0], compass[1]
-        heading, sd, baseline, source = alignment_heading(imu, antennas, window, heading, sd_heading, noise)
+        heading, sd, baseline, source = alignment_heading(imu, antennas, window, heading, sd_heading, noise,
+                                                          filter_options.time_offset_sd_s)
         if compass is not None:
             source = compass[2]
         alignment = fine_align(imu, primary.gnss, primary.lever_arm_m, window, noise, heading, sd,

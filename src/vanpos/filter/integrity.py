@@ -30,8 +30,8 @@ SEVERE_JUMP_M = 1.0
 """A GNSS jump at least this large makes the run untrustworthy until checked: one side of it is wrong by
 more than a mapping tolerance (smaller ones are carried by the grown sigma)."""
 LINEAR_START_HEADING_SD = np.radians(20.0)
-"""A moving start's heading sigma beyond which the linearised filter that takes over is not to be trusted
-(the issue's 20-180 degrees): a course from noisy position-only fixes."""
+"""A start's heading sigma beyond which the linearised filter that takes over is not to be trusted (the
+issue's 20-180 degrees): a course from noisy position-only fixes, or a given heading with a wide sigma."""
 LINEAR_START_TILT_SD = np.radians(10.0)
 """A moving start's roll / pitch sigma beyond which the same holds: levelling against an acceleration the
 GNSS gives only roughly (position-only fixes: their second difference)."""
@@ -59,11 +59,11 @@ def doubtful_periods(result, options, noise):
     :class:`~vanpos.filter.options.FilterOptions` ``options`` and the IMU ``noise`` model."""
     out = []
     alignment = result.alignment
-    if alignment.moving and (alignment.sd_rph[2] > LINEAR_START_HEADING_SD
-                             or max(alignment.sd_rph[:2]) > LINEAR_START_TILT_SD):
+    if alignment.sd_rph[2] > LINEAR_START_HEADING_SD or max(alignment.sd_rph[:2]) > LINEAR_START_TILT_SD:
         sd = np.degrees(alignment.sd_rph)
         out.append(Doubt("start_uncertain", alignment.time, float(result.forward.trajectory.time[-1]),
-                         f"the moving start's attitude is too uncertain for the linearised filter that takes over "
+                         f"the {'moving' if alignment.moving else 'parked'} start's attitude is too uncertain for "
+                         f"the linearised filter that takes over "
                          f"(sigma roll / pitch / heading {sd[0]:.0f} / {sd[1]:.0f} / {sd[2]:.0f} deg, more than "
                          f"{np.degrees(LINEAR_START_TILT_SD):.0f} / {np.degrees(LINEAR_START_HEADING_SD):.0f}): its "
                          "sigmas may be far too small after it; GNSS velocity (or a course and speed), a parked "

@@ -17,11 +17,19 @@ def heading_change(imu: ImuData, start, stop, t0, t1):
     which hardly change in a minute), turned into a heading rate with the parked roll and pitch,
     ``(w_y sin(roll) + w_z cos(roll)) / cos(pitch)``. The course a vehicle takes after pulling out, less
     this, is its heading while it was parked."""
+    return float(heading_changes(imu, start, stop, t0, np.array([t1]))[0])
+
+
+def heading_changes(imu: ImuData, start, stop, t0, times):
+    """:func:`heading_change` from ``t0`` to each of ``times`` [s] (not before ``t0``) at once: the
+    increments of the IMU rows stamped after ``t0`` up to and including each time."""
     roll, pitch, _ = coarse_level(imu, start, stop)
     parked_rate = imu.dtheta_b[start + 1:stop].sum(axis=0) / np.sum(imu.dt[start + 1:stop])
-    rows = slice(int(np.searchsorted(imu.time, t0, side="right")), int(np.searchsorted(imu.time, t1, side="right")))
-    turn = imu.dtheta_b[rows].sum(axis=0) - parked_rate * np.sum(imu.dt[rows])
-    return float((turn[1] * np.sin(roll) + turn[2] * np.cos(roll)) / np.cos(pitch))
+    first = int(np.searchsorted(imu.time, t0, side="right"))
+    last = max(first, int(np.searchsorted(imu.time, np.max(times), side="right")))
+    turn = imu.dtheta_b[first:last] - parked_rate * imu.dt[first:last, None]
+    psi = np.concatenate(([0.0], np.cumsum((turn[:, 1] * np.sin(roll) + turn[:, 2] * np.cos(roll)) / np.cos(pitch))))
+    return psi[np.searchsorted(imu.time[first:last], times, side="right")]
 
 
 def coarse_level(imu: ImuData, start, stop):
@@ -108,22 +116,3 @@ def gnss_velocity(gnss: GnssSolution, baseline_s=None):
     for i in range(3):
         cov[:, i, i] = var_sum[:, i] / span[:, 0] ** 2
     return v, cov
-
-
-def course_heading(gnss: GnssSolution, min_speed_mps=3.0, after=-np.inf):
-    """Heading [rad] from the GNSS course at the first epoch after ``after`` [GPS s] faster than
-    ``min_speed_mps``.
-
-    Holds for a vehicle that does not slip sideways; returns (time, heading, sd) with the sigma from
-    the velocity's horizontal sigma over the speed.
-    """
-    v_n, cov_v = gnss_velocity(gnss)
-    speed = np.hypot(v_n[:, 0], v_n[:, 1])
-    moving = np.flatnonzero((speed >= min_speed_mps) & (gnss.time > after))
-    if len(moving) == 0:
-        raise VanposInputError(f"the vehicle never moves faster than {min_speed_mps} m/s"
-                               f"{'' if np.isinf(after) else ' after the stop it aligns in'}: no course heading",
-                               field="gnss velocity")
-    i = moving[0]
-    sd_v = np.sqrt(0.5 * (cov_v[i, 0, 0] + cov_v[i, 1, 1]))
-    return float(gnss.time[i]), float(np.arctan2(v_n[i, 1], v_n[i, 0])), float(sd_v / speed[i])
