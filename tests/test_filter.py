@@ -417,3 +417,31 @@ def test_the_forward_pass_in_chunks_is_the_pass_in_one(short_van_scenario, monke
         np.testing.assert_array_equal(getattr(a.trajectory, name), getattr(b.trajectory, name), err_msg=name)
     np.testing.assert_array_equal(one.smoothed.extra["sensor"], many.smoothed.extra["sensor"])
     np.testing.assert_array_equal(one.smoothed.estimates["bg"].sd, many.smoothed.estimates["bg"].sd)
+    # the same chunks kept in memory: the store holds the kernel's buffers as they are, the smoother reads
+    # across their ends
+    monkeypatch.setattr(records, "MEMORY_BUDGET", 1 << 40)
+    kept = integrate(ds.imu, antennas, windows, noise, _options(gnss_error, aiding=aiding, time_offset_sd_s=0.05))
+    assert not kept.forward.records.on_disk and len(kept.forward.records._starts) > 10
+    for name in ("time", "lla", "v_n", "rph", "sd_ned", "sd_rph"):
+        np.testing.assert_array_equal(getattr(one.smoothed, name), getattr(kept.smoothed, name), err_msg=name)
+    np.testing.assert_array_equal(a.P_plus, kept.forward.P_plus)
+
+
+def test_record_store_reads_across_blocks_read_only(tmp_path):
+    """Rows across the ends of blocks kept in memory, and from the file, are the rows appended; what a read
+    gives cannot be written to (a view of the store's own block where one holds the rows)."""
+    from vanpos.filter.records import RecordStore
+
+    rows = np.arange(60.0).reshape(30, 2)
+    for budget in (1 << 20, 100):  # in memory; on disk after the first blocks
+        store = RecordStore({"x": (float, (2,))}, budget=budget, folder=tmp_path)
+        for a, b in ((0, 7), (7, 8), (8, 20), (20, 30)):
+            store.append(own=True, x=rows[a:b].copy())
+        assert store.on_disk == (budget == 100)
+        for start, stop in ((0, 30), (3, 7), (6, 9), (7, 8), (5, 25), (19, 21), (29, 40)):
+            got = store.read("x", start, stop)
+            np.testing.assert_array_equal(got, rows[start:stop])
+            assert not got.flags.writeable
+        np.testing.assert_array_equal(store.take("x", [1, 7, 8, 29]), rows[[1, 7, 8, 29]])
+        np.testing.assert_array_equal(store.array("x"), rows)
+        store.close()

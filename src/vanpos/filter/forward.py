@@ -314,13 +314,14 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
     size = min(CHUNK_SAMPLES, n_samples)
     nav_out = (np.empty((size, 3)), np.empty((size, 3)), np.empty((size, 4)))
     capacity = min(CHUNK_EPOCHS, n_samples + 1)
-    epoch_out = (np.empty(capacity, np.int64), np.empty((capacity, packed)), np.empty((capacity, packed)),
-                 np.empty((capacity, n_nav, n)), np.empty((capacity, n)), np.empty((capacity, N_PHYSICAL)),
-                 np.empty((capacity, N_ESTIMATES)))
     small = []
     k0 = 0
     while k0 < n_samples:  # in chunks: the kernel resumes from its carry, the result is that of one pass
         k1 = min(n_samples, k0 + size)
+        # new epoch buffers each chunk: the record store keeps them as they are, no copy
+        epoch_out = (np.empty(capacity, np.int64), np.empty((capacity, packed)), np.empty((capacity, packed)),
+                     np.empty((capacity, n_nav, n)), np.empty((capacity, n)), np.empty((capacity, N_PHYSICAL)),
+                     np.empty((capacity, N_ESTIMATES)))
         count, k_next = kernel.run_forward(imu_in, start_in, model, kind_arrays(), meas_in, nav_out, epoch_out,
                                            (innovation, nis, status), carry, (k0, k1))
         rows = k_next - k0
@@ -333,10 +334,10 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
                                  "the GNSS sigmas", field="filter")
         nav.append(lla=block[0], v_n=block[1], q_nb=block[2])
         ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_est = (x[:count] for x in epoch_out)
-        records.append(P_minus=ep_Pm, P_plus=ep_Pp, Phi_top=ep_Phi, Phi_diag=ep_Phi_diag)
+        records.append(own=True, P_minus=ep_Pm, P_plus=ep_Pp, Phi_top=ep_Phi, Phi_diag=ep_Phi_diag)
         var_p, att_p = physical_covariance_parts(ep_Pp, state_layout)
         var_m, att_m = physical_covariance_parts(ep_Pm, state_layout)
-        small.append([ep_k.copy(), ep_dx.copy(), ep_est.copy(), var_p, att_p, var_m, att_m, packed_diagonal(ep_Pp, n)])
+        small.append([ep_k, ep_dx, ep_est, var_p, att_p, var_m, att_m, packed_diagonal(ep_Pp, n)])
         if rows <= 0 and k0 < n_samples - 1:
             raise RuntimeError(f"the forward pass made no progress at sample {k0}")
         k0 = k_next

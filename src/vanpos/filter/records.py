@@ -26,6 +26,7 @@ class RecordStore:
         self.folder = folder
         self.rows = 0
         self._blocks = {name: [] for name in self.fields}
+        self._starts = []  # first row of each block in memory
         self._files = None
         self._bytes = 0
 
@@ -41,8 +42,10 @@ class RecordStore:
         """Whether the rows are in temporary files rather than in memory."""
         return self._files is not None
 
-    def append(self, **blocks):
-        """Append one block of rows: an array per field, all with the same number of rows."""
+    def append(self, own=False, **blocks):
+        """Append one block of rows: an array per field, all with the same number of rows. ``own``: the
+        arrays are the store's from now on (the caller writes no more to them), kept without a copy while in
+        memory."""
         counts = {len(v) for v in blocks.values()}
         if len(counts) != 1 or set(blocks) != set(self.fields):
             raise ValueError("a block gives every field the same number of rows")
@@ -53,9 +56,11 @@ class RecordStore:
             dtype, shape = self.fields[name]
             value = np.ascontiguousarray(value, dtype=dtype).reshape((count,) + shape)
             if self._files is None:
-                self._blocks[name].append(value.copy())
+                self._blocks[name].append(value if own else value.copy())
             else:
                 self._files[name].write(memoryview(value).cast("B"))
+        if self._files is None:
+            self._starts.append(self.rows)
         self.rows += count
         self._bytes += count * sum(self._row_bytes(n) for n in self.fields)
         if self._files is None and self._bytes > self.budget:
@@ -70,6 +75,7 @@ class RecordStore:
             handle.flush()
             self._files[name] = handle
             self._blocks[name] = []
+        self._starts = []
 
     def close(self):
         """Drop the rows and close the temporary files now, not when the store is collected."""
@@ -78,19 +84,24 @@ class RecordStore:
                 handle.close()
             self._files = None
         self._blocks = {name: [] for name in self.fields}
+        self._starts = []
         self.rows = self._bytes = 0
 
     def read(self, name, start, stop):
-        """Rows ``start:stop`` of field ``name`` (a copy in memory)."""
+        """Rows ``start:stop`` of field ``name``, read-only: a view of the block in memory that holds them, or
+        a new array (rows across blocks, or from the file)."""
         start, stop = max(0, start), min(self.rows, stop)
         dtype, shape = self.fields[name]
         if stop <= start:
             return np.empty((0,) + shape, dtype)
         if self._files is None:
-            blocks = self._blocks[name]
-            if len(blocks) > 1:  # one block from here on: reads are slices
-                self._blocks[name] = blocks = [np.concatenate(blocks)]
-            return blocks[0][start:stop].copy()
+            first = int(np.searchsorted(self._starts, start, side="right")) - 1
+            last = int(np.searchsorted(self._starts, stop, side="left"))  # blocks first:last hold the rows
+            blocks, starts = self._blocks[name][first:last], self._starts[first:last]
+            parts = [b[max(start - s0, 0):stop - s0] for b, s0 in zip(blocks, starts)]
+            out = parts[0] if len(parts) == 1 else np.concatenate(parts)
+            out.flags.writeable = False
+            return out
         handle = self._files[name]
         handle.flush()
         size = self._row_bytes(name)
@@ -102,6 +113,7 @@ class RecordStore:
             if got <= 0:
                 raise OSError(f"the record file of '{name}' ended early")
             done += got
+        out.flags.writeable = False
         return out
 
     def take(self, name, rows, span=1 << 16):
@@ -122,8 +134,13 @@ class RecordStore:
         return out
 
     def array(self, name):
-        """Every row of field ``name``: in memory, or a read-only map of its file (for small runs and tests)."""
+        """Every row of field ``name``, read-only: in memory (its blocks joined into one, once), or a map of
+        its file (for small runs and tests)."""
         if self._files is None:
+            if len(self._starts) > 1:  # every field's, one at a time: the blocks go as each is joined
+                for field in self._blocks:
+                    self._blocks[field] = [np.concatenate(self._blocks[field])]
+                self._starts = [0]
             return self.read(name, 0, self.rows)
         dtype, shape = self.fields[name]
         self._files[name].flush()

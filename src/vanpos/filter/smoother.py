@@ -59,7 +59,7 @@ def _smooth(result, att, Ps_out):
                 return records.read(name, start, upper)
             return np.ascontiguousarray(getattr(result, name)[start:upper])
 
-        _backward(rows("P_minus"), rows("P_plus"), rows("Phi_top"), np.ascontiguousarray(result.Phi_diag[start:upper]),
+        _backward(rows("P_minus"), rows("P_plus"), rows("Phi_top"), rows("Phi_diag"),
                   dx[start:upper], att, e[start:upper], diag[start:stop], att_block[start:stop], P_next,
                   stop == count, Ps_out[start:stop] if Ps_out is not None else np.empty((0, n, n)))
     return e, diag, att_block
