@@ -123,6 +123,19 @@ def test_plotted_numbers_keep_their_precision_and_gaps():
     assert "</script><b>" not in p.html().split("<script>")[-1].replace("</script>\n</body>", "")
 
 
+def test_plot_data_in_json_has_no_nan_and_keeps_numpy_numbers():
+    """The page's plot data: non-finite numbers anywhere (lists, nested, numpy scalars) become null, all-finite
+    series go through unchanged, numpy integers and floats are plain numbers, text is kept."""
+    import json
+
+    from vanpos.report.page import _json
+
+    value = {"x": [1.0, 2.5, np.float64(3.0)], "y": [1.0, np.nan, np.float64(np.inf)], "n": [np.int64(3), 4],
+             "z": [[1.0, np.nan], [np.float32(2.0), -np.inf]], "t": ["NaN", ",NaN,"], "b": (np.bool_(True), 1)}
+    assert json.loads(_json(value)) == {"x": [1.0, 2.5, 3.0], "y": [1.0, None, None], "n": [3, 4],
+                                        "z": [[1.0, None], [2.0, None]], "t": ["NaN", ",NaN,"], "b": [True, 1]}
+
+
 def test_log_sections_list_of_dicts_as_rows():
     """A moving start's heading hypotheses (a list of dicts in log.json) are table rows, one per field, not
     a Python repr."""

@@ -98,6 +98,11 @@ def _finite(value):
     if isinstance(value, dict):
         return {k: _finite(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
+        try:  # a plot's series of numbers, all finite: as it is, checked at C speed
+            if all(map(math.isfinite, value)):
+                return value
+        except TypeError:  # not all numbers: element by element
+            pass
         return [_finite(v) for v in value]
     if isinstance(value, np.generic):
         return _finite(value.item())
@@ -106,7 +111,14 @@ def _finite(value):
 
 def _json(value):
     # "</" inside a <script> would end it
-    return json.dumps(_finite(value), separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+    return json.dumps(_finite(value), separators=(",", ":"), allow_nan=False, default=_plain).replace("</", "<\\/")
+
+
+def _plain(value):
+    """A numpy scalar left in a list of finite numbers, as the Python number JSON knows."""
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
 
 
 class Page:
