@@ -407,6 +407,39 @@ def test_a_parked_start_from_position_only_fixes(seed):
         assert min(inside) >= 0.95 and rms[2] <= 0.5
 
 
+def test_a_parked_start_whose_first_course_comes_minutes_later():
+    """Out of the stop the van creeps at 2 m/s for 150 s (a car park) before it drives: the course comes from
+    the first epoch at speed, more than two minutes after the stop, turned back through the gyro; its sigma
+    says what the gyro allows over that time, and the heading is inside it."""
+    text = PARKED.replace("""type = "static"
+duration_s = 30.0
+""", """type = "static"
+duration_s = 30.0
+[[segment]]
+type = "accelerate"
+speed_mps = 2.0
+duration_s = 2.0
+[[segment]]
+type = "turn"
+angle_deg = 90.0
+duration_s = 30.0
+[[segment]]
+type = "cruise"
+duration_s = 120.0
+""", 1)
+    scenario = parse_scenario(text, path="creep.toml")
+    ds = simulate(scenario, np.random.default_rng(3))
+    inputs = dataset_inputs(ds, scenario)
+    antenna = inputs.antennas[0]
+    window = inputs.static_windows[0]
+    heading, sd, t_course, _ = parked_course(ds.imu, _no_sigma(antenna.gnss), window, inputs.noise)
+    parked = ds.truth.rph[np.searchsorted(ds.truth.time, window[1]), 2]
+    error = np.degrees(np.angle(np.exp(1j * (heading - parked))))
+    print(f"course {t_course - window[1]:.1f} s after the stop: parked heading error {error:.2f} deg, sigma "
+          f"{np.degrees(sd):.2f}")
+    assert t_course - window[1] > 150.0 and abs(error) < 3.0 * np.degrees(sd) and np.degrees(sd) < 10.0
+
+
 def test_a_start_too_uncertain_for_the_linear_filter_is_said_parked_too():
     """A parked start given a heading at 45 deg sigma (a user's rough guess) is flagged like a moving one."""
     scenario = parse_scenario(PARKED, path="parked.toml")

@@ -224,8 +224,8 @@ def alignment_heading(imu: ImuData, antennas, window, heading=None, sd_heading=N
 
 
 PARKED_COURSE_SPAN_S = 120.0
-"""[s] how long after the stop :func:`parked_course` looks for its course: a van is under way within two
-minutes of pulling out, and the gyro's terms grow with the time since."""
+"""[s] how long after the first course fast enough :func:`parked_course` looks for a better one: a van is
+under way within two minutes of pulling out, and the gyro's terms grow with the time since the stop."""
 PARKED_COURSE_BASELINES_S = (None, 1.0, 2.0, 4.0)
 """[s] the position differences :func:`parked_course` tries where the fixes have no velocity: the
 neighbouring epochs, then the first and last epochs within half of each either side (2 m fixes at 10 Hz:
@@ -240,7 +240,8 @@ def parked_course(imu: ImuData, gnss: GnssSolution, window, noise: NoiseModel | 
     """(heading, sd, time, baseline) of the parked heading in ``window`` from the course after it, less the
     gyro's heading change since the window's end (:func:`vanpos.ins.alignment.heading_changes`).
 
-    Every epoch up to :data:`PARKED_COURSE_SPAN_S` after the stop moving at 3 m/s or more is a candidate,
+    Every epoch after the stop moving at :data:`COURSE_MIN_SPEED_MPS` or more, up to
+    :data:`PARKED_COURSE_SPAN_S` after the first such, is a candidate,
     with the receiver's velocity or, from position-only fixes, each of the differences of
     :data:`PARKED_COURSE_BASELINES_S`. A candidate's sigma (:func:`course_heading_sd`) is its course's
     noise, the slip and mounting floor, the gyro's terms over the turn and the time since, for position
@@ -253,7 +254,7 @@ def parked_course(imu: ImuData, gnss: GnssSolution, window, noise: NoiseModel | 
     start = int(np.searchsorted(imu.time, window[0]))
     stop = int(np.searchsorted(imu.time, window[1], side="right"))
     t = np.asarray(gnss.time)
-    after = (t > window[1]) & (t <= min(window[1] + PARKED_COURSE_SPAN_S, imu.time[-1]))
+    after = (t > window[1]) & (t <= imu.time[-1])
     step = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
     best = None
     for baseline in (None,) if gnss.v_n is not None else PARKED_COURSE_BASELINES_S:
@@ -262,6 +263,7 @@ def parked_course(imu: ImuData, gnss: GnssSolution, window, noise: NoiseModel | 
         k = np.flatnonzero(after & (speed >= COURSE_MIN_SPEED_MPS))
         if len(k) == 0:
             continue
+        k = k[t[k] <= t[k[0]] + PARKED_COURSE_SPAN_S]
         half = 0.5 * (baseline if baseline is not None else (2.0 * step if gnss.v_n is None else step))
         tk = t[k]
         turn, lo, hi = (heading_changes(imu, start, stop, window[1], np.maximum(x, window[1]))
@@ -277,9 +279,8 @@ def parked_course(imu: ImuData, gnss: GnssSolution, window, noise: NoiseModel | 
         if best is None or sd[first] < best[1] / NEARLY_BEST:
             best = (float(wrap_pi(course[first] - turn[first])), float(sd[first]), float(tk[first]), baseline)
     if best is None:
-        raise VanposInputError(f"the vehicle never moves faster than {COURSE_MIN_SPEED_MPS} m/s within "
-                               f"{PARKED_COURSE_SPAN_S:.0f} s after the stop it aligns in: no course heading; give "
-                               "aiding.heading_deg", field="gnss velocity")
+        raise VanposInputError(f"the vehicle never moves faster than {COURSE_MIN_SPEED_MPS} m/s after the stop it "
+                               "aligns in: no course heading; give aiding.heading_deg", field="gnss velocity")
     return best
 
 
