@@ -154,6 +154,36 @@ def test_a_wrong_given_heading_is_realigned_not_forced(van):
     assert any(d.kind == "realignment" and d.severe for d in doubts)
 
 
+def test_a_wrong_given_heading_with_position_only_fixes_is_said_untrustworthy(van):
+    """The same reversed heading with fixes that have no velocity: nothing re-aligns (re-alignment turns the
+    heading to a measured velocity's course), so the heading stays ~180 deg off at a small sigma and the
+    positions are forced in, tens of metres from the filter each time. Before, those forced runs were mild
+    doubts and the verdict was 'trustworthy'; a position forced in more than the mapping tolerance from the
+    filter is severe now, and the verdict says so. (The real drive's forced positions are 0.10-0.35 m.)"""
+    from vanpos.filter.integrity import doubtful_periods, verdict
+    from vanpos.filter.measurements import FORCED
+
+    ds, inputs = van
+    g = inputs.antennas[0].gnss
+    positions = GnssSolution(g.time, g.lla, g.cov_ned, None, None, g.quality, g.n_sat)
+    options = IntegrationOptions(FilterOptions("full21", inputs.gnss_error),
+                                 AidingOptions(heading=np.radians(180.0), heading_sd=np.radians(1.0)), False)
+    antenna = inputs.antennas[0]
+    result = integrate(ds.imu, [Antenna(antenna.name, positions, antenna.lever_arm_m)], inputs.static_windows,
+                       inputs.noise, options)
+    traj = result.forward.trajectory
+    err = errors_against_truth(traj, ds.truth)["attitude"][:, 2]
+    later = traj.time > ds.truth.time[0] + 120.0
+    inside = float(np.mean(np.abs(err[later]) <= 3.0 * traj.sd_rph[later, 2]))
+    print(f"heading error after 120 s up to {np.degrees(np.abs(err[later])).max():.1f} deg, {inside:.3f} inside 3 sigma")
+    assert np.degrees(np.abs(err[later])).max() > 90.0 and inside < 0.5  # lost and sure of it: what must be caught
+    doubts = doubtful_periods(result, options.filter, inputs.noise)
+    severe = [d for d in doubts if d.kind == "forced" and d.severe]
+    print(f"{np.count_nonzero(result.forward.status == FORCED)} forced; severe: {severe[0].message}")
+    assert severe and "m from the filter" in severe[0].message
+    assert not verdict(doubts, result.forward.measurement_summary())[0]
+
+
 def test_gnss_that_does_not_overlap_the_imu_is_an_error_saying_so(van):
     from vanpos.errors import VanposInputError
 

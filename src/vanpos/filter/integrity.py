@@ -19,7 +19,7 @@ import numpy as np
 
 from vanpos.containers import GnssSolution, ImuData
 from vanpos.filter.layout import BLOCK, BLOCKS, SIZES
-from vanpos.filter.measurements import FORCED, REALIGN, REJECTED, RESET
+from vanpos.filter.measurements import FORCED, KIND_TABLE, REALIGN, REJECTED, RESET
 
 PRIOR_SIGMAS = 4.0
 """An estimate further than this many prior sigmas from its start is reported (a 1-in-16 000 event for
@@ -28,7 +28,8 @@ MIN_REJECTED_RUN = 3
 """Consecutive rejections of one source that make a doubtful period."""
 SEVERE_JUMP_M = 1.0
 """A GNSS jump at least this large makes the run untrustworthy until checked: one side of it is wrong by
-more than a mapping tolerance (smaller ones are carried by the grown sigma)."""
+more than a mapping tolerance (smaller ones are carried by the grown sigma). So does a position forced in
+this far from the filter: the trajectory before it was that far off at a sigma that said otherwise."""
 LINEAR_START_HEADING_SD = np.radians(20.0)
 """A start's heading sigma beyond which the linearised filter that takes over is not to be trusted (the
 issue's 20-180 degrees): a course from noisy position-only fixes, or a given heading with a wide sigma."""
@@ -124,8 +125,16 @@ def _event(forward, j, status, t0, name, rejected):
     if status == REALIGN:
         return _realign(forward, j, t0, name)
     what = f"{rejected} consecutive measurements rejected by the gate, then one" if rejected else "measurement"
-    return Doubt("forced", float(t0), float(forward.measurements.time[j]),
-                 f"{what} forced in with the covariance inflated", name)
+    m = forward.measurements
+    kind = KIND_TABLE[int(m.kind[j])]
+    if all(unit == "m" for unit in kind.units):  # a position: how far the filter was from it says what was lost
+        size = float(np.linalg.norm(forward.innovation[m.row_start[j]:m.row_start[j + 1]]))
+        if size >= SEVERE_JUMP_M:
+            return Doubt("forced", float(t0), float(m.time[j]),
+                         f"{what} forced in with the covariance inflated, {size:.2f} m from the filter: the trajectory "
+                         f"before it was off by more than {SEVERE_JUMP_M:g} m at a sigma that said otherwise (a heading "
+                         "lost or given wrong, a model error)", name, True)
+    return Doubt("forced", float(t0), float(m.time[j]), f"{what} forced in with the covariance inflated", name)
 
 
 def _jump(forward, j, t0, name):
