@@ -241,13 +241,13 @@ def parked_course(imu: ImuData, gnss: GnssSolution, window, noise: NoiseModel | 
     gyro's heading change since the window's end (:func:`vanpos.ins.alignment.heading_changes`).
 
     Every epoch after the stop moving at :data:`COURSE_MIN_SPEED_MPS` or more, up to
-    :data:`PARKED_COURSE_SPAN_S` after the first such, is a candidate,
-    with the receiver's velocity or, from position-only fixes, each of the differences of
-    :data:`PARKED_COURSE_BASELINES_S`. A candidate's sigma (:func:`course_heading_sd`) is its course's
-    noise, the slip and mounting floor, the gyro's terms over the turn and the time since, for position
-    differences the chord's (a difference over a span is a mean course there: the gyro's heading range
-    over the span over sqrt(12), as if anywhere in it) and the IMU's residual time offset ``time_offset_sd`` [s] times the
-    heading rate there. The first candidate within :data:`NEARLY_BEST` of the smallest sigma is taken:
+    :data:`PARKED_COURSE_SPAN_S` after the first such, is a candidate, with the receiver's velocity or,
+    from position-only fixes, each of the differences of :data:`PARKED_COURSE_BASELINES_S`. A candidate's
+    sigma (:func:`course_heading_sd`) is its course's noise, the slip and mounting floor, the gyro's terms
+    over the turn and the time since, for position differences the chord's (a difference over a span is
+    a mean course there: the gyro's heading range over the span over sqrt(12), as if anywhere in it),
+    and the IMU's residual time offset ``time_offset_sd`` [s] times the heading rate there. The first
+    candidate within :data:`NEARLY_BEST` of the smallest sigma is taken:
     the first course after the stop where that is good (an RTK solution's neighbouring epochs), a
     later, faster and straighter one over a longer span where it is not (2 m fixes without velocity:
     tens of degrees at the first epoch, 2-5 degrees at speed)."""
@@ -272,8 +272,7 @@ def parked_course(imu: ImuData, gnss: GnssSolution, window, noise: NoiseModel | 
         extra = np.abs(hi - lo) / np.sqrt(12.0) if gnss.v_n is None else np.zeros(len(k))
         if time_offset_sd:
             extra = np.hypot(extra, np.abs(hi - lo) / (2.0 * half) * time_offset_sd)
-        sd = np.array([course_heading_sd(np.hypot(c, e), u, te - window[1], window[1] - window[0], noise)
-                       for c, e, u, te in zip(sd_course, extra, turn, tk)])
+        sd = course_heading_sd(np.hypot(sd_course, extra), turn, tk - window[1], window[1] - window[0], noise)
         course = np.arctan2(v_n[k, 1], v_n[k, 0])
         first = int(np.flatnonzero(sd <= NEARLY_BEST * sd.min())[0])
         if best is None or sd[first] < best[1] / NEARLY_BEST:
@@ -291,10 +290,11 @@ than the fixes follow."""
 
 def course_heading_sd(sd_course, turn, elapsed_s, parked_s, noise: NoiseModel | None):
     """[rad] sigma of a parked heading from a course ``elapsed_s`` after a stop of ``parked_s`` less the
-    gyro's ``turn`` since: the course's ``sd_course`` with the car's slip and the IMU's mounting
-    (together :data:`~vanpos.filter.alignment.KINEMATIC_HEADING_SD`), and from the gyro's ``noise`` model
-    the scale factor over the turn, the white noise's random walk, and the bias left after the stop's
-    mean rate (its white noise over the stop, and its walk since) over the elapsed time."""
+    gyro's ``turn`` since (arrays of candidates, or numbers): the course's ``sd_course`` with the car's
+    slip and the IMU's mounting (together :data:`~vanpos.filter.alignment.KINEMATIC_HEADING_SD`), and from
+    the gyro's ``noise`` model the scale factor over the turn, the white noise's random walk, and the bias
+    left after the stop's mean rate (its white noise over the stop, and its walk since) over the elapsed
+    time."""
     var = sd_course ** 2 + KINEMATIC_HEADING_SD ** 2
     if noise is not None:
         g = noise.gyro
@@ -302,7 +302,7 @@ def course_heading_sd(sd_course, turn, elapsed_s, parked_s, noise: NoiseModel | 
         walk = float(np.max(g.bias_walk))
         bias_left = density ** 2 / max(parked_s, 1e-3) + walk ** 2 * elapsed_s / 3.0
         var += (g.scale_factor_sd * turn) ** 2 + density ** 2 * elapsed_s + bias_left * elapsed_s ** 2
-    return float(np.sqrt(var))
+    return np.sqrt(var)
 
 
 def parked_heading(headings, window, min_count=3):
