@@ -440,6 +440,32 @@ duration_s = 120.0
     assert t_course - window[1] > 150.0 and abs(error) < 3.0 * np.degrees(sd) and np.degrees(sd) < 10.0
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_parked_course_across_a_gnss_gap_is_a_chord_of_its_real_span(seed):
+    """Position-only fixes with a 10 s gap as the van pulls out, accelerates and starts a 60 deg turn: a
+    difference across the gap is a chord over its real span, turned back from the span's middle, with its
+    chord term over that span (a difference reaching back into the stop is no course). The course taken is
+    inside its sigma."""
+    text = PARKED + """
+[[outage]]
+start_s = 31.0
+end_s = 41.0
+"""
+    scenario = parse_scenario(text, path="gap.toml")
+    ds = simulate(scenario, np.random.default_rng(seed))
+    inputs = dataset_inputs(ds, scenario)
+    fixes = _no_sigma(inputs.antennas[0].gnss)
+    positions = GnssSolution(fixes.time, fixes.lla, fixes.cov_ned, None, None, fixes.quality, fixes.n_sat,
+                             sigma_source="assumed")
+    window = inputs.static_windows[0]
+    heading, sd, t_course, baseline = parked_course(ds.imu, positions, window, inputs.noise)
+    parked = ds.truth.rph[np.searchsorted(ds.truth.time, window[1]), 2]
+    error = np.degrees(np.angle(np.exp(1j * (heading - parked))))
+    print(f"seed {seed}: course {t_course - window[1]:.1f} s after the stop over {baseline} s, parked heading error "
+          f"{error:.2f} deg, sigma {np.degrees(sd):.2f}")
+    assert abs(error) < 3.0 * np.degrees(sd)
+
+
 def test_a_start_too_uncertain_for_the_linear_filter_is_said_parked_too():
     """A parked start given a heading at 45 deg sigma (a user's rough guess) is flagged like a moving one."""
     scenario = parse_scenario(PARKED, path="parked.toml")

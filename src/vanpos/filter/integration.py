@@ -258,20 +258,22 @@ def parked_course(imu: ImuData, gnss: GnssSolution, window, noise: NoiseModel | 
     step = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
     best = None
     for baseline in (None,) if gnss.v_n is not None else PARKED_COURSE_BASELINES_S:
-        v_n, cov_v = gnss_velocity(gnss, baseline_s=baseline)
+        v_n, cov_v, t_lo, t_hi = gnss_velocity(gnss, baseline_s=baseline, spans=True)
         speed = np.hypot(v_n[:, 0], v_n[:, 1])
-        k = np.flatnonzero(after & (speed >= COURSE_MIN_SPEED_MPS))
+        k = np.flatnonzero(after & (speed >= COURSE_MIN_SPEED_MPS) & (t_lo >= window[1]))
         if len(k) == 0:
             continue
         k = k[t[k] <= t[k[0]] + PARKED_COURSE_SPAN_S]
-        half = 0.5 * (baseline if baseline is not None else (2.0 * step if gnss.v_n is None else step))
-        tk = t[k]
-        turn, lo, hi = (heading_changes(imu, start, stop, window[1], np.maximum(x, window[1]))
-                        for x in (tk, tk - half, tk + half))
+        # a difference is the mean course over its span: turned back from the span's middle, its chord
+        # term the gyro's heading range over the span; the heading rate for the time offset over the span
+        # (or a GNSS interval about a receiver's velocity)
+        a, b = (t_lo[k], t_hi[k]) if gnss.v_n is None else (t[k] - 0.5 * step, t[k] + 0.5 * step)
+        tk = 0.5 * (t_lo[k] + t_hi[k])
+        turn, lo, hi = (heading_changes(imu, start, stop, window[1], np.maximum(x, window[1])) for x in (tk, a, b))
         sd_course = np.sqrt(0.5 * (cov_v[k, 0, 0] + cov_v[k, 1, 1])) / speed[k]
         extra = np.abs(hi - lo) / np.sqrt(12.0) if gnss.v_n is None else np.zeros(len(k))
         if time_offset_sd:
-            extra = np.hypot(extra, np.abs(hi - lo) / (2.0 * half) * time_offset_sd)
+            extra = np.hypot(extra, np.abs(hi - lo) / (b - a) * time_offset_sd)
         sd = course_heading_sd(np.hypot(sd_course, extra), turn, tk - window[1], window[1] - window[0], noise)
         course = np.arctan2(v_n[k, 1], v_n[k, 0])
         first = int(np.flatnonzero(sd <= NEARLY_BEST * sd.min())[0])

@@ -87,17 +87,18 @@ def mean_heading(heading):
     return float(mean), float(np.std(scatter) / np.sqrt(max(len(heading) - 1, 1)))
 
 
-def gnss_velocity(gnss: GnssSolution, baseline_s=None):
+def gnss_velocity(gnss: GnssSolution, baseline_s=None, spans=False):
     """(N, 3) NED velocity of the solution: its own, or differences of the positions where it has none
     (position-only GNSS), with their (N, 3, 3) covariance (the positions' sigmas as if independent).
     The differences are central over the neighbouring epochs, or with ``baseline_s`` over the first and
     last epochs within ``baseline_s`` / 2 either side: at 10 Hz the neighbours' difference of 2 m fixes is
-    14 m/s of noise, a second either side's 1.4 m/s."""
+    14 m/s of noise, a second either side's 1.4 m/s. With ``spans``, also the (N,) times [GPS s] each
+    difference runs from and to (a GNSS gap widens them); the epoch's own time twice for its own velocity."""
+    t = gnss.time
     if gnss.v_n is not None:
-        return gnss.v_n, gnss.cov_v_ned
+        return (gnss.v_n, gnss.cov_v_ned, t, t) if spans else (gnss.v_n, gnss.cov_v_ned)
     if len(gnss) < 3:
         raise VanposInputError("fewer than three GNSS epochs: no velocity for a moving start", field="gnss")
-    t = gnss.time
     k = np.arange(len(t))
     var = np.diagonal(gnss.cov_ned, axis1=1, axis2=2)
     if baseline_s is None:  # the ends take their neighbour's central difference
@@ -115,4 +116,4 @@ def gnss_velocity(gnss: GnssSolution, baseline_s=None):
     cov = np.zeros((len(gnss), 3, 3))
     for i in range(3):
         cov[:, i, i] = var_sum[:, i] / span[:, 0] ** 2
-    return v, cov
+    return (v, cov, t[lo], t[hi]) if spans else (v, cov)
