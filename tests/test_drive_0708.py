@@ -49,7 +49,7 @@ def test_real_drive_stays_at_centimetres_from_rtk(drive_0708):
     imu, gnss, parked = _load(drive_0708)
     result = integrate(imu, [Antenna("rover", gnss, LEVER)], parked, NOISE,
                        IntegrationOptions(FilterOptions(misalignment=False)))
-    assert result.alignment.heading_source == "GNSS course"
+    assert result.alignment.heading_source.startswith("GNSS course ")
     for traj, limit in ((result.forward.trajectory, 0.10), (result.smoothed, 0.08)):
         rms = _horizontal_rms(traj, gnss)
         print(f"horizontal RMS against the RTK fixes: {rms:.3f} m")

@@ -252,7 +252,7 @@ def test_alignment_heading_sources(short_van_scenario):
     assert "twin antennas" in source and baseline is not None
     assert abs(wrap_pi(heading - true_heading)) < 3 * sd + 1e-3 and sd < np.radians(0.1)
     heading, sd, baseline, source = alignment_heading(ds.imu, antennas[:1], windows[0])
-    assert source == "GNSS course" and baseline is None
+    assert source.startswith("GNSS course ") and baseline is None
     # the course's few degrees (slip and mounting); the gyro's noise model adds to it
     assert abs(wrap_pi(heading - true_heading)) < np.radians(2.0) and sd == pytest.approx(np.radians(5.0), rel=0.05)
     _, sd_noise, _, _ = alignment_heading(ds.imu, antennas[:1], windows[0], noise=noise)

@@ -217,6 +217,7 @@ def test_cli_bad_input_is_one_line_and_writes_nothing(sim_drive, tmp_path):
                 cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert "outages: mean of max" in done.stdout and (tmp_path / "o2" / "smoothed.sbet").is_file()
+    assert "start heading: " in done.stdout and " deg" in done.stdout.split("start heading: ")[1].splitlines()[0]
     done = _cli("process", "good.toml", "--outages", "5:4", cwd=tmp_path)
     assert done.returncode == 2 and "'--outages'" in done.stderr and "end after it starts" in done.stderr
 

@@ -128,7 +128,11 @@ def cmd_process(args):
             line += (f" at the start, drifting {est.drift_ppm:.0f} ppm (sigma {est.drift_sd_ppm:.0f}): "
                      f"{est.at_end_s * 1e3:.1f} ms at the end")
         print(line)
-    hypotheses = (log.alignment or {}).get("hypotheses")
+    alignment = log.alignment or {}
+    hypotheses = alignment.get("hypotheses")
+    if alignment.get("heading_source") and not hypotheses:
+        sd = (alignment.get("sd_deg") or {}).get("heading")
+        print(f"start heading: {alignment['heading_source']}" + (f", sigma {sd:.1f} deg" if sd is not None else ""))
     if hypotheses:
         scores = ", ".join(f"{h['label']} {h['score']:.0f}" for h in hypotheses)
         chosen = next(h["label"] for h in hypotheses if h["chosen"])

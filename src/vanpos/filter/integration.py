@@ -219,8 +219,10 @@ def alignment_heading(imu: ImuData, antennas, window, heading=None, sd_heading=N
         baseline_b = np.asarray(primary.lever_arm_m) - np.asarray(secondary.lever_arm_m)
         return mean, sd_mean, TwinAntennaBaseline(t_b, azimuth, elevation, sd_az, sd_el, baseline_b), \
             f"twin antennas {primary.name}-{secondary.name} (eq. 1)"
-    heading, sd, _, _ = parked_course(imu, antennas[0].gnss, window, noise, time_offset_sd)
-    return heading, sd, None, "GNSS course"
+    heading, sd, t_course, baseline = parked_course(imu, antennas[0].gnss, window, noise, time_offset_sd)
+    how = ("the receiver's velocity" if antennas[0].gnss.v_n is not None else
+           "neighbouring fixes" if baseline is None else f"fixes {baseline:g} s apart")
+    return heading, sd, None, f"GNSS course {t_course - window[1]:.1f} s after the stop ({how}), turned back by the gyro"
 
 
 PARKED_COURSE_SPAN_S = 120.0
