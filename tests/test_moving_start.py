@@ -371,6 +371,25 @@ speed_mps = 18.0
 duration_s = 8.0""", 1)
 
 
+def _parked_course_of(text, seed):
+    """A drive of ``text`` with position-only fixes (no velocity, no sigma in the file) and its parked course:
+    (ds, inputs, positions, window, (heading, sd, time, baseline), the heading's error [deg]); printed."""
+    scenario = parse_scenario(text, path="parked.toml")
+    ds = simulate(scenario, np.random.default_rng(seed))
+    inputs = dataset_inputs(ds, scenario)
+    fixes = _no_sigma(inputs.antennas[0].gnss)
+    positions = GnssSolution(fixes.time, fixes.lla, fixes.cov_ned, None, None, fixes.quality, fixes.n_sat,
+                             sigma_source="assumed")
+    window = inputs.static_windows[0]
+    course = parked_course(ds.imu, positions, window, inputs.noise)
+    heading, sd, t_course, baseline = course
+    parked = ds.truth.rph[np.searchsorted(ds.truth.time, window[1]), 2]
+    error = float(np.degrees(np.angle(np.exp(1j * (heading - parked)))))
+    print(f"seed {seed}: course {t_course - window[1]:.1f} s after the stop over {baseline} s, parked heading error "
+          f"{error:.2f} deg, sigma {np.degrees(sd):.2f}")
+    return ds, inputs, positions, window, course, error
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_a_parked_start_from_position_only_fixes(seed):
     """The same car parked for 30 s first, u-blox fixes without velocity: the course of the neighbouring
@@ -378,19 +397,8 @@ def test_a_parked_start_from_position_only_fixes(seed):
     of 31-62 deg and after it 0-54 % of the heading errors inside 3 sigma, with no doubt said. Now the course
     comes from a longer difference at speed (:func:`vanpos.filter.integration.parked_course`): its sigma is a
     few degrees, the heading error inside it, and the attitude after the first 50 s honest."""
-    scenario = parse_scenario(PARKED, path="parked.toml")
-    ds = simulate(scenario, np.random.default_rng(seed))
-    inputs = dataset_inputs(ds, scenario)
+    ds, inputs, positions, window, (_, sd, _, baseline), error = _parked_course_of(PARKED, seed)
     antenna = inputs.antennas[0]
-    fixes = _no_sigma(antenna.gnss)
-    positions = GnssSolution(fixes.time, fixes.lla, fixes.cov_ned, None, None, fixes.quality, fixes.n_sat,
-                             sigma_source="assumed")
-    window = inputs.static_windows[0]
-    heading, sd, t_course, baseline = parked_course(ds.imu, positions, window, inputs.noise)
-    parked = ds.truth.rph[np.searchsorted(ds.truth.time, window[1]), 2]
-    error = np.degrees(np.angle(np.exp(1j * (heading - parked))))
-    print(f"seed {seed}: course {t_course - window[1]:.1f} s after the stop over {baseline} s, parked heading error "
-          f"{error:.2f} deg, sigma {np.degrees(sd):.2f}")
     assert baseline is not None and np.degrees(sd) < 10.0 and abs(error) < 3.0 * np.degrees(sd)
     options = FilterOptions("full21", "auto", vehicle_misalignment_sd=np.radians(5.0))
     result = integrate(ds.imu, [Antenna(antenna.name, positions, antenna.lever_arm_m)], inputs.static_windows,
@@ -451,18 +459,7 @@ def test_a_parked_course_across_a_gnss_gap_is_a_chord_of_its_real_span(seed):
 start_s = 31.0
 end_s = 41.0
 """
-    scenario = parse_scenario(text, path="gap.toml")
-    ds = simulate(scenario, np.random.default_rng(seed))
-    inputs = dataset_inputs(ds, scenario)
-    fixes = _no_sigma(inputs.antennas[0].gnss)
-    positions = GnssSolution(fixes.time, fixes.lla, fixes.cov_ned, None, None, fixes.quality, fixes.n_sat,
-                             sigma_source="assumed")
-    window = inputs.static_windows[0]
-    heading, sd, t_course, baseline = parked_course(ds.imu, positions, window, inputs.noise)
-    parked = ds.truth.rph[np.searchsorted(ds.truth.time, window[1]), 2]
-    error = np.degrees(np.angle(np.exp(1j * (heading - parked))))
-    print(f"seed {seed}: course {t_course - window[1]:.1f} s after the stop over {baseline} s, parked heading error "
-          f"{error:.2f} deg, sigma {np.degrees(sd):.2f}")
+    *_, (_, sd, _, _), error = _parked_course_of(text, seed)
     assert abs(error) < 3.0 * np.degrees(sd)
 
 
