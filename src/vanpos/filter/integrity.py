@@ -29,7 +29,7 @@ MIN_REJECTED_RUN = 3
 SEVERE_JUMP_M = 1.0
 """A GNSS jump at least this large makes the run untrustworthy until checked: one side of it is wrong by
 more than a mapping tolerance (smaller ones are carried by the grown sigma). So does a position forced in
-this far from the filter: the trajectory before it was that far off at a sigma that said otherwise."""
+this far from the filter: the filter and the GNSS disagreed by that much at sigmas that said otherwise."""
 LINEAR_START_HEADING_SD = np.radians(20.0)
 """A start's heading sigma beyond which the linearised filter that takes over is not to be trusted (the
 issue's 20-180 degrees): a course from noisy position-only fixes, or a given heading with a wide sigma."""
@@ -131,9 +131,9 @@ def _event(forward, j, status, t0, name, rejected):
         size = float(np.linalg.norm(forward.innovation[m.row_start[j]:m.row_start[j + 1]]))
         if size >= SEVERE_JUMP_M:
             return Doubt("forced", float(t0), float(m.time[j]),
-                         f"{what} forced in with the covariance inflated, {size:.2f} m from the filter: the trajectory "
-                         f"before it was off by more than {SEVERE_JUMP_M:g} m at a sigma that said otherwise (a heading "
-                         "lost or given wrong, a model error)", name, True)
+                         f"{what} forced in with the covariance inflated, {size:.2f} m from the filter: the filter and "
+                         f"the GNSS disagreed by more than {SEVERE_JUMP_M:g} m at sigmas that said otherwise (a heading "
+                         "lost or given wrong, a model error, or a GNSS error beyond its sigma)", name, True)
     return Doubt("forced", float(t0), float(m.time[j]), f"{what} forced in with the covariance inflated", name)
 
 
