@@ -306,19 +306,25 @@ def test_gyro_in_rad_per_s_declared_deg_per_s_is_an_error_naming_the_unit(sim_dr
                                         'gyro_unit = "UNIT"\naccel_unit = "m/s^2"\n'
                                         'columns = { time = "t", gx = "gx", gy = "gy", gz = "gz", ax = "ax", '
                                         'ay = "ay", az = "az" }')
+    from vanpos.containers import GnssSolution
+
     gnss = read_pos(folder / "gnss_primary.pos")
+    positions = GnssSolution(gnss.time, gnss.lla, gnss.cov_ned, quality=gnss.quality, n_sat=gnss.n_sat)
     for unit, wrong in (("rad/s", False), ("deg/s", True)):
         config = tmp_path / f"{unit.replace('/', '_')}.toml"
         config.write_text(text.replace("UNIT", unit))
         project = load_project(config)
         imu_read = read_imu(project, Repairs())
+        for fixes in (gnss, positions):  # with the receiver's velocity, and a course from the positions alone
+            if not wrong:
+                check_gyro_unit(project, imu_read, fixes)  # the right unit passes
+                continue
+            with pytest.raises(VanposInputError, match="rad/s declared as deg/s") as info:
+                check_gyro_unit(project, imu_read, fixes)
+            assert info.value.field == "imu.gyro_unit"
+            print(info.value)
         if not wrong:
-            check_gyro_unit(project, imu_read, gnss)  # the right unit passes
             continue
-        with pytest.raises(VanposInputError, match="rad/s declared as deg/s") as info:
-            check_gyro_unit(project, imu_read, gnss)
-        assert info.value.field == "imu.gyro_unit"
-        print(info.value)
         done = subprocess.run([sys.executable, "-m", "vanpos.cli", "process", str(config), "--out",
                                str(tmp_path / "out")], capture_output=True, text=True)
         assert done.returncode == 2 and "imu.gyro_unit" in done.stderr and "Traceback" not in done.stderr

@@ -20,6 +20,7 @@ import numpy as np
 from vanpos.containers import GnssSolution, ImuData
 from vanpos.filter.layout import BLOCK, BLOCKS, SIZES
 from vanpos.filter.measurements import FORCED, KIND_TABLE, REALIGN, REJECTED, RESET
+from vanpos.ins.alignment import gnss_velocity
 
 PRIOR_SIGMAS = 4.0
 """An estimate further than this many prior sigmas from its start is reported (a 1-in-16 000 event for
@@ -199,15 +200,23 @@ def verdict(doubts, measurement_summary):
     return not reasons, reasons
 
 
+COURSE_CHECK_BASELINE_S = 2.0
+"""[s] the position differences whose course :func:`gyro_scale_against_course` takes where the fixes have
+no velocity: 2 m fixes give 1.4 m/s of noise over it, a few degrees at the 5 m/s it counts from upwards;
+the unit mistake it looks for is a factor of 57."""
+
+
 def gyro_scale_against_course(imu: ImuData, gnss: GnssSolution, min_speed_mps=5.0, min_turn_rad=np.radians(90.0)):
     """(scale, correlation, total course change [rad]) of the GNSS course change per interval between fixes
     against the heading change the gyro integrates about the down direction (from the accelerometers);
-    None where the GNSS has no velocity or the drive turns less than ``min_turn_rad`` in all above
-    ``min_speed_mps``. A scale near 1 is a gyro in the declared unit; 57.3 one in rad/s declared as deg/s."""
-    if gnss.v_n is None or len(imu) < 10 or len(gnss) < 10:
+    None where the drive turns less than ``min_turn_rad`` in all above ``min_speed_mps``. Position-only
+    fixes give their course from differences over :data:`COURSE_CHECK_BASELINE_S`. A scale near 1 is a gyro
+    in the declared unit; 57.3 one in rad/s declared as deg/s."""
+    if len(imu) < 10 or len(gnss) < 10:
         return None
-    speed = np.hypot(gnss.v_n[:, 0], gnss.v_n[:, 1])
-    course = np.arctan2(gnss.v_n[:, 1], gnss.v_n[:, 0])
+    v_n = gnss.v_n if gnss.v_n is not None else gnss_velocity(gnss, baseline_s=COURSE_CHECK_BASELINE_S)[0]
+    speed = np.hypot(v_n[:, 0], v_n[:, 1])
+    course = np.arctan2(v_n[:, 1], v_n[:, 0])
     down = -imu.f_b / np.maximum(np.linalg.norm(imu.f_b, axis=1, keepdims=True), 1e-9)
     yaw_rate = np.sum(imu.omega_ib_b * down, axis=1)
     # the yaw angle the gyro integrates, read at the fixes
