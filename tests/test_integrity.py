@@ -73,6 +73,28 @@ def test_imu_gap_is_reported_and_bridged_honestly(van, where, t0):
             assert np.degrees(np.abs(err["attitude"][later, 2])).max() < 1.0
 
 
+def test_imu_gap_with_position_only_fixes_turns_through_their_course(van):
+    """The same 5 s hole while driving, with fixes that have no velocity: the bridge turns through the
+    course of the positions' differences (it had no course and took the rates either side), and after it
+    the position and heading are inside 3 sigma."""
+    ds, inputs = van
+    start = ds.truth.time[0]
+    gap = (start + 103.0, start + 108.0)
+    g = inputs.antennas[0].gnss
+    antenna = Antenna(inputs.antennas[0].name, GnssSolution(g.time, g.lla, g.cov_ned, None, None, g.quality, g.n_sat),
+                      inputs.antennas[0].lever_arm_m)
+    result = _run(ds, inputs, _drop(ds.imu, *gap), antennas=[antenna])
+    assert len(result.imu_gaps) == 1 and result.imu_gaps[0].course_bridged
+    for label, traj in (("forward", result.forward.trajectory), ("smoothed", result.smoothed)):
+        err = errors_against_truth(traj, ds.truth)
+        after = (traj.time >= gap[1]) & (traj.time <= gap[1] + 10.0)
+        pos = np.abs(err["position"][after]) / traj.sd_ned[after]
+        heading = np.abs(err["attitude"][after, 2]) / traj.sd_rph[after, 2]
+        print(f"position-only, {label}: after the gap position up to {pos.max():.2f} sigma, heading error up to "
+              f"{np.degrees(np.abs(err['attitude'][after, 2])).max():.2f} deg = {heading.max():.2f} sigma")
+        assert np.all(pos <= 3.0) and np.all(heading <= 3.0)
+
+
 def test_persistent_gnss_step_reinitialises_the_position_not_the_attitude(van):
     ds, inputs = van
     primary = inputs.antennas[0]

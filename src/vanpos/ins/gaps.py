@@ -31,6 +31,9 @@ MIN_RATE_SD = np.radians(0.5)
 COURSE_BRIDGE_SD = np.radians(3.0)
 """[rad] sigma of a heading change taken from the GNSS course over a gap: the course's noise at a few
 m/s plus the side slip of a car (the 2 degrees of a course heading, and some)."""
+COURSE_BASELINE_S = 2.0
+"""[s] position differences whose course bridges a gap where the fixes have no velocity: 2 m fixes give
+1.4 m/s of noise over it (a few degrees at speed, in the gap's sigma), neighbouring 10 Hz epochs 14 m/s."""
 MIN_COURSE_SPEED = 3.0
 """[m/s] slowest GNSS speed at which the course is taken as the heading's."""
 
@@ -67,10 +70,11 @@ def find_gaps(time, factor=GAP_FACTOR):
 
 def bridge_gaps(imu: ImuData, gnss=None, factor=GAP_FACTOR):
     """(ImuData with every gap filled, list of :class:`ImuGap`); the data unchanged (and the list empty)
-    when there is no gap. With a ``gnss`` solution that has velocity and is moving on both sides of a
-    gap, the filled rates turn the vehicle about its down axis through the GNSS course change over the
-    gap (a car does not slip sideways), and the unknown rate is then only that of the course's noise
-    and slip (:data:`COURSE_BRIDGE_SD` over the gap)."""
+    when there is no gap. With a ``gnss`` solution moving on both sides of a gap (its velocity, or its
+    positions' differences), the filled rates turn the vehicle about its down axis through the GNSS
+    course change over the gap (a car does not slip sideways), and the unknown rate is then only that of
+    the course's noise and slip (:data:`COURSE_BRIDGE_SD` over the gap, and a position-only course's own
+    noise)."""
     after, nominal = find_gaps(imu.time, factor)
     if not len(after):
         return imu, []
@@ -90,15 +94,16 @@ def bridge_gaps(imu: ImuData, gnss=None, factor=GAP_FACTOR):
         width = max(int(round(span / nominal)), 10)
         sd_a = max(_deviation(force, k, width), MIN_ACCEL_SD)
         sd_w = max(_largest(rate, k, width), MIN_RATE_SD)
-        turn = _course_change(gnss, t0, t1)
-        course = turn is not None
+        found = _course_change(gnss, t0, t1)
+        course = found is not None
         if course:
+            turn, sd_turn = found
             down = -np.mean(np.concatenate(_beside(force, k, width)), axis=0)
             down /= np.linalg.norm(down)
             dt_fill = np.diff(np.concatenate([[t0], t_new]))
             missing = wrap(turn - float(np.sum((w_fill @ down) * dt_fill)))
             w_fill = w_fill + (missing / span) * down
-            sd_w = max(float(COURSE_BRIDGE_SD) / span, MIN_RATE_SD)
+            sd_w = max(float(np.hypot(COURSE_BRIDGE_SD, sd_turn)) / span, MIN_RATE_SD)
         gaps.append(ImuGap(float(t0), float(t1), count - 1, sd_a, sd_w, course))
         pieces_t += [imu.time[last:k], t_new]
         pieces_w += [rate[last:k], w_fill]
@@ -141,10 +146,12 @@ def _deviation(x, k, width):
 
 
 def _course_change(gnss, t0, t1):
-    """Course change [rad] from ``t0`` to ``t1`` along the GNSS fixes between (unwrapped), or None where
-    the solution has no velocity, is slow, or has no fix within 1.5 s of either end or a hole of more
-    than 1.5 s in between."""
-    if gnss is None or gnss.v_n is None:
+    """(course change [rad] from ``t0`` to ``t1`` along the GNSS fixes between (unwrapped), its sigma
+    beyond :data:`COURSE_BRIDGE_SD`), or None where the solution is slow, or has no fix within 1.5 s of
+    either end or a hole of more than 1.5 s in between. Position-only fixes give their course from
+    differences over :data:`COURSE_BASELINE_S`, the sigma from their noise at both ends (0 for a
+    receiver's velocity, whose noise the bridge's sigma holds)."""
+    if gnss is None or len(gnss) < 3:
         return None
     sel = np.flatnonzero((gnss.time >= t0 - 1.5) & (gnss.time <= t1 + 1.5))
     if len(sel) < 2:
@@ -152,8 +159,16 @@ def _course_change(gnss, t0, t1):
     t = gnss.time[sel]
     if t[0] > t0 or t[-1] < t1 or np.any(np.diff(t) > 1.5):
         return None
-    v = gnss.v_n[sel]
+    if gnss.v_n is not None:
+        v, sd = gnss.v_n[sel], np.zeros(len(sel))
+    else:
+        from vanpos.ins.alignment import gnss_velocity
+
+        v_all, cov = gnss_velocity(gnss, baseline_s=COURSE_BASELINE_S)
+        v = v_all[sel]
+        sd = np.sqrt(0.5 * (cov[sel, 0, 0] + cov[sel, 1, 1])) / np.maximum(np.hypot(v[:, 0], v[:, 1]), 1e-9)
     if np.any(np.hypot(v[:, 0], v[:, 1]) < MIN_COURSE_SPEED):
         return None
     course = np.unwrap(np.arctan2(v[:, 1], v[:, 0]))
-    return float(np.interp(t1, t, course) - np.interp(t0, t, course))
+    return (float(np.interp(t1, t, course) - np.interp(t0, t, course)),
+            float(np.hypot(np.interp(t0, t, sd), np.interp(t1, t, sd))))
