@@ -30,3 +30,31 @@ def test_stops_of_the_real_drive(drive_0708):
     for ra, rb in readme:
         overlap = [min(b, rb) - max(a, ra) for a, b in tow]
         assert max(overlap) > 0.8 * (rb - ra) - 2.0, (ra, rb, tow)
+
+
+def test_stops_from_noisy_fixes_without_velocity():
+    """u-blox-like fixes (2 m white + 1 m correlated, 10 Hz) with no velocity in the file: the neighbouring
+    epochs' difference is 14 m/s of noise and found no stop at all (the parked van then started as a moving
+    one, without its zero velocity). A straight-line fit over 10 s finds the stop, inside the parked segment,
+    and takes neither the drive nor a 2 m/s creep for one."""
+    from tests.test_moving_start import PARKED, _no_sigma
+    from vanpos.containers import GnssSolution
+    from vanpos.sim import parse_scenario
+
+    creep = PARKED.replace('type = "static"\nduration_s = 30.0\n', 'type = "static"\nduration_s = 30.0\n'
+                           '[[segment]]\ntype = "accelerate"\nspeed_mps = 2.0\nduration_s = 2.0\n'
+                           '[[segment]]\ntype = "cruise"\nduration_s = 60.0\n', 1)
+    for text in (PARKED, creep):
+        scenario = parse_scenario(text, path="parked.toml")
+        for seed in (0, 1):
+            ds = simulate(scenario, np.random.default_rng(seed))
+            g = _no_sigma(ds.gnss[scenario.gnss.antennas[0].name])
+            positions = GnssSolution(g.time, g.lla, g.cov_ned, None, None, g.quality, g.n_sat, sigma_source="assumed")
+            truth = static_windows(scenario, ds.truth.time[0])
+            found = detect_stops(positions, ds.imu)
+            print(f"{'creep' if text is creep else 'parked'} seed {seed}: found "
+                  f"{[(round(a - ds.truth.time[0], 1), round(b - ds.truth.time[0], 1)) for a, b in found]}, parked "
+                  f"{[(round(a - ds.truth.time[0], 1), round(b - ds.truth.time[0], 1)) for a, b in truth]}")
+            assert len(found) == 1
+            (a, b), (ta, tb) = found[0], truth[0]
+            assert ta <= a and b <= tb and b - a >= 5.0  # the 30 s stop less the fit's reach and its noise

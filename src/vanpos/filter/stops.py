@@ -1,6 +1,7 @@
 """Stop detection: the windows in which the vehicle stands still, for zero-velocity updates.
 
-From the GNSS velocity (or, for a position-only solution, the central differences of its positions): an
+From the GNSS velocity (or, for a position-only solution, the central differences of its positions, or
+where those are too noisy a straight-line fit over a few seconds, :data:`FIT_SPANS_S`): an
 epoch is "stopped" when its speed (horizontal and, where the solution knows it, vertical) is below
 ``max(speed_mps, 3 sigma)`` of the velocity's sigma, and never above :data:`MAX_STOP_SPEED` (positions too
 noisy to tell a stop from a crawl find none); runs of stopped epochs that last at
@@ -11,6 +12,7 @@ the body rate exceeds ``max_rate_dps`` (a van turning on the spot is not parked)
 
 import numpy as np
 
+from vanpos import geodesy
 from vanpos.containers import GnssSolution, ImuData
 from vanpos.ins.alignment import gnss_velocity
 
@@ -23,6 +25,12 @@ def detect_stops(gnss: GnssSolution, imu: ImuData | None = None, speed_mps=0.05,
     """Parked windows [(start, end), ...] in GPS seconds."""
     v_n, cov = gnss_velocity(gnss)
     cov = cov if cov is not None else np.zeros((len(gnss), 3, 3))
+    trim = 0.0
+    if gnss.v_n is None:  # position-only: neighbours' differences, or a fit over a longer span where too noisy
+        fitted = _fitted_velocity(gnss, v_n, cov)
+        if fitted is not None:
+            v_n, cov, span = fitted
+            trim = 0.5 * span  # a fit reaches half its span into the motion either side
     # a vertical velocity the solution does not know (NMEA: sigma 100 m/s) is left out
     vertical = np.sqrt(cov[:, 2, 2]) < 1.0
     speed = np.sqrt(v_n[:, 0] ** 2 + v_n[:, 1] ** 2 + np.where(vertical, v_n[:, 2] ** 2, 0.0))
@@ -40,7 +48,49 @@ def detect_stops(gnss: GnssSolution, imu: ImuData | None = None, speed_mps=0.05,
     windows = []
     edges = np.flatnonzero(np.diff(np.concatenate([[0], stopped.astype(int), [0]])))
     for a, b in zip(edges[::2], edges[1::2]):
-        start, end = gnss.time[a] + margin_s, gnss.time[b - 1] - margin_s
+        start, end = gnss.time[a] + margin_s + trim, gnss.time[b - 1] - margin_s - trim
         if end - start >= min_duration_s:
             windows.append((float(start), float(end)))
     return windows
+
+
+FIT_SPANS_S = (2.0, 5.0, 10.0, 20.0)
+"""[s] spans of the straight-line fit to position-only fixes that :func:`detect_stops` tries, shortest
+first, where the neighbouring epochs' differences are too noisy to tell a stop (3 sigma over
+:data:`MAX_STOP_SPEED`): the first whose speed sigma (median over the file) is under a third of it. 2 m
+fixes at 10 Hz: 0.7, 0.18, 0.07, 0.02 m/s of white noise over them."""
+
+
+def _fitted_velocity(gnss: GnssSolution, v_n, cov):
+    """(v_n, cov, span) from straight-line fits of the positions over the shortest of :data:`FIT_SPANS_S`
+    that can tell a stop, or None where the neighbours' differences ``v_n``, ``cov`` already can (or no
+    span can). The fit is in ECEF relative to the first fix (each epoch's window sums from cumulative
+    sums), turned into each epoch's NED; its sigma treats the positions' errors as independent."""
+    if np.median(np.sqrt(cov[:, 0, 0] + cov[:, 1, 1])) * 3.0 < MAX_STOP_SPEED:
+        return None
+    t = np.asarray(gnss.time, dtype=float) - gnss.time[0]
+    x = geodesy.lla2ecef(gnss.lla) - geodesy.lla2ecef(gnss.lla[0])
+    var = np.diagonal(gnss.cov_ned, axis1=1, axis2=2)
+    C_en = geodesy.mat_en(gnss.lla[:, 0], gnss.lla[:, 1])
+
+    def cum(a):
+        return np.concatenate([np.zeros((1,) + a.shape[1:]), np.cumsum(a, axis=0)])
+
+    s_1, s_t, s_tt, s_x, s_tx = cum(np.ones(len(t))), cum(t), cum(t * t), cum(x), cum(t[:, None] * x)
+    for span in FIT_SPANS_S:
+        lo = np.searchsorted(t, t - 0.5 * span)
+        hi = np.searchsorted(t, t + 0.5 * span, side="right")
+        n = s_1[hi] - s_1[lo]
+        st, stt = s_t[hi] - s_t[lo], s_tt[hi] - s_tt[lo]
+        spread = stt - st * st / np.maximum(n, 1.0)  # sum of (t - mean t)^2 over the window
+        ok = (n >= 3) & (spread > 0.0)
+        slope = np.full((len(t), 3), np.nan)
+        slope[ok] = ((s_tx[hi] - s_tx[lo])[ok] - (st[ok] / n[ok])[:, None] * (s_x[hi] - s_x[lo])[ok]) / spread[ok, None]
+        v = np.einsum("kji,kj->ki", C_en, slope)  # ECEF -> each epoch's NED
+        fit_cov = np.zeros((len(t), 3, 3))
+        for i in range(3):
+            fit_cov[:, i, i] = np.where(ok, var[:, i] / np.where(ok, spread, 1.0), np.inf)
+        sd = np.sqrt(fit_cov[:, 0, 0] + fit_cov[:, 1, 1])
+        if np.any(ok) and np.median(sd[ok]) * 3.0 < MAX_STOP_SPEED:
+            return np.where(ok[:, None], v, np.inf), fit_cov, span
+    return None
