@@ -137,7 +137,7 @@ def cmd_process(args):
         scores = ", ".join(f"{h['label']} {h['score']:.0f}" for h in hypotheses)
         chosen = next(h["label"] for h in hypotheses if h["chosen"])
         print(f"moving start: {chosen} (summed NIS over {hypotheses[0]['span_s']:.0f} s: {scores}"
-              f"{'; AMBIGUOUS' if log.alignment.get('ambiguous') else ''})")
+              f"{'; AMBIGUOUS' if alignment.get('ambiguous') else ''})")
     for name, m in log.measurements.items():
         extra = "".join(f", {m[k]} {k}" for k in ("reset", "realign") if m.get(k))
         print(f"  {name}: {m['used']} used, {m['rejected']} rejected, {m['forced']} forced{extra}")

@@ -21,8 +21,8 @@ from vanpos.filter.measurements import NOT_REACHED, USED, Measurements
 from vanpos.filter.noise import GnssErrorModel, NoiseModel
 from vanpos.filter.options import FilterOptions
 from vanpos.filter.smoother import SmoothedSource
-from vanpos.ins.alignment import baseline_angles, baseline_headings, coarse_level, gnss_velocity, heading_changes, \
-    mean_heading
+from vanpos.ins.alignment import MIN_COURSE_SPEED, baseline_angles, baseline_headings, coarse_level, gnss_velocity, \
+    heading_changes, mean_heading
 from vanpos.ins.gaps import bridge_gaps
 from vanpos.rotation import angle_between_rph, wrap_pi
 
@@ -191,13 +191,10 @@ def alignment_heading(imu: ImuData, antennas, window, heading=None, sd_heading=N
 
     Returns (heading, sd, :class:`TwinAntennaBaseline` or None, source). The filter gets the antennas
     as baseline azimuth and elevation (exact for any mounting); the starting heading converts their
-    mean azimuth with the levelled roll and pitch. A course heading is the first course after the window
-    less the gyro's heading change since the window's end (:func:`vanpos.ins.alignment.heading_change`):
-    a van pulls out turning, and a GNSS outage as it moves off puts the first course far from the stop.
-    Its sigma (:func:`course_heading_sd`) is the course's, the car's slip and the IMU's mounting
-    (:data:`~vanpos.filter.alignment.KINEMATIC_HEADING_SD` at least), and what the gyro's ``noise`` model
-    allows over the turn; the filter starts from it, as from a given heading, and is not told the course
-    again.
+    mean azimuth with the levelled roll and pitch. A course heading is a course after the window less the
+    gyro's heading change since the window's end, with its sigma (:func:`parked_course`): a van pulls out
+    turning, and a GNSS outage as it moves off puts the first course far from the stop. The filter starts
+    from it, as from a given heading, and is not told the course again; the source says which course.
     """
     if heading is not None:
         return float(heading), float(sd_heading if sd_heading is not None else np.radians(1.0)), None, "given"
@@ -222,7 +219,8 @@ def alignment_heading(imu: ImuData, antennas, window, heading=None, sd_heading=N
     heading, sd, t_course, baseline = parked_course(imu, antennas[0].gnss, window, noise, time_offset_sd)
     how = ("the receiver's velocity" if antennas[0].gnss.v_n is not None else
            "neighbouring fixes" if baseline is None else f"fixes {baseline:g} s apart")
-    return heading, sd, None, f"GNSS course {t_course - window[1]:.1f} s after the stop ({how}), turned back by the gyro"
+    source = f"GNSS course {t_course - window[1]:.1f} s after the stop ({how}), turned back by the gyro"
+    return heading, sd, None, source
 
 
 PARKED_COURSE_SPAN_S = 120.0
@@ -242,7 +240,7 @@ def parked_course(imu: ImuData, gnss: GnssSolution, window, noise: NoiseModel | 
     """(heading, sd, time, baseline) of the parked heading in ``window`` from the course after it, less the
     gyro's heading change since the window's end (:func:`vanpos.ins.alignment.heading_changes`).
 
-    Every epoch after the stop moving at :data:`COURSE_MIN_SPEED_MPS` or more, up to
+    Every epoch after the stop moving at :data:`~vanpos.ins.alignment.MIN_COURSE_SPEED` or more, up to
     :data:`PARKED_COURSE_SPAN_S` after the first such, is a candidate, with the receiver's velocity or,
     from position-only fixes, each of the differences of :data:`PARKED_COURSE_BASELINES_S`. A candidate's
     sigma (:func:`course_heading_sd`) is its course's noise, the slip and mounting floor, the gyro's terms
@@ -262,7 +260,7 @@ def parked_course(imu: ImuData, gnss: GnssSolution, window, noise: NoiseModel | 
     for baseline in (None,) if gnss.v_n is not None else PARKED_COURSE_BASELINES_S:
         v_n, cov_v, t_lo, t_hi = gnss_velocity(gnss, baseline_s=baseline, spans=True)
         speed = np.hypot(v_n[:, 0], v_n[:, 1])
-        k = np.flatnonzero(after & (speed >= COURSE_MIN_SPEED_MPS) & (t_lo >= window[1]))
+        k = np.flatnonzero(after & (speed >= MIN_COURSE_SPEED) & (t_lo >= window[1]))
         if len(k) == 0:
             continue
         k = k[t[k] <= t[k[0]] + PARKED_COURSE_SPAN_S]
@@ -271,7 +269,8 @@ def parked_course(imu: ImuData, gnss: GnssSolution, window, noise: NoiseModel | 
         # (or a GNSS interval about a receiver's velocity)
         a, b = (t_lo[k], t_hi[k]) if gnss.v_n is None else (t[k] - 0.5 * step, t[k] + 0.5 * step)
         tk = 0.5 * (t_lo[k] + t_hi[k])
-        turn, lo, hi = (heading_changes(imu, start, stop, window[1], np.maximum(x, window[1])) for x in (tk, a, b))
+        turn, lo, hi = heading_changes(imu, start, stop, window[1],
+                                       np.maximum(np.concatenate([tk, a, b]), window[1])).reshape(3, -1)
         sd_course = np.sqrt(0.5 * (cov_v[k, 0, 0] + cov_v[k, 1, 1])) / speed[k]
         extra = np.abs(hi - lo) / np.sqrt(12.0) if gnss.v_n is None else np.zeros(len(k))
         if time_offset_sd:
@@ -282,14 +281,9 @@ def parked_course(imu: ImuData, gnss: GnssSolution, window, noise: NoiseModel | 
         if best is None or sd[first] < best[1] / NEARLY_BEST:
             best = (float(wrap_pi(course[first] - turn[first])), float(sd[first]), float(tk[first]), baseline)
     if best is None:
-        raise VanposInputError(f"the vehicle never moves faster than {COURSE_MIN_SPEED_MPS} m/s after the stop it "
+        raise VanposInputError(f"the vehicle never moves faster than {MIN_COURSE_SPEED} m/s after the stop it "
                                "aligns in: no course heading; give aiding.heading_deg", field="gnss velocity")
     return best
-
-
-COURSE_MIN_SPEED_MPS = 3.0
-"""[m/s] slowest GNSS course taken for a heading: below it a car's course turns with its steering faster
-than the fixes follow."""
 
 
 def course_heading_sd(sd_course, turn, elapsed_s, parked_s, noise: NoiseModel | None):

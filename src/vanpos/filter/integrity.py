@@ -2,8 +2,8 @@
 
 :func:`doubtful_periods` reads an integration's result and lists, in time order, every span a mapping
 engineer should look at: gaps bridged in the IMU record, GNSS jumps the position was re-initialised
-across, a moving start whose heading the data cannot decide (forward or reversing) or whose attitude is too
-uncertain for the linearised filter, runs of rejected or
+across, a moving start whose heading the data cannot decide (forward or reversing), a start (moving or
+parked) whose attitude is too uncertain for the linearised filter, runs of rejected or
 forced measurements, and estimates that left their prior by more than
 :data:`PRIOR_SIGMAS` sigma (a time offset running away, a bias no datasheet allows), and re-alignments of a filter that lost its heading. :func:`verdict`
 turns the list and the innovation statistics into the report's first line.
@@ -20,7 +20,7 @@ import numpy as np
 from vanpos.containers import GnssSolution, ImuData
 from vanpos.filter.layout import BLOCK, BLOCKS, SIZES
 from vanpos.filter.measurements import FORCED, KIND_TABLE, REALIGN, REJECTED, RESET
-from vanpos.ins.alignment import gnss_velocity
+from vanpos.ins.alignment import COURSE_BASELINE_S, gnss_velocity
 
 PRIOR_SIGMAS = 4.0
 """An estimate further than this many prior sigmas from its start is reported (a 1-in-16 000 event for
@@ -35,8 +35,8 @@ LINEAR_START_HEADING_SD = np.radians(20.0)
 """A start's heading sigma beyond which the linearised filter that takes over is not to be trusted (the
 issue's 20-180 degrees): a course from noisy position-only fixes, or a given heading with a wide sigma."""
 LINEAR_START_TILT_SD = np.radians(10.0)
-"""A moving start's roll / pitch sigma beyond which the same holds: levelling against an acceleration the
-GNSS gives only roughly (position-only fixes: their second difference)."""
+"""A start's roll / pitch sigma beyond which the same holds (a moving one's, in practice): levelling
+against an acceleration the GNSS gives only roughly (position-only fixes: their second difference)."""
 SENSOR_BLOCKS_WARN = ("bg", "ba", "sg", "sa", "mg", "ma")
 """Blocks whose excursion from the datasheet prior is a warning only: a sensor-error estimate absorbs
 unmodelled errors without moving the trajectory much, a time offset, lever arm or odometer scale off its
@@ -68,8 +68,9 @@ def doubtful_periods(result, options, noise):
                          f"the linearised filter that takes over "
                          f"(sigma roll / pitch / heading {sd[0]:.0f} / {sd[1]:.0f} / {sd[2]:.0f} deg, more than "
                          f"{np.degrees(LINEAR_START_TILT_SD):.0f} / {np.degrees(LINEAR_START_HEADING_SD):.0f}): its "
-                         "sigmas may be far too small after it; GNSS velocity (or a course and speed), a parked "
-                         "start or aiding.heading_deg decide it", severe=True))
+                         "sigmas may be far too small after it; " + ("GNSS velocity (or a course and speed), a "
+                         "parked start or aiding.heading_deg decide it" if alignment.moving else "GNSS velocity, a "
+                         "second antenna or aiding.heading_deg with a tighter sigma decide it"), severe=True))
     if alignment.ambiguous:
         span = alignment.hypotheses[0]["span_s"]
         scores = ", ".join(f"{h['label']} {h['score']:.1f}" for h in alignment.hypotheses)
@@ -132,9 +133,9 @@ def _event(forward, j, status, t0, name, rejected):
         size = float(np.linalg.norm(forward.innovation[m.row_start[j]:m.row_start[j + 1]]))
         if size >= SEVERE_JUMP_M:
             return Doubt("forced", float(t0), float(m.time[j]),
-                         f"{what} forced in with the covariance inflated, {size:.2f} m from the filter: the filter and "
-                         f"the GNSS disagreed by more than {SEVERE_JUMP_M:g} m at sigmas that said otherwise (a heading "
-                         "lost or given wrong, a model error, or a GNSS error beyond its sigma)", name, True)
+                         f"{what} forced in with the covariance inflated, {size:.2f} m from the filter: the filter "
+                         f"and the GNSS disagreed by more than {SEVERE_JUMP_M:g} m at sigmas that said otherwise (a "
+                         "heading lost or given wrong, a model error, or a GNSS error beyond its sigma)", name, True)
     return Doubt("forced", float(t0), float(m.time[j]), f"{what} forced in with the covariance inflated", name)
 
 
@@ -200,21 +201,16 @@ def verdict(doubts, measurement_summary):
     return not reasons, reasons
 
 
-COURSE_CHECK_BASELINE_S = 2.0
-"""[s] the position differences whose course :func:`gyro_scale_against_course` takes where the fixes have
-no velocity: 2 m fixes give 1.4 m/s of noise over it, a few degrees at the 5 m/s it counts from upwards;
-the unit mistake it looks for is a factor of 57."""
-
-
 def gyro_scale_against_course(imu: ImuData, gnss: GnssSolution, min_speed_mps=5.0, min_turn_rad=np.radians(90.0)):
     """(scale, correlation, total course change [rad]) of the GNSS course change per interval between fixes
     against the heading change the gyro integrates about the down direction (from the accelerometers);
     None where the drive turns less than ``min_turn_rad`` in all above ``min_speed_mps``. Position-only
-    fixes give their course from differences over :data:`COURSE_CHECK_BASELINE_S`. A scale near 1 is a gyro
-    in the declared unit; 57.3 one in rad/s declared as deg/s."""
+    fixes give their course from differences over :data:`~vanpos.ins.alignment.COURSE_BASELINE_S` (the
+    unit mistake it looks for is a factor of 57). A scale near 1 is a gyro in the declared unit; 57.3 one
+    in rad/s declared as deg/s."""
     if len(imu) < 10 or len(gnss) < 10:
         return None
-    v_n = gnss.v_n if gnss.v_n is not None else gnss_velocity(gnss, baseline_s=COURSE_CHECK_BASELINE_S)[0]
+    v_n = gnss_velocity(gnss, baseline_s=COURSE_BASELINE_S)[0]  # the receiver's own where it has one
     speed = np.hypot(v_n[:, 0], v_n[:, 1])
     course = np.arctan2(v_n[:, 1], v_n[:, 0])
     down = -imu.f_b / np.maximum(np.linalg.norm(imu.f_b, axis=1, keepdims=True), 1e-9)

@@ -402,7 +402,6 @@ class Measurements:
                      np.broadcast_to(np.eye(3) * sd_mps ** 2, (n, 3, 3)), np.zeros(3))
         return self
 
-
     def add_zero_rate(self, imu, windows, rate_noise_density, rate_hz=10.0):
         """Zero angular rate inside each parked (start, end) window [GPS s]: the gyro's mean rate over each
         ``1 / rate_hz`` s interval of the ``imu`` (:class:`~vanpos.containers.ImuData`) is the Earth rate.

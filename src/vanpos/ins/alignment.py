@@ -11,6 +11,15 @@ from vanpos.containers import GnssSolution, ImuData
 from vanpos.errors import VanposInputError
 
 
+MIN_COURSE_SPEED = 3.0
+"""[m/s] slowest GNSS speed at which the course is taken as the heading's (a parked start's, an IMU gap's
+turn): below it a car's course turns with its steering faster than the fixes follow."""
+COURSE_BASELINE_S = 2.0
+"""[s] the position differences a course is taken over where the fixes have no velocity (an IMU gap's
+turn, the gyro-unit check): 2 m fixes give 1.4 m/s of noise over it, a few degrees at speed; the
+neighbouring epochs' difference at 10 Hz is 14 m/s."""
+
+
 def heading_change(imu: ImuData, start, stop, t0, t1):
     """[rad] the heading change the gyro integrates from ``t0`` to ``t1`` [s] after the vehicle was parked
     over IMU rows ``start:stop``: the rates less their parked mean (the gyro bias and the Earth rate,

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vanpos.containers import ImuData
+from vanpos.ins.alignment import COURSE_BASELINE_S, MIN_COURSE_SPEED, gnss_velocity
 from vanpos.rotation import wrap_pi as wrap
 
 GAP_FACTOR = 1.5
@@ -31,11 +32,6 @@ MIN_RATE_SD = np.radians(0.5)
 COURSE_BRIDGE_SD = np.radians(3.0)
 """[rad] sigma of a heading change taken from the GNSS course over a gap: the course's noise at a few
 m/s plus the side slip of a car (the 2 degrees of a course heading, and some)."""
-COURSE_BASELINE_S = 2.0
-"""[s] position differences whose course bridges a gap where the fixes have no velocity: 2 m fixes give
-1.4 m/s of noise over it (a few degrees at speed, in the gap's sigma), neighbouring 10 Hz epochs 14 m/s."""
-MIN_COURSE_SPEED = 3.0
-"""[m/s] slowest GNSS speed at which the course is taken as the heading's."""
 
 
 @dataclass
@@ -79,6 +75,7 @@ def bridge_gaps(imu: ImuData, gnss=None, factor=GAP_FACTOR):
     if not len(after):
         return imu, []
     rate, force = imu.omega_ib_b, imu.f_b
+    courses = _courses(gnss)
     pieces_t, pieces_w, pieces_f, pieces_q = [], [], [], []
     gaps = []
     last = 0
@@ -94,7 +91,7 @@ def bridge_gaps(imu: ImuData, gnss=None, factor=GAP_FACTOR):
         width = max(int(round(span / nominal)), 10)
         sd_a = max(_deviation(force, k, width), MIN_ACCEL_SD)
         sd_w = max(_largest(rate, k, width), MIN_RATE_SD)
-        found = _course_change(gnss, t0, t1)
+        found = _course_change(gnss, courses, t0, t1)
         course = found is not None
         if course:
             turn, sd_turn = found
@@ -145,13 +142,24 @@ def _deviation(x, k, width):
     return float(np.sqrt(np.mean(np.concatenate(parts) ** 2)))  # per axis
 
 
-def _course_change(gnss, t0, t1):
+def _courses(gnss):
+    """(course [rad], its sigma [rad] beyond :data:`COURSE_BRIDGE_SD`, speed [m/s]) at every fix of ``gnss``,
+    or None without one: the receiver's velocity (sigma 0: the bridge's sigma holds its noise), or the
+    differences of the positions over :data:`~vanpos.ins.alignment.COURSE_BASELINE_S` with their noise."""
+    if gnss is None or (gnss.v_n is None and len(gnss) < 3):
+        return None
+    v, cov = gnss_velocity(gnss, baseline_s=COURSE_BASELINE_S)
+    speed = np.hypot(v[:, 0], v[:, 1])
+    sd = np.zeros(len(gnss)) if gnss.v_n is not None else \
+        np.sqrt(0.5 * (cov[:, 0, 0] + cov[:, 1, 1])) / np.maximum(speed, 1e-9)
+    return np.arctan2(v[:, 1], v[:, 0]), sd, speed
+
+
+def _course_change(gnss, courses, t0, t1):
     """(course change [rad] from ``t0`` to ``t1`` along the GNSS fixes between (unwrapped), its sigma
-    beyond :data:`COURSE_BRIDGE_SD`), or None where the solution is slow, or has no fix within 1.5 s of
-    either end or a hole of more than 1.5 s in between. Position-only fixes give their course from
-    differences over :data:`COURSE_BASELINE_S`, the sigma from their noise at both ends (0 for a
-    receiver's velocity, whose noise the bridge's sigma holds)."""
-    if gnss is None or len(gnss) < 3:
+    beyond :data:`COURSE_BRIDGE_SD`) from the fixes' ``courses`` (:func:`_courses`), or None where the
+    solution is slow, or has no fix within 1.5 s of either end or a hole of more than 1.5 s in between."""
+    if courses is None:
         return None
     sel = np.flatnonzero((gnss.time >= t0 - 1.5) & (gnss.time <= t1 + 1.5))
     if len(sel) < 2:
@@ -159,16 +167,9 @@ def _course_change(gnss, t0, t1):
     t = gnss.time[sel]
     if t[0] > t0 or t[-1] < t1 or np.any(np.diff(t) > 1.5):
         return None
-    if gnss.v_n is not None:
-        v, sd = gnss.v_n[sel], np.zeros(len(sel))
-    else:
-        from vanpos.ins.alignment import gnss_velocity
-
-        v_all, cov = gnss_velocity(gnss, baseline_s=COURSE_BASELINE_S)
-        v = v_all[sel]
-        sd = np.sqrt(0.5 * (cov[sel, 0, 0] + cov[sel, 1, 1])) / np.maximum(np.hypot(v[:, 0], v[:, 1]), 1e-9)
-    if np.any(np.hypot(v[:, 0], v[:, 1]) < MIN_COURSE_SPEED):
+    course, sd, speed = (x[sel] for x in courses)
+    if np.any(speed < MIN_COURSE_SPEED):
         return None
-    course = np.unwrap(np.arctan2(v[:, 1], v[:, 0]))
+    course = np.unwrap(course)
     return (float(np.interp(t1, t, course) - np.interp(t0, t, course)),
             float(np.hypot(np.interp(t0, t, sd), np.interp(t1, t, sd))))
