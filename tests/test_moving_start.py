@@ -15,6 +15,7 @@ from vanpos.filter.integration import AidingOptions, Antenna, IntegrationOptions
     integrate, parked_course
 from vanpos.filter.measurements import KIND, USED
 from vanpos.filter.options import FilterOptions
+from vanpos.ins.alignment import gnss_velocity
 from vanpos.io.nmea import SD_BY_QUALITY
 from vanpos.sim import parse_scenario, simulate
 from vanpos.simulated import dataset_inputs
@@ -459,8 +460,13 @@ def test_a_parked_course_across_a_gnss_gap_is_a_chord_of_its_real_span(seed):
 start_s = 31.0
 end_s = 41.0
 """
-    *_, (_, sd, _, _), error = _parked_course_of(text, seed)
+    ds, _, positions, window, (_, sd, t_course, baseline), error = _parked_course_of(text, seed)
     assert abs(error) < 3.0 * np.degrees(sd)
+    _, _, t_lo, t_hi = gnss_velocity(positions, baseline_s=baseline, spans=True)
+    last = int(np.searchsorted(positions.time, ds.truth.time[0] + 31.0)) - 1  # the last fix before the gap
+    assert t_hi[last] - t_lo[last] > 10.0  # its difference spans the gap
+    assert np.any(np.isclose(0.5 * (t_lo + t_hi), t_course, rtol=0.0, atol=1e-6))  # the course is dated at a span's middle
+    assert np.all(t_lo[np.isclose(0.5 * (t_lo + t_hi), t_course, rtol=0.0, atol=1e-6)] >= window[1])  # not into the stop
 
 
 def test_a_start_too_uncertain_for_the_linear_filter_is_said_parked_too():
