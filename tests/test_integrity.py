@@ -25,6 +25,12 @@ def _run(ds, inputs, imu=None, antennas=None, smoother=True):
     return integrate(imu or ds.imu, antennas or inputs.antennas, inputs.static_windows, inputs.noise, options)
 
 
+def _positions_only(antenna):
+    g = antenna.gnss
+    return Antenna(antenna.name, GnssSolution(g.time, g.lla, g.cov_ned, None, None, g.quality, g.n_sat),
+                   antenna.lever_arm_m)
+
+
 def _drop(imu, t0, t1):
     keep = (imu.time <= t0) | (imu.time >= t1)
     return ImuData(imu.time[keep], imu.dtheta_b[keep], imu.dv_b[keep])
@@ -80,10 +86,7 @@ def test_imu_gap_with_position_only_fixes_turns_through_their_course(van):
     ds, inputs = van
     start = ds.truth.time[0]
     gap = (start + 103.0, start + 108.0)
-    g = inputs.antennas[0].gnss
-    antenna = Antenna(inputs.antennas[0].name, GnssSolution(g.time, g.lla, g.cov_ned, None, None, g.quality, g.n_sat),
-                      inputs.antennas[0].lever_arm_m)
-    result = _run(ds, inputs, _drop(ds.imu, *gap), antennas=[antenna])
+    result = _run(ds, inputs, _drop(ds.imu, *gap), antennas=[_positions_only(inputs.antennas[0])])
     assert len(result.imu_gaps) == 1 and result.imu_gaps[0].course_bridged
     for label, traj in (("forward", result.forward.trajectory), ("smoothed", result.smoothed)):
         err = errors_against_truth(traj, ds.truth)
@@ -95,9 +98,14 @@ def test_imu_gap_with_position_only_fixes_turns_through_their_course(van):
         assert np.all(pos <= 3.0) and np.all(heading <= 3.0)
 
 
-def test_persistent_gnss_step_reinitialises_the_position_not_the_attitude(van):
+@pytest.mark.parametrize("fixes", ["with velocity", "position-only"])
+def test_persistent_gnss_step_reinitialises_the_position_not_the_attitude(van, fixes):
+    """Position-only, the fixes' course across the step is tens of m/s off: the reset comes first (the
+    run's innovations are one vector), so it never re-aligns the heading."""
+    from vanpos.filter.measurements import REALIGN
+
     ds, inputs = van
-    primary = inputs.antennas[0]
+    primary = inputs.antennas[0] if fixes == "with velocity" else _positions_only(inputs.antennas[0])
     g = primary.gnss
     step_at = ds.truth.time[0] + 215.0  # cruising, after the last turn
     lla = g.lla.copy()
@@ -109,8 +117,9 @@ def test_persistent_gnss_step_reinitialises_the_position_not_the_attitude(van):
     fwd = result.forward
     m = fwd.measurements
     resets = m.time[fwd.status == RESET]
-    print(f"resets at {resets - step_at} s after the step")
+    print(f"{fixes}: resets at {resets - step_at} s after the step")
     assert len(resets) == 1 and step_at < resets[0] < step_at + 10.0
+    assert not np.any(fwd.status == REALIGN)
     for label, traj in (("forward", fwd.trajectory), ("smoothed", result.smoothed)):
         err = errors_against_truth(traj, ds.truth)
         heading = np.degrees(np.abs(err["attitude"][:, 2]))
@@ -176,34 +185,72 @@ def test_a_wrong_given_heading_is_realigned_not_forced(van):
     assert any(d.kind == "realignment" and d.severe for d in doubts)
 
 
-def test_a_wrong_given_heading_with_position_only_fixes_is_said_untrustworthy(van):
-    """The same reversed heading with fixes that have no velocity: nothing re-aligns (re-alignment turns the
-    heading to a measured velocity's course), so the heading stays ~180 deg off at a small sigma and the
-    positions are forced in, tens of metres from the filter each time. Before, those forced runs were mild
-    doubts and the verdict was 'trustworthy'; a position forced in more than the mapping tolerance from the
-    filter is severe now, and the verdict says so. (The real drive's forced positions are 0.10-0.35 m.)"""
+def test_a_wrong_given_heading_with_position_only_fixes_is_realigned_to_their_course(van):
+    """The same reversed heading with fixes that have no velocity: the positions' innovations grow past the
+    gate, and the forced one re-aligns the heading to the course of the fixes over 2 s (their noise in the
+    heading's sigma) before it is taken, instead of forcing positions in tens of metres from the filter with
+    the heading left reversed at a small sigma (what happened before: 30-120 m, verdict 'trustworthy')."""
     from vanpos.filter.integrity import doubtful_periods, verdict
-    from vanpos.filter.measurements import FORCED
+    from vanpos.filter.measurements import FORCED, REALIGN
 
     ds, inputs = van
-    g = inputs.antennas[0].gnss
-    positions = GnssSolution(g.time, g.lla, g.cov_ned, None, None, g.quality, g.n_sat)
     options = IntegrationOptions(FilterOptions("full21", inputs.gnss_error),
                                  AidingOptions(heading=np.radians(180.0), heading_sd=np.radians(1.0)), False)
-    antenna = inputs.antennas[0]
-    result = integrate(ds.imu, [Antenna(antenna.name, positions, antenna.lever_arm_m)], inputs.static_windows,
-                       inputs.noise, options)
-    traj = result.forward.trajectory
+    result = integrate(ds.imu, [_positions_only(inputs.antennas[0])], inputs.static_windows, inputs.noise, options)
+    fwd = result.forward
+    traj = fwd.trajectory
+    realigned = fwd.measurements.time[fwd.status == REALIGN] - ds.truth.time[0]
     err = errors_against_truth(traj, ds.truth)["attitude"][:, 2]
     later = traj.time > ds.truth.time[0] + 120.0
+    end = traj.time > traj.time[-1] - 60.0
     inside = float(np.mean(np.abs(err[later]) <= 3.0 * traj.sd_rph[later, 2]))
-    print(f"heading error after 120 s up to {np.degrees(np.abs(err[later])).max():.1f} deg, {inside:.3f} inside 3 sigma")
-    assert np.degrees(np.abs(err[later])).max() > 90.0 and inside < 0.5  # lost and sure of it: what must be caught
+    print(f"re-aligned at {realigned.round(1)} s; heading error after 120 s up to "
+          f"{np.degrees(np.abs(err[later])).max():.2f} deg, {inside:.3f} inside 3 sigma; over the last minute up to "
+          f"{np.degrees(np.abs(err[end])).max():.2f} deg; {np.count_nonzero(fwd.status == FORCED)} forced")
+    assert len(realigned) >= 1 and realigned[0] < 80.0  # soon after it starts moving at 60 s
+    assert np.degrees(np.abs(err[later])).max() < 10.0  # back from 180 deg
+    assert inside >= 0.95
+    assert np.degrees(np.abs(err[end])).max() < 2.0
+    doubts = doubtful_periods(result, options.filter, inputs.noise)
+    severe = [d for d in doubts if d.kind == "realignment" and d.severe]
+    print(f"    {severe[0].message}")
+    assert severe and "course of the fixes" in severe[0].message
+    assert not verdict(doubts, fwd.measurement_summary())[0]
+
+
+def test_a_position_forced_in_far_from_the_filter_is_severe_and_does_not_turn_the_heading(van):
+    """Position-only fixes that drift off beyond their sigma for 20 s while cruising (a multipath ramp to
+    10 m east, not a jump: the innovations grow): they are rejected, then forced in with the covariance
+    inflated. Their course barely differs from the heading, so nothing re-aligns; a position forced in
+    1 m or more from the filter is a severe doubt (the filter and the GNSS disagreed by that much at sigmas
+    that said otherwise), and the verdict says so. (The real drive's forced positions are 0.10-0.35 m.)"""
+    from vanpos.filter.integrity import doubtful_periods, verdict
+    from vanpos.filter.measurements import FORCED, REALIGN
+
+    ds, inputs = van
+    antenna = _positions_only(inputs.antennas[0])
+    g = antenna.gnss
+    t = g.time - (ds.truth.time[0] + 200.0)
+    ramp = np.clip(t, 0.0, 20.0) * 0.5 * (t < 20.0)  # 0.5 m/s east for 20 s, then back on the truth
+    lla = g.lla.copy()
+    lla[:, 1] += ramp / (6.37e6 * np.cos(lla[0, 0]))
+    antenna = Antenna(antenna.name, GnssSolution(g.time, lla, g.cov_ned, None, None, g.quality, g.n_sat),
+                      antenna.lever_arm_m)
+    options = IntegrationOptions(FilterOptions("full21", inputs.gnss_error), AidingOptions(), True)
+    result = integrate(ds.imu, [antenna], inputs.static_windows, inputs.noise, options)
+    fwd = result.forward
     doubts = doubtful_periods(result, options.filter, inputs.noise)
     severe = [d for d in doubts if d.kind == "forced" and d.severe]
-    print(f"{np.count_nonzero(result.forward.status == FORCED)} forced; severe: {severe[0].message}")
+    print(f"{np.count_nonzero(fwd.status == FORCED)} forced, {np.count_nonzero(fwd.status == REALIGN)} re-aligned; "
+          f"severe: {severe[0].message if severe else None}")
     assert severe and "m from the filter" in severe[0].message
-    assert not verdict(doubts, result.forward.measurement_summary())[0]
+    assert not np.any(fwd.status == REALIGN)
+    assert not verdict(doubts, fwd.measurement_summary())[0]
+    for label, traj in (("forward", fwd.trajectory), ("smoothed", result.smoothed)):
+        err = np.abs(errors_against_truth(traj, ds.truth)["attitude"][:, 2])
+        inside = float(np.mean(err <= 3.0 * traj.sd_rph[:, 2]))
+        print(f"{label}: heading error up to {np.degrees(err.max()):.3f} deg, {inside:.3f} inside 3 sigma")
+        assert np.degrees(err.max()) < 5.0 and inside >= 0.95  # pulled by the ramp, not turned
 
 
 def test_gnss_that_does_not_overlap_the_imu_is_an_error_saying_so(van):

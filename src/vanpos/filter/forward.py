@@ -304,7 +304,7 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
              kernel.misalignment_pairs(), bool(state_layout.vertical_reset), float(options.max_interval_s),
              int(options.max_rejections))
     meas_in = (meas.time, meas.kind, meas.source, meas.lever_arm_m, meas.row_start, meas.value, meas.use, meas.cov_start,
-               meas.cov, gate_thresholds(dof, options.gate_probability))
+               meas.cov, gate_thresholds(dof, options.gate_probability), np.ascontiguousarray(meas.course))
     n_nav = state_layout.n_navigation
     packed = n * (n + 1) // 2  # the covariances' upper triangles: half the memory, exactly
     carry = new_carry(start_in, n, max(1, int(meas.source.max()) + 1) if n_meas else 1)

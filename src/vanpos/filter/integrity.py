@@ -148,9 +148,13 @@ def _jump(forward, j, t0, name):
 
 
 def _realign(forward, j, t0, name):
-    return Doubt("realignment", float(t0), float(forward.measurements.time[j]),
-                 "the filter had lost its heading (the velocity's innovations grew past the gate): re-aligned to "
-                 "the GNSS course", name, True)
+    m = forward.measurements
+    if KIND_TABLE[int(m.kind[j])].name == "position":
+        why = ("the positions' innovations grew past the gate and the course of the fixes disagreed with the "
+               "heading): re-aligned to that course")
+    else:
+        why = "the velocity's innovations grew past the gate): re-aligned to the GNSS course"
+    return Doubt("realignment", float(t0), float(m.time[j]), f"the filter had lost its heading ({why}", name, True)
 
 
 def prior_sigmas(options, noise, span_s):

@@ -50,9 +50,14 @@ WORK_ROWS = 8
 MAX_INFLATION = 1e4
 """Largest covariance inflation of one forced measurement."""
 REALIGN_SPEED = 5.0
-"""[m/s] slowest measured speed at which a forced velocity re-aligns the heading to its course."""
+"""[m/s] slowest measured speed at which a forced velocity (or a forced position's course) re-aligns the
+heading to its course."""
 REALIGN_HEADING_SD = math.radians(5.0)
 """Heading sigma added at a re-alignment besides the turn it made (side slip, mounting)."""
+REALIGN_SIGMAS = 3.0
+"""A forced position re-aligns the heading to its fixes' course only where the two disagree by more than
+this many sigmas of the heading, the course and :data:`REALIGN_HEADING_SD` together: a filter that lost its
+heading, not one whose position drifted in an outage (that is forced in as it is)."""
 JUMP_CONSISTENCY = 0.2
 """A run of rejected measurements is a jump of the measured quantity (re-initialise) when every
 innovation of the run is within this fraction of the first one's size from it; growing innovations are a
@@ -517,6 +522,20 @@ def _offset(estimates, t, t_ref, off):
 
 
 @njit(cache=True, inline="always")
+def _course_turn(state, C, course_n, course_e):
+    """[rad] the heading turn that puts the nose along the course (``course_n``, ``course_e`` [m/s]), or
+    against it where the filter's own velocity points backwards in b: integrated from the body's
+    accelerations, its sense of travel holds whatever the heading error (a vehicle reversing). ``C``
+    scratch (3, 3)."""
+    dcm_from_quat(state[6:10], C)
+    course = math.atan2(course_e, course_n)
+    if C[0, 0] * state[3] + C[1, 0] * state[4] + C[2, 0] * state[5] < 0.0:
+        course += math.pi
+    turn = course - math.atan2(C[1, 0], C[0, 0])
+    return math.atan2(math.sin(turn), math.cos(turn))
+
+
+@njit(cache=True, inline="always")
 def _store(state, out_lla, out_v, out_q, k):
     for i in range(3):
         out_lla[k, i] = state[i]
@@ -543,9 +562,11 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
     max_rejections); ``kinds`` = (reset_state, reset_row, reset_sign) per kind code
     (:func:`vanpos.filter.measurements.kind_arrays`); ``meas`` = (time (M,) sorted, kind (M,), source (M,),
     lever_arm_m (M, 3), row_start (M + 1,), value (R,), use (R,), cov_start (M + 1,), cov (flattened
-    blocks), gate (M,) chi-square thresholds); after ``max_rejections`` consecutive rejections of one
-    source the next is FORCED (or RESET, for a kind that re-initialises a block after a jump; or REALIGN,
-    for a kind that re-aligns the heading while moving after its innovations grew).
+    blocks), gate (M,) chi-square thresholds, course (M, 3) a horizontal velocity and its variance per axis
+    to re-align to, NaN where none); after ``max_rejections`` consecutive rejections of one source the next
+    is FORCED (or RESET, for a kind that re-initialises a block after a jump; or REALIGN, for a kind that
+    re-aligns the heading while moving after its innovations grew, or a measurement with a course that
+    disagrees with the heading beyond :data:`REALIGN_SIGMAS`: it is then taken against the re-aligned state).
 
     Outputs: ``nav_out`` = (lla, v_n (N, 3), q_nb (N, 4)); ``epoch_out`` = per epoch (E,) the sample index,
     P before / after the update (packed upper triangles, :func:`vanpos.filter.kalman.pack_symmetric`), Phi from the previous epoch (its navigation rows (E, n_nav, n) and
@@ -557,7 +578,7 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
     state0, sensor0, P0 = start
     active, q_psd, tau, off, pairs, vertical_reset, max_interval, max_rejections = model
     reset_state, reset_row, reset_sign, reinit_block, realigns = kinds
-    m_time, m_kind, m_source, m_lever, m_row_start, m_value, m_use, m_cov_start, m_cov, m_gate = meas
+    m_time, m_kind, m_source, m_lever, m_row_start, m_value, m_use, m_cov_start, m_cov, m_gate, m_course = meas
     out_lla, out_v, out_q = nav_out
     ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_sensor = epoch_out
     m_innov, m_nis, m_status = meas_out
@@ -617,6 +638,11 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
     capacity = ep_k.shape[0]
     e = 0
     t_ref = time[0]
+    realigned = -1  # the measurement re-aligned to its course, taken again against the re-aligned state
+    h_row = -1  # the heading's row in P
+    for r in range(n):
+        if active[r] == att + 2:
+            h_row = r
     if k0 == 0:
         for j in range(n_meas):
             m_status[j] = _NOT_REACHED
@@ -795,6 +821,16 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
                 reinit = forced and reinit_block[kind] >= 0 and spread <= JUMP_CONSISTENCY * math.sqrt(size)
                 realign = forced and not reinit and realigns[kind] and \
                     math.hypot(m_value[r0], m_value[r0 + 1]) >= REALIGN_SPEED
+                course_n, course_e, course_var = m_value[r0], m_value[r0 + 1], -1.0
+                if forced and not reinit and not realigns[kind] and j != realigned and h_row >= 0 \
+                        and math.isfinite(m_course[j, 0]):
+                    # a position's course: only where the heading is lost against it, not drifted
+                    course_n, course_e, course_var = m_course[j, 0], m_course[j, 1], m_course[j, 2]
+                    speed = math.hypot(course_n, course_e)
+                    if speed >= REALIGN_SPEED:
+                        turn = _course_turn(state, C, course_n, course_e)
+                        doubt = P[h_row, h_row] + course_var / (speed * speed) + REALIGN_HEADING_SD ** 2
+                        realign = turn * turn > REALIGN_SIGMAS * REALIGN_SIGMAS * doubt
                 if realign:
                     # Lost: turn the heading to the course and take the measured velocity, growing their
                     # variances by the change (process noise: the smoother does not carry the old heading
@@ -802,26 +838,30 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
                     # against the course where the filter's own velocity points backwards in b: integrated
                     # from the body's accelerations, its sense of travel holds whatever the heading error
                     # (a vehicle reversing).
-                    dcm_from_quat(state[6:10], C)
-                    course = math.atan2(m_value[r0 + 1], m_value[r0])
-                    if C[0, 0] * state[3] + C[1, 0] * state[4] + C[2, 0] * state[5] < 0.0:
-                        course += math.pi
-                    turn = course - math.atan2(C[1, 0], C[0, 0])
-                    turn = math.atan2(math.sin(turn), math.cos(turn))
+                    # (a position's course: the horizontal velocity set to it, the vertical kept)
+                    turn = _course_turn(state, C, course_n, course_e)
+                    speed = math.hypot(course_n, course_e)
                     dxp[:] = 0.0
                     dxp[att + 2] = turn
                     for i in range(3):
-                        dxp[vel + i] = state[3 + i] - m_value[r0 + i]
+                        if course_var < 0.0:
+                            dxp[vel + i] = state[3 + i] - m_value[r0 + i]
+                        elif i < 2:
+                            dxp[vel + i] = state[3 + i] - (course_n if i == 0 else course_e)
                     # the position drifted as far as the vehicle went while lost, at the wrong heading
-                    lost = (m_time[j] - run_t0[src] + 1.0) * math.hypot(m_value[r0], m_value[r0 + 1]) * \
-                        abs(2.0 * math.sin(0.5 * turn))
+                    lost = (m_time[j] - run_t0[src] + 1.0) * speed * abs(2.0 * math.sin(0.5 * turn))
                     for r in range(n):
                         pr = active[r]
                         grow = 0.0
                         if pr == att + 2:
                             grow = turn * turn + REALIGN_HEADING_SD * REALIGN_HEADING_SD
+                            if course_var >= 0.0:
+                                grow += course_var / (speed * speed)
                         elif vel <= pr < vel + 3:
-                            grow = dxp[pr] * dxp[pr] + m_cov[c0 + (pr - vel) * nr + (pr - vel)]
+                            if course_var < 0.0:
+                                grow = dxp[pr] * dxp[pr] + m_cov[c0 + (pr - vel) * nr + (pr - vel)]
+                            elif pr < vel + 2:
+                                grow = dxp[pr] * dxp[pr] + course_var
                         elif off[POS] <= pr < off[POS] + 2:
                             grow = lost * lost
                         elif off[BG] <= pr < off[BG] + 3:
@@ -835,6 +875,9 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
                         dx_total[i] += dxp[i]
                     rejections[src] = 0
                     m_status[j] = _REALIGN
+                    if course_var >= 0.0:  # the position itself, against the re-aligned state
+                        realigned = j
+                        continue
                     j += 1
                     continue
                 if reinit:
@@ -888,6 +931,8 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
                         run_spread[src] = max(run_spread[src], math.sqrt(spread))
                     rejections[src] += 1
                     m_status[j] = _REJECTED
+                if j == realigned:
+                    m_status[j] = _REALIGN
                 j += 1
             ep_k[e] = k
             pack_symmetric(P, ep_Pp[e])

@@ -15,7 +15,7 @@ covariances flattened row-major with ``cov_start`` ``(M + 1,)``. Results come ba
 into an ``(M_s, rows)`` table.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -33,7 +33,9 @@ jump moves that block alone — the position, not the attitude — and the smoot
 across the reset. REALIGN: such a measurement of a kind that re-aligns (a GNSS velocity while moving,
 the run's innovations growing: the filter has lost its heading): the heading is turned to the course and
 the velocity set to the measured one, their variances grown by the change, instead of forcing the
-measurement into a wrong attitude."""
+measurement into a wrong attitude; or a position with a course (:class:`PackedMeasurements`) that
+disagrees with the heading beyond the kernel's ``REALIGN_SIGMAS``: re-aligned to that course, then taken
+against the re-aligned state."""
 
 
 @dataclass(frozen=True)
@@ -129,6 +131,7 @@ class _Chunk:
     cov: np.ndarray        # (M, r, r)
     lever_arm_m: np.ndarray    # (M, 3)
     use: np.ndarray        # (M, r) rows that enter the filter
+    course: np.ndarray | None = None   # (M, 3) re-alignment course, see PackedMeasurements
 
 
 @dataclass
@@ -137,7 +140,10 @@ class PackedMeasurements:
 
     Per measurement (M,): ``time`` GPS s, ``kind``, ``source`` (index into ``sources``), ``lever_arm_m``
     (M, 3); ``row_start`` (M + 1,) into the per-row ``value``, ``use`` (R,); ``cov_start`` (M + 1,) into
-    ``cov`` (row-major blocks).
+    ``cov`` (row-major blocks). ``course`` (M, 3): a horizontal velocity north, east [m/s] and its variance per
+    axis [m^2/s^2] that a forced measurement of this one's source may re-align the heading to (a position's,
+    from differences of the fixes where the source has no velocity measurement), never a measurement
+    itself; NaN where there is none.
     """
 
     time: np.ndarray
@@ -150,6 +156,11 @@ class PackedMeasurements:
     cov_start: np.ndarray
     cov: np.ndarray
     sources: list
+    course: np.ndarray = None
+
+    def __post_init__(self):
+        if self.course is None:
+            self.course = np.full((len(self.time), 3), np.nan)
 
     def __len__(self):
         return len(self.time)
@@ -201,10 +212,10 @@ class Measurements:
         """True when no measurement has been added."""
         return cls()
 
-    def add(self, source, kind, time, value, cov, lever_arm_m, use=None):
+    def add(self, source, kind, time, value, cov, lever_arm_m, use=None, course=None):
         """Measurements of one ``source`` and ``kind`` (code or name): ``time`` (M,), ``value`` (M, r),
         ``cov`` (M, r, r), ``lever_arm_m`` (3,) or (M, 3), ``use`` (r,) or (M, r) rows that enter the filter
-        (default all). A used row with a non-finite value or a variance that is not positive is an
+        (default all), ``course`` (M, 3) or None (:class:`PackedMeasurements`). A used row with a non-finite value or a variance that is not positive is an
         error naming the source: believed exactly, or never usable, it would mislead the filter."""
         code = KIND[kind].code if isinstance(kind, str) else int(kind)
         if not 0 <= code < len(KIND_TABLE):
@@ -230,7 +241,9 @@ class Measurements:
                                    f"{variance[k].tolist()}", field=source)
         if source not in self.sources:  # one source per name: the report counts by source
             self.sources.append(source)
-        self.chunks.append(_Chunk(source, code, time, value, cov, lever, use))
+        if course is not None:
+            course = np.asarray(course, dtype=float).reshape(n, 3)
+        self.chunks.append(_Chunk(source, code, time, value, cov, lever, use, course))
         self._packed = None
         return self
 
@@ -256,6 +269,7 @@ class Measurements:
         value = np.empty(row_start[-1])
         use = np.empty(row_start[-1], np.int64)
         cov = np.empty(cov_start[-1])
+        course = np.full((len(order), 3), np.nan)
         first = 0
         for c, n in zip(chunks, counts):
             at = where[first:first + n]
@@ -263,19 +277,26 @@ class Measurements:
             value[row_start[at][:, None] + np.arange(r)] = c.value
             use[row_start[at][:, None] + np.arange(r)] = c.use
             cov[cov_start[at][:, None] + np.arange(r * r)] = c.cov.reshape(n, r * r)
+            if c.course is not None:
+                course[at] = c.course
             first += n
         self._packed = PackedMeasurements(
             time[order], np.repeat([c.kind for c in chunks], counts)[order],
             np.repeat([self.sources.index(c.source) for c in chunks], counts)[order],
             np.ascontiguousarray(np.concatenate([c.lever_arm_m for c in chunks])[order]), row_start, value, use, cov_start,
-            cov, list(self.sources))
+            cov, list(self.sources), course)
         return self._packed
 
     # --- builders, one per kind -------------------------------------------------------------------
 
     def add_gnss(self, name, gnss, lever_arm_m, velocity=True, correlated=None, white_factor=None,
-                 velocity_factor=None):
+                 velocity_factor=None, course=True):
         """GNSS position (and velocity, where the solution has it) of one antenna.
+
+        Without velocity measurements (none in the solution, or ``velocity`` false) and with ``course``,
+        each position carries the course of the fixes' differences over
+        :data:`~vanpos.ins.alignment.COURSE_BASELINE_S` to re-align a lost heading to
+        (:class:`PackedMeasurements`), as a velocity measurement's own value is.
 
         ``correlated``: the correlated GNSS position error the filter carries as a state
         (:class:`vanpos.filter.noise.GnssErrorModel`), or None. The solution's covariance is the total
@@ -290,8 +311,15 @@ class Measurements:
             cov = white_part(cov * correlated.stated_scale ** 2, correlated.sd_ned)
         if white_factor is not None:
             cov = cov * np.asarray(white_factor, dtype=float)[:, None, None]
-        self.add(f"{name} position", POSITION, gnss.time, gnss.lla, cov, lever)
-        if velocity and gnss.v_n is not None:
+        with_velocity = velocity and gnss.v_n is not None
+        along = None
+        if course and not with_velocity and len(gnss) >= 3:
+            from vanpos.ins.alignment import COURSE_BASELINE_S, gnss_velocity
+
+            v, cov_v = gnss_velocity(replace(gnss, v_n=None, cov_v_ned=None), baseline_s=COURSE_BASELINE_S)
+            along = np.column_stack([v[:, 0], v[:, 1], 0.5 * (cov_v[:, 0, 0] + cov_v[:, 1, 1])])
+        self.add(f"{name} position", POSITION, gnss.time, gnss.lla, cov, lever, course=along)
+        if with_velocity:
             cov_v = gnss.cov_v_ned
             if velocity_factor is not None:
                 cov_v = cov_v * np.asarray(velocity_factor, dtype=float)[:, None, None]
