@@ -171,3 +171,32 @@ def test_a_measurement_believed_exactly_or_never_usable_is_an_error():
         Measurements().add_height("benchmark", [0.0, 1.0], [1600.0, np.nan], 0.03)
     # an unused row may hold anything: the baseline's elevation row when only the azimuth is given
     Measurements().add_baseline("baseline", [0.0], [0.1], None, 0.01, None, np.array([1.0, 0.0, 0.0]))
+
+
+def test_position_only_fixes_carry_their_course_for_realignment_but_not_across_a_gap():
+    """Each position of a source without velocity measurements carries the 2 s difference of the fixes
+    (north, east [m/s], the variance per axis): 10 m/s north-east at 1 Hz with 1 m fixes is that course,
+    its variance 2 * 1 / 2^2 per axis (1 s and 2 / 1^2 on the edge of a gap); none at a lone fix in the gap,
+    whose difference would be a chord from one side of it to the other, and none at all where the source
+    has its own velocity measurements."""
+    from vanpos import geodesy
+    from vanpos.containers import GnssSolution
+    from vanpos.filter.measurements import Measurements
+
+    t = np.concatenate([np.arange(0.0, 20.0), [25.0], np.arange(30.0, 50.0)])
+    ned = np.column_stack([7.0 * t, 7.0 * t, np.zeros_like(t)])
+    lla0 = np.array([np.radians(45.0), np.radians(10.0), 100.0])
+    lla = geodesy.ecef2lla(geodesy.lla2ecef(lla0) + ned @ geodesy.mat_en(lla0[0], lla0[1]).T)
+    cov = np.repeat(np.eye(3)[None], len(t), axis=0)
+    gnss = GnssSolution(t, lla, cov)
+    course = Measurements().add_gnss("rover", gnss, np.zeros(3)).pack().course
+    assert np.all(np.isnan(course[t == 25.0]))
+    edge = (t == 0.0) | (t == 19.0) | (t == 30.0) | (t == 49.0)
+    inner = ~edge & (t != 25.0)
+    np.testing.assert_allclose(course[~np.isnan(course[:, 0]), :2], 7.0, rtol=1e-4)
+    np.testing.assert_allclose(course[inner, 2], 0.5)
+    np.testing.assert_allclose(course[edge, 2], 2.0)
+    with_velocity = GnssSolution(t, lla, cov, np.tile([7.0, 7.0, 0.0], (len(t), 1)), cov * 0.01)
+    assert np.all(np.isnan(Measurements().add_gnss("rover", with_velocity, np.zeros(3)).pack().course))
+    assert np.all(np.isfinite(Measurements().add_gnss("rover", with_velocity, np.zeros(3), velocity=False)
+                              .pack().course[inner]))

@@ -821,7 +821,9 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
                 reinit = forced and reinit_block[kind] >= 0 and spread <= JUMP_CONSISTENCY * math.sqrt(size)
                 realign = forced and not reinit and realigns[kind] and \
                     math.hypot(m_value[r0], m_value[r0 + 1]) >= REALIGN_SPEED
-                course_n, course_e, course_var = m_value[r0], m_value[r0 + 1], -1.0
+                course_n, course_e, course_var = 0.0, 0.0, -1.0  # course_var < 0: a velocity's own value
+                if realign:
+                    course_n, course_e = m_value[r0], m_value[r0 + 1]
                 if forced and not reinit and not realigns[kind] and j != realigned and h_row >= 0 \
                         and math.isfinite(m_course[j, 0]):
                     # a position's course: only where the heading is lost against it, not drifted

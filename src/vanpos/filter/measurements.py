@@ -296,7 +296,8 @@ class Measurements:
         Without velocity measurements (none in the solution, or ``velocity`` false) and with ``course``,
         each position carries the course of the fixes' differences over
         :data:`~vanpos.ins.alignment.COURSE_BASELINE_S` to re-align a lost heading to
-        (:class:`PackedMeasurements`), as a velocity measurement's own value is.
+        (:class:`PackedMeasurements`), as a velocity measurement's own value is; none where the difference
+        spans a gap in the fixes (more than 1.5 times its usual span).
 
         ``correlated``: the correlated GNSS position error the filter carries as a state
         (:class:`vanpos.filter.noise.GnssErrorModel`), or None. The solution's covariance is the total
@@ -316,8 +317,12 @@ class Measurements:
         if course and not with_velocity and len(gnss) >= 3:
             from vanpos.ins.alignment import COURSE_BASELINE_S, gnss_velocity
 
-            v, cov_v = gnss_velocity(replace(gnss, v_n=None, cov_v_ned=None), baseline_s=COURSE_BASELINE_S)
+            v, cov_v, t_lo, t_hi = gnss_velocity(replace(gnss, v_n=None, cov_v_ned=None), baseline_s=COURSE_BASELINE_S,
+                                                 spans=True)
             along = np.column_stack([v[:, 0], v[:, 1], 0.5 * (cov_v[:, 0, 0] + cov_v[:, 1, 1])])
+            # none across a gap in the fixes: a chord there is off by half the turn it spans
+            usual = max(COURSE_BASELINE_S, 2.0 * float(np.median(np.diff(gnss.time))))
+            along[t_hi - t_lo > 1.5 * usual] = np.nan
         self.add(f"{name} position", POSITION, gnss.time, gnss.lla, cov, lever, course=along)
         if with_velocity:
             cov_v = gnss.cov_v_ned
