@@ -31,6 +31,20 @@ def _positions_only(antenna):
                    antenna.lever_arm_m)
 
 
+def _tilt_inside(result, ds, after_s):
+    """Roll and pitch after ``after_s`` s: {product: fraction of the errors inside 3 sigma (2,)}, printed."""
+    out = {}
+    for label, traj in (("forward", result.forward.trajectory), ("smoothed", result.smoothed)):
+        if traj is None:
+            continue
+        err = errors_against_truth(traj, ds.truth)["attitude"][:, :2]
+        later = traj.time > ds.truth.time[0] + after_s
+        out[label] = np.mean(np.abs(err[later]) <= 3.0 * traj.sd_rph[later, :2], axis=0)
+        print(f"    {label}: roll / pitch error up to {np.degrees(np.abs(err[later]).max(axis=0)).round(3)} deg, "
+              f"{out[label].round(3)} inside 3 sigma")
+    return out
+
+
 def _drop(imu, t0, t1):
     keep = (imu.time <= t0) | (imu.time >= t1)
     return ImuData(imu.time[keep], imu.dtheta_b[keep], imu.dv_b[keep])
@@ -181,6 +195,9 @@ def test_a_wrong_given_heading_is_realigned_not_forced(van):
     print(f"    after 120 s {inside:.3f} of the heading errors inside 3 sigma")
     assert inside >= 0.95
     assert np.degrees(np.abs(err[end])).max() < 2.0
+    # the tilt learnt while parked is the body's: turned with the heading, not left pointing the old way
+    # (it was: 0-2 % of the roll and pitch errors inside 3 sigma after a re-alignment)
+    assert all(np.all(inside >= 0.95) for inside in _tilt_inside(result, ds, 120.0).values())
     doubts = doubtful_periods(result, options.filter, inputs.noise)
     assert any(d.kind == "realignment" and d.severe for d in doubts)
 
@@ -195,7 +212,7 @@ def test_a_wrong_given_heading_with_position_only_fixes_is_realigned_to_their_co
 
     ds, inputs = van
     options = IntegrationOptions(FilterOptions("full21", inputs.gnss_error),
-                                 AidingOptions(heading=np.radians(180.0), heading_sd=np.radians(1.0)), False)
+                                 AidingOptions(heading=np.radians(180.0), heading_sd=np.radians(1.0)))
     result = integrate(ds.imu, [_positions_only(inputs.antennas[0])], inputs.static_windows, inputs.noise, options)
     fwd = result.forward
     traj = fwd.trajectory
@@ -211,6 +228,7 @@ def test_a_wrong_given_heading_with_position_only_fixes_is_realigned_to_their_co
     assert np.degrees(np.abs(err[later])).max() < 10.0  # back from 180 deg
     assert inside >= 0.95
     assert np.degrees(np.abs(err[end])).max() < 2.0
+    assert all(np.all(inside >= 0.95) for inside in _tilt_inside(result, ds, 120.0).values())
     doubts = doubtful_periods(result, options.filter, inputs.noise)
     severe = [d for d in doubts if d.kind == "realignment" and d.severe]
     print(f"    {severe[0].message}")

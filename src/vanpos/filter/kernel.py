@@ -30,7 +30,7 @@ from numba import njit
 
 from vanpos import earth
 from vanpos.filter.kalman import chi2_gate, innovation_into, joseph_update_into, pack_symmetric, packed_index, \
-    predict_into, transition_into
+    predict_into, transition_into, unpack_symmetric
 from vanpos.filter.layout import BLOCKS, MISALIGNMENT_PAIRS
 from vanpos.ins.strapdown import dcm_from_quat, gravity, radii, step
 
@@ -535,6 +535,41 @@ def _course_turn(state, C, course_n, course_e):
     return math.atan2(math.sin(turn), math.cos(turn))
 
 
+@njit(cache=True)
+def _turn_pair(M, a, b, c, s, columns):
+    """Rows ``a``, ``b`` of ``M`` (and its columns, with ``columns``) as the north and east of a vector
+    turned about down by the angle of cosine ``c`` and sine ``s``: [a; b] <- [[c, -s], [s, c]] [a; b]."""
+    for k in range(M.shape[1]):
+        x, y = M[a, k], M[b, k]
+        M[a, k] = c * x - s * y
+        M[b, k] = s * x + c * y
+    if columns:
+        for k in range(M.shape[0]):
+            x, y = M[k, a], M[k, b]
+            M[k, a] = c * x - s * y
+            M[k, b] = s * x + c * y
+
+
+@njit(cache=True)
+def _turn_frame(P, Phi, P_minus_packed, work, rows, turn):
+    """A re-alignment that turns the heading by ``turn`` [rad] changes what the navigation frame's
+    attitude and velocity errors mean: an error of the body (a tilt from levelling, a velocity built
+    from the body's specific force) is the same vector turned with the body. Their (north, east) rows of
+    ``P`` and of the packed P_minus (through ``work`` (n, n)) turned, and those of ``Phi`` (the
+    transition the smoother reads: the turn belongs to this epoch's step). ``rows`` (4,): the attitude's
+    and the velocity's north and east rows, -1 where a layout lacks one."""
+    c, s = math.cos(turn), math.sin(turn)
+    unpack_symmetric(P_minus_packed, work)
+    for p in range(2):
+        a, b = rows[2 * p], rows[2 * p + 1]
+        if a < 0 or b < 0:
+            continue
+        _turn_pair(P, a, b, c, s, True)
+        _turn_pair(work, a, b, c, s, True)
+        _turn_pair(Phi, a, b, c, s, False)
+    pack_symmetric(work, P_minus_packed)
+
+
 @njit(cache=True, inline="always")
 def _store(state, out_lla, out_v, out_q, k):
     for i in range(3):
@@ -640,9 +675,15 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
     t_ref = time[0]
     realigned = -1  # the measurement re-aligned to its course, taken again against the re-aligned state
     h_row = -1  # the heading's row in P
+    turn_rows = np.full(4, -1, np.int64)  # the attitude's and the velocity's north and east rows in P
     for r in range(n):
         if active[r] == att + 2:
             h_row = r
+        for i in range(2):
+            if active[r] == att + i:
+                turn_rows[i] = r
+            elif active[r] == vel + i:
+                turn_rows[2 + i] = r
     if k0 == 0:
         for j in range(n_meas):
             m_status[j] = _NOT_REACHED
@@ -839,8 +880,8 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
                     # across), instead of forcing the measurement into the wrong attitude. The nose goes
                     # against the course where the filter's own velocity points backwards in b: integrated
                     # from the body's accelerations, its sense of travel holds whatever the heading error
-                    # (a vehicle reversing).
-                    # (a position's course: the horizontal velocity set to it, the vertical kept)
+                    # (a vehicle reversing). The errors in n turn with the heading (_turn_frame). A
+                    # position's course sets the horizontal velocity, the vertical kept.
                     turn = _course_turn(state, C, course_n, course_e)
                     speed = math.hypot(course_n, course_e)
                     dxp[:] = 0.0
@@ -850,6 +891,7 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
                             dxp[vel + i] = state[3 + i] - m_value[r0 + i]
                         elif i < 2:
                             dxp[vel + i] = state[3 + i] - (course_n if i == 0 else course_e)
+                    _turn_frame(P, Phi, ep_Pm[e], W1, turn_rows, turn)
                     # the position drifted as far as the vehicle went while lost, at the wrong heading
                     lost = (m_time[j] - run_t0[src] + 1.0) * speed * abs(2.0 * math.sin(0.5 * turn))
                     for r in range(n):
@@ -866,8 +908,9 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
                                 grow = dxp[pr] * dxp[pr] + course_var
                         elif off[POS] <= pr < off[POS] + 2:
                             grow = lost * lost
-                        elif off[BG] <= pr < off[BG] + 3:
-                            # gyro biases learnt under the lost heading (the Earth rate's share): their prior again
+                        elif off[BG] <= pr < off[BG] + 3 or off[BA] <= pr < off[BA] + 3:
+                            # biases learnt under the lost heading, the gyro's from the Earth rate it put in b,
+                            # the accelerometer's from the specific force it put in n: their prior again
                             grow = P0[r, r]
                         P[r, r] += grow
                         ep_Pm[e, packed_index(r, r, n)] += grow
