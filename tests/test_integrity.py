@@ -367,3 +367,30 @@ def test_a_filter_lost_while_reversing_is_realigned_nose_against_the_course():
           f"last 30 s up to {err[t > t[-1] - 30.0].max():.2f} deg")
     assert err[reversing].max() < 15.0 and np.all(err[after] <= 3.0 * sd[after] + 0.5)
     assert err[t > t[-1] - 30.0].max() < 2.0
+
+
+@pytest.mark.parametrize("fixes", ["with velocity", "position-only"])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_a_realigned_filter_is_honest_in_every_angle_over_seeds(short_van_scenario, seed, fixes):
+    """The reversed parked heading on four more drives, with the receiver's velocity and without: after
+    the re-alignment (and 120 s from the start) roll, pitch and heading are inside 3 sigma, forward and
+    smoothed (before the navigation-frame errors were turned with the heading, roll and pitch were 0-6 %)."""
+    from vanpos.filter.measurements import REALIGN
+
+    ds = simulate(short_van_scenario, np.random.default_rng(seed))
+    inputs = dataset_inputs(ds, short_van_scenario)
+    antenna = inputs.antennas[0] if fixes == "with velocity" else _positions_only(inputs.antennas[0])
+    options = IntegrationOptions(FilterOptions("full21", inputs.gnss_error),
+                                 AidingOptions(heading=np.radians(180.0), heading_sd=np.radians(1.0)))
+    result = integrate(ds.imu, [antenna], inputs.static_windows, inputs.noise, options)
+    realigned = result.forward.measurements.time[result.forward.status == REALIGN] - ds.truth.time[0]
+    print(f"seed {seed}, {fixes}: re-aligned at {realigned.round(1)} s")
+    assert len(realigned) >= 1 and realigned[0] < 80.0
+    for label, traj in (("forward", result.forward.trajectory), ("smoothed", result.smoothed)):
+        err = errors_against_truth(traj, ds.truth)["attitude"]
+        later = traj.time > ds.truth.time[0] + 120.0
+        inside = np.mean(np.abs(err[later]) <= 3.0 * traj.sd_rph[later], axis=0)
+        print(f"    {label}: roll / pitch / heading up to {np.degrees(np.abs(err[later]).max(axis=0)).round(2)} deg, "
+              f"{inside.round(3)} inside 3 sigma")
+        assert np.all(inside >= 0.95)
+        assert np.degrees(np.abs(err[later, 2])).max() < 5.0
