@@ -215,8 +215,9 @@ class Measurements:
     def add(self, source, kind, time, value, cov, lever_arm_m, use=None, course=None):
         """Measurements of one ``source`` and ``kind`` (code or name): ``time`` (M,), ``value`` (M, r),
         ``cov`` (M, r, r), ``lever_arm_m`` (3,) or (M, 3), ``use`` (r,) or (M, r) rows that enter the filter
-        (default all), ``course`` (M, 3) or None (:class:`PackedMeasurements`). A used row with a non-finite value or a variance that is not positive is an
-        error naming the source: believed exactly, or never usable, it would mislead the filter."""
+        (default all), ``course`` (M, 3) or None (:class:`PackedMeasurements`). A used row with a non-finite
+        value or a variance that is not positive is an error naming the source: believed exactly, or never
+        usable, it would mislead the filter."""
         code = KIND[kind].code if isinstance(kind, str) else int(kind)
         if not 0 <= code < len(KIND_TABLE):
             raise VanposInputError(f"unknown measurement kind {kind!r}; expected one of: "
