@@ -9,7 +9,7 @@ from vanpos.evaluation import errors_against_truth
 from vanpos.filter.integration import AidingOptions, Antenna, IntegrationOptions, integrate
 from vanpos.filter.measurements import RESET
 from vanpos.filter.options import FilterOptions
-from vanpos.ins.gaps import bridge_gaps, find_gaps
+from vanpos.ins.gaps import COURSE_BRIDGE_SD, bridge_gaps, find_gaps
 from vanpos.sim import simulate
 from vanpos.simulated import dataset_inputs
 
@@ -89,8 +89,34 @@ def test_imu_gap_is_reported_and_bridged_honestly(van, where, t0):
         assert np.all(pos <= 3.0)
         assert heading.max() < 45.0  # no flip
         assert np.all(np.abs(err["attitude"][after, 2]) <= 3.0 * traj.sd_rph[after, 2])
-        if where == "driving":  # and the GNSS brings it back (parked, nothing can)
-            assert np.degrees(np.abs(err["attitude"][later, 2])).max() < 1.0
+        if where == "driving":  # and the GNSS brings it back (parked, nothing can): inside its sigma, and within
+            # the 3 deg a course-bridged turn is taken to (over seeds 0-5 the error here is 1.8-2.2 deg on average;
+            # this seed's was 0.86 deg before the bridge's specific force paid for the turn it misses, 1.63 after)
+            assert np.all(np.abs(err["attitude"][later, 2]) <= 3.0 * traj.sd_rph[later, 2])
+            assert np.abs(err["attitude"][later, 2]).max() < COURSE_BRIDGE_SD
+
+
+@pytest.mark.parametrize("fixes", ["with velocity", "position-only"])
+def test_a_long_imu_gap_in_a_turn_is_bridged_honestly(van, fixes):
+    """15 s missing in the middle of the 180 deg turn: the straight line between the rates either side
+    misses most of the turn (its rate peaks inside the gap) and the course puts it back; the straight line
+    between the specific forces misses that turn's lateral force, and the bridge's velocity noise pays for
+    it. Before it did, 40-48 % of the forward headings after the gap were inside 3 sigma with the
+    receiver's velocity (up to 10 deg off at a 1.5 deg sigma for the minute after)."""
+    ds, inputs = van
+    start = ds.truth.time[0]
+    gap = (start + 182.0, start + 197.0)
+    antenna = inputs.antennas[0] if fixes == "with velocity" else _positions_only(inputs.antennas[0])
+    result = _run(ds, inputs, _drop(ds.imu, *gap), antennas=[antenna])
+    assert len(result.imu_gaps) == 1 and result.imu_gaps[0].course_bridged
+    for label, traj in (("forward", result.forward.trajectory), ("smoothed", result.smoothed)):
+        err = errors_against_truth(traj, ds.truth)["attitude"]
+        after = traj.time > gap[1]
+        inside = np.mean(np.abs(err[after]) <= 3.0 * traj.sd_rph[after], axis=0)
+        print(f"{fixes}, {label}: roll / pitch / heading after the gap up to "
+              f"{np.degrees(np.abs(err[after]).max(axis=0)).round(2)} deg, {inside.round(3)} inside 3 sigma")
+        assert np.all(inside >= 0.95)
+        assert np.degrees(np.abs(err[after, 2])).max() < 45.0  # no flip
 
 
 def test_imu_gap_with_position_only_fixes_turns_through_their_course(van):

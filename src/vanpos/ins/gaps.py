@@ -12,7 +12,9 @@ The density is the unknown deviation from that straight line: its sigma is taken
 the gap (over a gap's length on each side: the largest rate, the RMS deviation of the specific force
 from its mean), never below :data:`MIN_ACCEL_SD` / :data:`MIN_RATE_SD`, and spread so that over the gap's length
 ``T`` the velocity and attitude sigmas grow by ``sigma_a T`` and ``sigma_w T`` (a constant unknown
-deviation over the gap, not white noise).
+deviation over the gap, not white noise). Where the GNSS course bridges the gap, the rates' deviation is
+the course's, and the specific force's is at least the lateral force of the turn the straight line
+missed (the GNSS speed times that turn over the gap).
 """
 
 from dataclasses import dataclass
@@ -101,6 +103,13 @@ def bridge_gaps(imu: ImuData, gnss=None, factor=GAP_FACTOR):
             missing = wrap(turn - float(np.sum((w_fill @ down) * dt_fill)))
             w_fill = w_fill + (missing / span) * down
             sd_w = max(float(np.hypot(COURSE_BRIDGE_SD, sd_turn)) / span, MIN_RATE_SD)
+            # the specific force's straight line misses the lateral force of the turn the rates' line
+            # missed (a turn's rate rises and falls: the peak may be the part that is missing), speed x the
+            # missing turn over the gap on average: an unknown deviation at least that large (a 15 s gap in
+            # a 180 deg turn, with the receiver's velocity: 40-48 % of the headings after it inside 3 sigma)
+            inside = (gnss.time >= t0) & (gnss.time <= t1)
+            speed = float(np.mean(courses[2][inside])) if np.any(inside) else 0.0
+            sd_a = max(sd_a, speed * abs(missing) / span)
         gaps.append(ImuGap(float(t0), float(t1), count - 1, sd_a, sd_w, course))
         pieces_t += [imu.time[last:k], t_new]
         pieces_w += [rate[last:k], w_fill]
