@@ -20,7 +20,7 @@ from vanpos.filter.noise import NoiseModel
 from vanpos.filter.layout import BLOCK, SENSOR_BLOCKS, estimate_slice
 from vanpos.filter.options import FilterOptions
 from vanpos.geodesy import lla_offset
-from vanpos.ins.alignment import coarse_level, gnss_velocity
+from vanpos.ins.alignment import coarse_level, course_of, gnss_velocity
 
 
 @dataclass
@@ -165,7 +165,7 @@ def kinematic_start(imu: ImuData, gnss: GnssSolution, lever_arm_m, noise: NoiseM
 
     w = KINEMATIC_WINDOW_S
     v_n, cov_v = gnss_velocity(gnss, baseline_s=2.0 * w)
-    speed = np.hypot(v_n[:, 0], v_n[:, 1])
+    course, sd_course, speed = course_of(v_n, cov_v)
     usable = (speed >= KINEMATIC_MIN_SPEED) & (gnss.time - w >= imu.time[0]) & (gnss.time + w <= imu.time[-1])
     candidates = np.flatnonzero(usable)
     i0 = None
@@ -186,13 +186,12 @@ def kinematic_start(imu: ImuData, gnss: GnssSolution, lever_arm_m, noise: NoiseM
     f_n = a_n - np.array([0.0, 0.0, g])
     source = heading_source or "given"
     if heading is None:
-        heading = float(np.arctan2(v_n[i0, 1], v_n[i0, 0]))
+        heading = float(course[i0])
         source = "GNSS course while moving"
         if reversing:
             heading = float(rotation.wrap_pi(heading + np.pi))
             source = "GNSS course while reversing (+180 deg)"
-        sd_course = float(np.sqrt(0.5 * (cov_v[i0, 0, 0] + cov_v[i0, 1, 1])) / speed[i0])
-        sd_heading = max(KINEMATIC_HEADING_SD, sd_course)
+        sd_heading = max(KINEMATIC_HEADING_SD, float(sd_course[i0]))
     elif sd_heading is None:
         sd_heading = np.radians(1.0)
     C_hn = rotation.mat_from_rph(np.array([0.0, 0.0, heading])).T

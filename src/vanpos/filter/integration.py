@@ -21,8 +21,8 @@ from vanpos.filter.measurements import NOT_REACHED, USED, Measurements
 from vanpos.filter.noise import GnssErrorModel, NoiseModel
 from vanpos.filter.options import FilterOptions
 from vanpos.filter.smoother import SmoothedSource
-from vanpos.ins.alignment import MIN_COURSE_SPEED, baseline_angles, baseline_headings, coarse_level, gnss_velocity, \
-    heading_changes, mean_heading
+from vanpos.ins.alignment import MIN_COURSE_SPEED, baseline_angles, baseline_headings, coarse_level, course_of, \
+    gnss_velocity, heading_changes, mean_heading
 from vanpos.ins.gaps import bridge_gaps
 from vanpos.rotation import angle_between_rph, wrap_pi
 
@@ -259,7 +259,7 @@ def parked_course(imu: ImuData, gnss: GnssSolution, window, noise: NoiseModel | 
     best = None
     for baseline in (None,) if gnss.v_n is not None else PARKED_COURSE_BASELINES_S:
         v_n, cov_v, t_lo, t_hi = gnss_velocity(gnss, baseline_s=baseline, spans=True)
-        speed = np.hypot(v_n[:, 0], v_n[:, 1])
+        course, sd_course, speed = course_of(v_n, cov_v)
         k = np.flatnonzero(after & (speed >= MIN_COURSE_SPEED) & (t_lo >= window[1]))
         if len(k) == 0:
             continue
@@ -271,15 +271,14 @@ def parked_course(imu: ImuData, gnss: GnssSolution, window, noise: NoiseModel | 
         tk = 0.5 * (t_lo[k] + t_hi[k])
         turn, lo, hi = heading_changes(imu, start, stop, window[1],
                                        np.maximum(np.concatenate([tk, a, b]), window[1])).reshape(3, -1)
-        sd_course = np.sqrt(0.5 * (cov_v[k, 0, 0] + cov_v[k, 1, 1])) / speed[k]
         extra = np.abs(hi - lo) / np.sqrt(12.0) if gnss.v_n is None else np.zeros(len(k))
         if time_offset_sd:
             extra = np.hypot(extra, np.abs(hi - lo) / (b - a) * time_offset_sd)
-        sd = course_heading_sd(np.hypot(sd_course, extra), turn, tk - window[1], window[1] - window[0], noise)
-        course = np.arctan2(v_n[k, 1], v_n[k, 0])
+        sd = course_heading_sd(np.hypot(sd_course[k], extra), turn, tk - window[1], window[1] - window[0],
+                               noise)
         first = int(np.flatnonzero(sd <= NEARLY_BEST * sd.min())[0])
         if best is None or sd[first] < best[1] / NEARLY_BEST:
-            best = (float(wrap_pi(course[first] - turn[first])), float(sd[first]), float(tk[first]), baseline)
+            best = (float(wrap_pi(course[k[first]] - turn[first])), float(sd[first]), float(tk[first]), baseline)
     if best is None:
         raise VanposInputError(f"the vehicle never moves faster than {MIN_COURSE_SPEED} m/s after the stop it "
                                "aligns in: no course heading; give aiding.heading_deg", field="gnss velocity")

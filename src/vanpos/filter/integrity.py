@@ -20,7 +20,7 @@ import numpy as np
 from vanpos.containers import GnssSolution, ImuData
 from vanpos.filter.layout import BLOCK, BLOCKS, SIZES
 from vanpos.filter.measurements import FORCED, KIND_TABLE, REALIGN, REJECTED, RESET
-from vanpos.ins.alignment import COURSE_BASELINE_S, gnss_velocity
+from vanpos.ins.alignment import COURSE_BASELINE_S, course_of, gnss_velocity
 
 PRIOR_SIGMAS = 4.0
 """An estimate further than this many prior sigmas from its start is reported (a 1-in-16 000 event for
@@ -214,9 +214,8 @@ def gyro_scale_against_course(imu: ImuData, gnss: GnssSolution, min_speed_mps=5.
     in rad/s declared as deg/s."""
     if len(imu) < 10 or len(gnss) < 10:
         return None
-    v_n = gnss_velocity(gnss, baseline_s=COURSE_BASELINE_S)[0]  # the receiver's own where it has one
-    speed = np.hypot(v_n[:, 0], v_n[:, 1])
-    course = np.arctan2(v_n[:, 1], v_n[:, 0])
+    # the receiver's own velocity where it has one
+    course, _, speed = course_of(*gnss_velocity(gnss, baseline_s=COURSE_BASELINE_S))
     down = -imu.f_b / np.maximum(np.linalg.norm(imu.f_b, axis=1, keepdims=True), 1e-9)
     yaw_rate = np.sum(imu.omega_ib_b * down, axis=1)
     # the yaw angle the gyro integrates, read at the fixes

@@ -96,6 +96,15 @@ def mean_heading(heading):
     return float(mean), float(np.std(scatter) / np.sqrt(max(len(heading) - 1, 1)))
 
 
+def course_of(v_n, cov_v):
+    """(course [rad from north, clockwise], its sigma [rad], horizontal speed [m/s]) of NED velocities
+    ``v_n`` (..., 3) with covariances ``cov_v`` (..., 3, 3): the sigma is the horizontal velocity's (the
+    mean of the north and east variances) over the speed."""
+    speed = np.hypot(v_n[..., 0], v_n[..., 1])
+    sd = np.sqrt(0.5 * (cov_v[..., 0, 0] + cov_v[..., 1, 1])) / np.maximum(speed, 1e-9)
+    return np.arctan2(v_n[..., 1], v_n[..., 0]), sd, speed
+
+
 def gnss_velocity(gnss: GnssSolution, baseline_s=None, spans=False):
     """(N, 3) NED velocity of the solution: its own, or differences of the positions where it has none
     (position-only GNSS), with their (N, 3, 3) covariance (the positions' sigmas as if independent).

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vanpos.containers import ImuData
-from vanpos.ins.alignment import COURSE_BASELINE_S, MIN_COURSE_SPEED, gnss_velocity
+from vanpos.ins.alignment import COURSE_BASELINE_S, MIN_COURSE_SPEED, course_of, gnss_velocity
 from vanpos.rotation import wrap_pi as wrap
 
 GAP_FACTOR = 1.5
@@ -157,11 +157,8 @@ def _courses(gnss):
     differences of the positions over :data:`~vanpos.ins.alignment.COURSE_BASELINE_S` with their noise."""
     if gnss is None or (gnss.v_n is None and len(gnss) < 3):
         return None
-    v, cov = gnss_velocity(gnss, baseline_s=COURSE_BASELINE_S)
-    speed = np.hypot(v[:, 0], v[:, 1])
-    sd = np.zeros(len(gnss)) if gnss.v_n is not None else \
-        np.sqrt(0.5 * (cov[:, 0, 0] + cov[:, 1, 1])) / np.maximum(speed, 1e-9)
-    return np.arctan2(v[:, 1], v[:, 0]), sd, speed
+    course, sd, speed = course_of(*gnss_velocity(gnss, baseline_s=COURSE_BASELINE_S))
+    return course, np.zeros(len(gnss)) if gnss.v_n is not None else sd, speed
 
 
 def _course_change(gnss, courses, t0, t1):
