@@ -862,10 +862,11 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
                 reinit = forced and reinit_block[kind] >= 0 and spread <= JUMP_CONSISTENCY * math.sqrt(size)
                 realign = forced and not reinit and realigns[kind] and \
                     math.hypot(m_value[r0], m_value[r0 + 1]) >= REALIGN_SPEED
-                course_n, course_e, course_var = 0.0, 0.0, -1.0  # course_var < 0: a velocity's own value
+                course_n, course_e, course_var, turn = 0.0, 0.0, -1.0, 0.0  # course_var < 0: a velocity's own
                 if realign:
                     course_n, course_e = m_value[r0], m_value[r0 + 1]
-                if forced and not reinit and not realigns[kind] and j != realigned and h_row >= 0 \
+                    turn = _course_turn(state, C, course_n, course_e)
+                elif forced and not reinit and not realigns[kind] and j != realigned and h_row >= 0 \
                         and math.isfinite(m_course[j, 0]):
                     # a position's course: only where the heading is lost against it, not drifted
                     course_n, course_e, course_var = m_course[j, 0], m_course[j, 1], m_course[j, 2]
@@ -882,7 +883,6 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
                     # from the body's accelerations, its sense of travel holds whatever the heading error
                     # (a vehicle reversing). The errors in n turn with the heading (_turn_frame). A
                     # position's course sets the horizontal velocity, the vertical kept.
-                    turn = _course_turn(state, C, course_n, course_e)
                     speed = math.hypot(course_n, course_e)
                     dxp[:] = 0.0
                     dxp[att + 2] = turn
