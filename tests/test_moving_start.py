@@ -465,8 +465,9 @@ end_s = 41.0
     _, _, t_lo, t_hi = gnss_velocity(positions, baseline_s=baseline, spans=True)
     last = int(np.searchsorted(positions.time, ds.truth.time[0] + 31.0)) - 1  # the last fix before the gap
     assert t_hi[last] - t_lo[last] > 10.0  # its difference spans the gap
-    assert np.any(np.isclose(0.5 * (t_lo + t_hi), t_course, rtol=0.0, atol=1e-6))  # the course is dated at a span's middle
-    assert np.all(t_lo[np.isclose(0.5 * (t_lo + t_hi), t_course, rtol=0.0, atol=1e-6)] >= window[1])  # not into the stop
+    middle = np.isclose(0.5 * (t_lo + t_hi), t_course, rtol=0.0, atol=1e-6)
+    assert np.any(middle)  # the course is dated at a span's middle
+    assert np.all(t_lo[middle] >= window[1])  # its span does not reach into the stop
 
 
 def test_a_start_too_uncertain_for_the_linear_filter_is_said_parked_too():
