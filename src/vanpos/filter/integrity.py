@@ -19,7 +19,7 @@ import numpy as np
 
 from vanpos.containers import GnssSolution, ImuData
 from vanpos.filter.layout import BLOCK, BLOCKS, SIZES
-from vanpos.filter.measurements import FORCED, KIND_TABLE, REALIGN, REJECTED, RESET
+from vanpos.filter.measurements import FORCED, KIND_TABLE, POSITION, REALIGN, REJECTED, RESET
 from vanpos.ins.alignment import COURSE_BASELINE_S, course_of, gnss_velocity
 
 PRIOR_SIGMAS = 4.0
@@ -129,13 +129,14 @@ def _event(forward, j, status, t0, name, rejected):
     what = f"{rejected} consecutive measurements rejected by the gate, then one" if rejected else "measurement"
     m = forward.measurements
     kind = KIND_TABLE[int(m.kind[j])]
-    if all(unit == "m" for unit in kind.units):  # a position: how far the filter was from it says what was lost
+    if all(unit == "m" for unit in kind.units):  # a position or height: how far the filter was says what was lost
         size = float(np.linalg.norm(forward.innovation[m.row_start[j]:m.row_start[j + 1]]))
         if size >= SEVERE_JUMP_M:
+            what_erred = "a GNSS error" if kind.code == POSITION else f"an error of '{name}'"
             return Doubt("forced", float(t0), float(m.time[j]),
                          f"{what} forced in with the covariance inflated, {size:.2f} m from the filter: the filter "
-                         f"and the GNSS disagreed by more than {SEVERE_JUMP_M:g} m at sigmas that said otherwise (a "
-                         "heading lost or given wrong, a model error, or a GNSS error beyond its sigma)", name, True)
+                         f"and '{name}' disagreed by more than {SEVERE_JUMP_M:g} m at sigmas that said otherwise (a "
+                         f"heading lost or given wrong, a model error, or {what_erred} beyond its sigma)", name, True)
     return Doubt("forced", float(t0), float(m.time[j]), f"{what} forced in with the covariance inflated", name)
 
 
@@ -149,7 +150,7 @@ def _jump(forward, j, t0, name):
 
 def _realign(forward, j, t0, name):
     m = forward.measurements
-    if KIND_TABLE[int(m.kind[j])].name == "position":
+    if int(m.kind[j]) == POSITION:
         why = ("the positions' innovations grew past the gate and the course of the fixes disagreed with the "
                "heading): re-aligned to that course")
     else:
