@@ -101,7 +101,7 @@ def _finite(value):
         try:  # a plot's series of numbers, all finite: as it is, checked at C speed
             if all(map(math.isfinite, value)):
                 return value
-        except TypeError:  # not all numbers: element by element
+        except (TypeError, OverflowError):  # not all numbers (or an int beyond a float): element by element
             pass
         return [_finite(v) for v in value]
     if isinstance(value, np.generic):
