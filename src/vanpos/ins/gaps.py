@@ -96,7 +96,7 @@ def bridge_gaps(imu: ImuData, gnss=None, factor=GAP_FACTOR):
         found = _course_change(gnss, courses, t0, t1)
         course = found is not None
         if course:
-            turn, sd_turn = found
+            turn, sd_turn, speed = found
             down = -np.mean(np.concatenate(_beside(force, k, width)), axis=0)
             down /= np.linalg.norm(down)
             dt_fill = np.diff(np.concatenate([[t0], t_new]))
@@ -107,8 +107,6 @@ def bridge_gaps(imu: ImuData, gnss=None, factor=GAP_FACTOR):
             # missed (a turn's rate rises and falls: the peak may be the part that is missing), speed x the
             # missing turn over the gap on average: an unknown deviation at least that large (a 15 s gap in
             # a 180 deg turn, with the receiver's velocity: 40-48 % of the headings after it inside 3 sigma)
-            inside = (gnss.time >= t0) & (gnss.time <= t1)
-            speed = float(np.mean(courses[2][inside])) if np.any(inside) else 0.0
             sd_a = max(sd_a, speed * abs(missing) / span)
         gaps.append(ImuGap(float(t0), float(t1), count - 1, sd_a, sd_w, course))
         pieces_t += [imu.time[last:k], t_new]
@@ -163,7 +161,8 @@ def _courses(gnss):
 
 def _course_change(gnss, courses, t0, t1):
     """(course change [rad] from ``t0`` to ``t1`` along the GNSS fixes between (unwrapped), its sigma
-    beyond :data:`COURSE_BRIDGE_SD`) from the fixes' ``courses`` (:func:`_courses`), or None where the
+    beyond :data:`COURSE_BRIDGE_SD`, the mean speed [m/s] of the fixes inside the gap) from the fixes'
+    ``courses`` (:func:`_courses`), or None where the
     solution is slow, or has no fix within 1.5 s of either end or a hole of more than 1.5 s in between."""
     if courses is None:
         return None
@@ -177,5 +176,7 @@ def _course_change(gnss, courses, t0, t1):
     if np.any(speed < MIN_COURSE_SPEED):
         return None
     course = np.unwrap(course)
+    inside = (t >= t0) & (t <= t1)
     return (float(np.interp(t1, t, course) - np.interp(t0, t, course)),
-            float(np.hypot(np.interp(t0, t, sd), np.interp(t1, t, sd))))
+            float(np.hypot(np.interp(t0, t, sd), np.interp(t1, t, sd))),
+            float(np.mean(speed[inside])) if np.any(inside) else 0.0)
