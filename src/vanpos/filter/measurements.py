@@ -318,8 +318,13 @@ class Measurements:
         if course and not with_velocity and len(gnss) >= 3:
             from vanpos.ins.alignment import COURSE_BASELINE_S, gnss_velocity
 
-            v, cov_v, t_lo, t_hi = gnss_velocity(replace(gnss, v_n=None, cov_v_ned=None), baseline_s=COURSE_BASELINE_S,
-                                                 spans=True)
+            # the fixes' total covariance (its correlated part largely cancels over 2 s: on the safe side),
+            # times the factor (>= 1) the innovations gave the positions: a file's optimistic sigmas are not
+            # taken for the course's
+            total = gnss.cov_ned if white_factor is None else \
+                gnss.cov_ned * np.asarray(white_factor, dtype=float)[:, None, None]
+            v, cov_v, t_lo, t_hi = gnss_velocity(replace(gnss, cov_ned=total, v_n=None, cov_v_ned=None),
+                                                 baseline_s=COURSE_BASELINE_S, spans=True)
             along = np.column_stack([v[:, 0], v[:, 1], 0.5 * (cov_v[:, 0, 0] + cov_v[:, 1, 1])])
             # none across a gap in the fixes: a chord there is off by half the turn it spans
             usual = max(COURSE_BASELINE_S, 2.0 * float(np.median(np.diff(gnss.time))))
