@@ -196,6 +196,9 @@ def test_position_only_fixes_carry_their_course_for_realignment_but_not_across_a
     np.testing.assert_allclose(course[~np.isnan(course[:, 0]), :2], 7.0, rtol=1e-4)
     np.testing.assert_allclose(course[inner, 2], 0.5)
     np.testing.assert_allclose(course[edge, 2], 2.0)
+    # positions the innovations found 4 times optimistic: the course as uncertain as the scaled fixes make it
+    scaled = Measurements().add_gnss("rover", gnss, np.zeros(3), white_factor=np.full(len(t), 4.0)).pack().course
+    np.testing.assert_allclose(scaled[inner, 2], 4.0 * 0.5)
     with_velocity = GnssSolution(t, lla, cov, np.tile([7.0, 7.0, 0.0], (len(t), 1)), cov * 0.01)
     assert np.all(np.isnan(Measurements().add_gnss("rover", with_velocity, np.zeros(3)).pack().course))
     assert np.all(np.isfinite(Measurements().add_gnss("rover", with_velocity, np.zeros(3), velocity=False)
