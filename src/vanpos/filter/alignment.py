@@ -117,8 +117,8 @@ def fine_align(imu: ImuData, gnss: GnssSolution, lever_arm_m, window, noise: Noi
                                field="static window")
     init = initial_conditions(imu, start, stop, gnss, lever_arm_m, heading, sd_heading, noise)
     meas = Measurements.empty()
-    meas.add_gnss("alignment", gnss, lever_arm_m, velocity=False,
-                  correlated=options.gnss_error)
+    meas.add_gnss("alignment", gnss, lever_arm_m, velocity=False, correlated=options.gnss_error,
+                  course=False)  # parked: nothing to re-align to
     meas.add_zero_velocity(imu.time[start:stop], [window], sd_mps=zero_velocity_sd_mps)
     if zero_rate:
         meas.add_zero_rate(imu, [window], noise.gyro.noise_density)
