@@ -203,3 +203,23 @@ def test_position_only_fixes_carry_their_course_for_realignment_but_not_across_a
     assert np.all(np.isnan(Measurements().add_gnss("rover", with_velocity, np.zeros(3)).pack().course))
     assert np.all(np.isfinite(Measurements().add_gnss("rover", with_velocity, np.zeros(3), velocity=False)
                               .pack().course[inner]))
+
+
+def test_chi_square_quantile_matches_scipy():
+    """The gates' own chi-square quantile (scipy.special is not imported by a run) against scipy's, from the
+    median to far tails, and its bad arguments refused."""
+    from scipy.special import chdtri
+
+    from vanpos.filter.forward import chi_square_quantile, chi_square_tail, gate_thresholds
+
+    for dof in range(1, 41):
+        for tail in (0.5, 0.05, 1e-4, 1e-8, 1e-14):
+            x = chi_square_quantile(dof, tail)
+            assert abs(x - chdtri(dof, tail)) <= 1e-13 * x, (dof, tail)
+            assert abs(chi_square_tail(dof, x) - tail) <= 1e-12 * tail
+    dof = np.array([3, 1, 2, 3, 0, 6])
+    np.testing.assert_allclose(gate_thresholds(dof, 0.9999), chdtri(np.maximum(dof, 1), 1e-4), rtol=1e-13)
+    assert np.all(np.isinf(gate_thresholds(dof, None)))
+    for bad in ((0, 0.1), (2.5, 0.1), (2, 0.0), (2, 1.0)):
+        with pytest.raises(ValueError):
+            chi_square_quantile(*bad)

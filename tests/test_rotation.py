@@ -45,3 +45,37 @@ def test_stacks_and_skew():
     a, b = rph[0], rph[1]
     np.testing.assert_allclose(rotation.skew(a) @ b, np.cross(a, b))
     np.testing.assert_allclose(rotation.wrap_pi(np.array([3 * np.pi, -3 * np.pi / 2])), [np.pi, np.pi / 2])
+
+
+def test_every_conversion_matches_scipy():
+    """The closed forms against scipy's Rotation (which the package no longer imports) over random stacks,
+    small rotation vectors and angles near pi included."""
+    rng = np.random.default_rng(7)
+    n = 2000
+    rph = np.column_stack([rng.uniform(-np.pi, np.pi, n), rng.uniform(-1.5, 1.5, n), rng.uniform(0, 2 * np.pi, n)])
+    ref = Rotation.from_euler("ZYX", rph[:, ::-1])
+    mat = ref.as_matrix()
+    np.testing.assert_allclose(rotation.mat_from_rph(rph), mat, atol=1e-14)
+    np.testing.assert_allclose(rotation.quat_from_rph(rph), ref.as_quat(scalar_first=True), atol=1e-14)
+    np.testing.assert_allclose(rotation.attitude_error(rotation.rph_from_mat(mat), rph), 0.0, atol=1e-13)
+    np.testing.assert_allclose(rotation.quat_from_mat(mat), ref.as_quat(canonical=True, scalar_first=True), atol=1e-14)
+    q = rng.normal(size=(n, 4))
+    np.testing.assert_allclose(rotation.mat_from_quat(q), Rotation.from_quat(q, scalar_first=True).as_matrix(),
+                               atol=1e-14)
+    np.testing.assert_allclose(rotation.attitude_error(rotation.rph_from_quat(q),
+                                                       rotation.rph_from_mat(rotation.mat_from_quat(q))), 0.0, atol=0)
+    rotvec = rng.normal(size=(n, 3)) * rng.choice([1e-7, 1e-3, 0.5, 1.8], size=(n, 1))
+    rotvec[0] = [0.0, 0.0, np.pi]
+    rot = Rotation.from_rotvec(rotvec)
+    np.testing.assert_allclose(rotation.mat_from_rotvec(rotvec), rot.as_matrix(), atol=1e-14)
+    np.testing.assert_allclose(rotation.rotvec_from_mat(rot.as_matrix()), rot.as_rotvec(), atol=1e-13)
+    other = rph + rng.normal(size=rph.shape) * rng.choice([1e-9, 1e-3, 1.0], size=(n, 1))
+    got = [rotation.angle_between_rph(a, b) for a, b in zip(other[:200], rph[:200])]
+    want = (Rotation.from_euler("ZYX", other[:200, ::-1]) * ref[:200].inv()).magnitude()
+    np.testing.assert_allclose(got, want, atol=1e-14)
+
+
+def test_gimbal_lock_puts_the_vertical_rotation_in_the_heading():
+    mat = rotation.mat_from_rph([0.0, np.pi / 2, 1.0])
+    np.testing.assert_allclose(rotation.rph_from_mat(mat), [0.0, np.pi / 2, 1.0], atol=1e-12)
+    np.testing.assert_allclose(rotation.mat_from_rph(rotation.rph_from_mat(mat)), mat, atol=1e-12)

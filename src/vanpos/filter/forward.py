@@ -9,10 +9,10 @@ gate, with its normalised innovation). The measurements are built with
 :class:`vanpos.filter.options.FilterOptions`.
 """
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.special import chdtri
 
 from vanpos import rotation
 from vanpos.containers import EstimateSeries, ImuData, Trajectory
@@ -240,7 +240,47 @@ def gate_thresholds(dof, probability):
     ``probability`` is None)."""
     if probability is None:
         return np.full(len(dof), np.inf)
-    return chdtri(np.maximum(dof, 1), 1.0 - probability)  # the chi-square quantile (scipy.stats is slow to import)
+    dof = np.maximum(np.asarray(dof), 1)
+    values, where = np.unique(dof, return_inverse=True)
+    return np.array([chi_square_quantile(int(k), 1.0 - probability) for k in values])[where].reshape(dof.shape)
+
+
+def chi_square_tail(dof, x):
+    """P(X > x) for X chi-square with the integer ``dof`` degrees of freedom: the regularised upper incomplete
+    gamma Q(dof / 2, x / 2), summed from Q(1/2, y) = erfc(sqrt y) or Q(1, y) = exp(-y) by
+    Q(a + 1, y) = Q(a, y) + y^a exp(-y) / Gamma(a + 1)."""
+    y = 0.5 * x
+    if y <= 0.0:
+        return 1.0
+    if dof % 2:
+        a, total, term = 0.5, math.erfc(math.sqrt(y)), math.sqrt(y) * math.exp(-y) / (0.5 * math.sqrt(math.pi))
+    else:
+        a, total, term = 1.0, math.exp(-y), y * math.exp(-y)
+    while a < 0.5 * dof - 0.25:
+        total += term
+        a += 1.0
+        term *= y / a
+    return total
+
+
+def chi_square_quantile(dof, tail):
+    """The x with P(X > x) = ``tail`` (0 < tail < 1) for the integer ``dof`` degrees of freedom, by bisection
+    to the last bit (scipy.special's import would cost a run more than all its gates' thresholds)."""
+    if dof < 1 or dof != int(dof):
+        raise ValueError(f"expected a positive integer number of degrees of freedom, got {dof}")
+    if not 0.0 < tail < 1.0:
+        raise ValueError(f"expected a tail probability in (0, 1), got {tail}")
+    lo, hi = 0.0, float(dof) + 10.0
+    while chi_square_tail(dof, hi) > tail:
+        lo, hi = hi, 2.0 * hi
+    while True:
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            return hi
+        if chi_square_tail(dof, mid) > tail:
+            lo = mid
+        else:
+            hi = mid
 
 
 CHUNK_SAMPLES = 1 << 16

@@ -5,8 +5,8 @@ ellipsoidal height as the third coordinate (KML: ``altitudeMode`` absolute is ov
 line is clamped to the ground instead and the height kept only as a number).
 """
 
+import html
 import json
-from xml.sax.saxutils import escape
 
 import numpy as np
 
@@ -33,10 +33,10 @@ def write_kml(path, traj: Trajectory, name="vanpos trajectory", every_s=1.0):
     text = f"""<?xml version="1.0" encoding="UTF-8"?>
 <kml xmlns="http://www.opengis.net/kml/2.2">
 <Document>
-<name>{escape(name)}</name>
+<name>{html.escape(name, quote=False)}</name>
 <Style id="track"><LineStyle><color>ff0000ff</color><width>3</width></LineStyle></Style>
 <Placemark>
-<name>{escape(name)}</name>
+<name>{html.escape(name, quote=False)}</name>
 <styleUrl>#track</styleUrl>
 <LineString>
 <tessellate>1</tessellate>
