@@ -86,14 +86,27 @@ def test_a_rerun_skips_what_is_up_to_date_and_reruns_what_changed(fleet):
     assert third == {"van0": "skipped", "van1": "done", "van2": "done"}
 
 
-def test_the_same_batch_through_a_scheduler_address(fleet):
+def test_the_same_batch_through_a_scheduler_address_largest_drive_first(fleet):
+    """Through a one-worker scheduler's address: the drives run one after the other, the largest IMU file
+    first (a long drive handed out last would keep one worker busy while the others wait), and the rows keep
+    the project files' order."""
     from distributed import LocalCluster
 
     root, projects = fleet
+    short = root / "short"  # van0's drive cut to its first 40 %: a smaller IMU file
+    short.mkdir()
+    for f in (root / "data0").iterdir():
+        lines = f.read_text().splitlines(keepends=True)
+        (short / f.name).write_text("".join(lines[:max(2, int(0.4 * len(lines)))]))
+    (root / "more").mkdir()
+    (root / "more" / "a-short.toml").write_text(project_text(short).replace('name = "sim"', 'name = "short"'))
+    messages = []
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        rows = run_batch([projects / "van0.toml"], root / "out3", scheduler=cluster.scheduler_address,
-                         progress=lambda m: None)
-    assert [(r["drive"], r["status"]) for r in rows] == [("van0", "done")]
+        rows = run_batch([root / "more" / "a-short.toml", projects / "van0.toml"], root / "out3",
+                         scheduler=cluster.scheduler_address, progress=messages.append)
+    assert [(r["drive"], r["status"]) for r in rows] == [("short", "done"), ("van0", "done")]
+    finished = [m.split()[1] for m in messages if m.startswith("[")]
+    assert finished == ["van0", "short"]
     assert (root / "out3" / "van0" / "smoothed.csv").is_file()
 
 

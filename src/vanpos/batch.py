@@ -36,10 +36,13 @@ SUMMARY_FIELDS = ("drive", "status", "project", "start_gps_week", "start_gps_tow
 
 @dataclass
 class Drive:
-    """A drive of the batch: its id and project file."""
+    """A drive of the batch: its id, its project file and the bytes of its IMU file (its share of the work:
+    the batch hands the drives out largest first, so that a long drive does not start last and keep one
+    worker busy while the others wait)."""
 
     name: str
     project: Path
+    imu_bytes: int = 0
 
 
 def expand_projects(items):
@@ -74,8 +77,21 @@ def drives_of(projects):
         if name in seen:
             raise VanposInputError(f"drive {name!r} is named by two project files: {seen[name].project} and {path}",
                                    path, field="project.name")
-        seen[name] = Drive(name, path)
+        seen[name] = Drive(name, path, _imu_bytes(root, path))
     return list(seen.values())
+
+
+def _imu_bytes(root, path):
+    """The size of the IMU file a project file names (0 where it names none that exists: the drive's task
+    reports that)."""
+    imu = root.data.get("imu")
+    name = imu.get("file") if isinstance(imu, dict) else None
+    if not isinstance(name, str):
+        return 0
+    try:
+        return (Path(path).parent / name).stat().st_size
+    except OSError:
+        return 0
 
 
 def up_to_date(project_inputs, folder, manifest="log.json"):
@@ -266,8 +282,11 @@ def run_batch(projects, out, workers=None, scheduler=None, catalogue=None, force
         import os
 
         fork = scheduler is None and timing["workers"] < (os.cpu_count() or 1)
+        # largest first (longest-processing-time order): the batch ends soonest when the long drives do not
+        # come last; the rows keep the project files' order
         futures = {client.submit(process_drive, d.name, str(d.project), str(out), catalogue, force, fork, pure=False,
-                                 key=f"vanpos-drive-{d.name}-{time.time_ns()}"): d for d in drives}
+                                 key=f"vanpos-drive-{d.name}-{time.time_ns()}", priority=d.imu_bytes): d
+                   for d in sorted(drives, key=lambda d: -d.imu_bytes)}
         for future in as_completed(futures):
             d = futures[future]
             try:
