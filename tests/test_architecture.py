@@ -186,3 +186,23 @@ def test_every_public_function_and_class_has_a_docstring():
 
         visit(ast.parse(path.read_text()).body, "")
     assert not missing, f"public without a docstring: {missing}"
+
+
+def test_old_numba_cache_folders_are_removed_and_the_used_one_kept(tmp_path):
+    """Each upgrade makes a new keyed cache folder: a run marks its own as used and removes the siblings
+    unused for KEEP_DAYS, keeping recent ones (another vanpos beside this one) and anything not a cache."""
+    import os
+    import time
+
+    from vanpos import numba_cache
+
+    now = time.time()
+    used, recent, stale, other = (tmp_path / n for n in ("numba-aaa", "numba-bbb", "numba-ccc", "notes"))
+    for folder, age_days in ((used, 90), (recent, 5), (stale, numba_cache.KEEP_DAYS + 1), (other, 90)):
+        folder.mkdir()
+        (folder / "kernel.nbi").write_text("x")
+        os.utime(folder, (now - age_days * 86400, now - age_days * 86400))
+    numba_cache.prune(used, now=now)
+    assert used.is_dir() and recent.is_dir() and other.is_dir() and not stale.exists()
+    assert abs(used.stat().st_mtime - now) < 1.0  # marked as used: kept by the next run of another key
+    numba_cache.prune(tmp_path / "absent" / "numba-x", now=now)  # nothing there: no error

@@ -7,6 +7,10 @@ hash of every source the compiled code depends on: any edit there gives a fresh 
 machine code is never loaded. The folder is under the user's cache folder (``$XDG_CACHE_HOME`` or
 ``~/.cache``), or a temporary one where that cannot be written (a read-only home or package).
 A ``NUMBA_CACHE_DIR`` set by the user is left alone.
+
+Every upgrade (and every edit of a compiled source) makes a new folder of a few megabytes, so each run marks
+its folder as used and removes the sibling ``numba-*`` folders unused for :data:`KEEP_DAYS` days (another
+vanpos installed beside this one and run within that time keeps its own).
 """
 
 import hashlib
@@ -18,6 +22,8 @@ from pathlib import Path
 COMPILED_SOURCES = ("earth.py", "ins/strapdown.py", "filter/kalman.py", "filter/layout.py", "filter/measurements.py",
                     "filter/kernel.py", "filter/smoother.py", "io/fixed_text.py")
 """The package's files (relative to the package folder) that compiled code is built from or reads."""
+KEEP_DAYS = 30.0
+"""A cache folder of another key not used for this many days is removed."""
 
 
 def cache_key(root=None, sources=COMPILED_SOURCES):
@@ -54,9 +60,30 @@ def configure():
     folder = next((str(c) for c in candidates if _writable(c)), None)
     if folder is None:
         return None
+    prune(Path(folder))
     os.environ["NUMBA_CACHE_DIR"] = folder
     if "numba" in sys.modules:  # imported before us: its configuration is read already
         from numba.core import config
 
         config.CACHE_DIR = folder
     return folder
+
+
+def prune(folder: Path, keep_days=KEEP_DAYS, now=None):
+    """Mark ``folder`` as used now and remove its sibling ``numba-*`` folders not used (their modification
+    time) for ``keep_days`` days. Never raises: a folder that cannot be touched or removed stays."""
+    import shutil
+    import time
+
+    now = time.time() if now is None else now
+    try:
+        os.utime(folder, (now, now))
+        siblings = [p for p in folder.parent.iterdir() if p.name.startswith("numba-") and p != folder]
+    except OSError:
+        return
+    for old in siblings:
+        try:
+            if old.is_dir() and not old.is_symlink() and now - old.stat().st_mtime > keep_days * 86400.0:
+                shutil.rmtree(old, ignore_errors=True)
+        except OSError:
+            continue
