@@ -116,7 +116,13 @@ def test_the_course_after_an_outage_is_turned_back_to_the_stop(scenario):
     assert abs(np.degrees(turn) - 90.0) < 1.0 and abs(np.degrees(error)) < 1.0
 
 
-def test_the_coast_out_of_the_first_stop_is_honest(scenario):
+@pytest.fixture(scope="module")
+def runs(scenario):
+    """(dataset, result) per seed of :data:`SEEDS`."""
+    return [_run(scenario, seed)[::2] for seed in SEEDS]
+
+
+def test_the_coast_out_of_the_first_stop_is_honest(scenario, runs):
     """Over both outage windows and nine seeds, forward and smoothed: at least 95 % of the north / east /
     down and roll / pitch / heading errors inside 3 sigma in each window on average over the seeds, at least
     80 % in every one, and the forward heading never beyond 3.5 sigma. Seeds whose levelling sat on a
@@ -124,8 +130,7 @@ def test_the_coast_out_of_the_first_stop_is_honest(scenario):
     first pass's smoothed start; before that their smoothed pitch was 0 % inside 3 sigma after the turn."""
     inside = {}
     worst_heading, worst_m, relinearised = 0.0, 0.0, []
-    for seed in SEEDS:
-        ds, _, result = _run(scenario, seed)
+    for ds, result in runs:
         relinearised.append(result.relinearised_deg)
         t0 = ds.truth.time[0]
         for label, traj in (("forward", result.forward.trajectory), ("smoothed", result.smoothed)):
@@ -148,6 +153,30 @@ def test_the_coast_out_of_the_first_stop_is_honest(scenario):
     print(f"worst forward heading {worst_heading:.2f} sigma, worst forward horizontal {worst_m:.2f} m")
     assert worst_heading <= 3.5
     assert any(r is not None for r in relinearised) and any(r is None for r in relinearised)
+
+
+@pytest.mark.xfail(strict=True, reason="known defect: the second linearisation counts the data twice for the "
+                   "sensor errors a drive hardly excites (docs/filter.md, 'Starting far off')")
+def test_the_second_linearisation_counts_the_data_once(runs):
+    """The smoothed accelerometer biases and scale factors and the gyro scale factors at the end, against the
+    simulator's truth: within 3 sigma for 95 % of the components over the nine seeds, and never beyond 4.
+
+    Fails today, and is kept to say so: the second linearisation starts every sensor error from the first
+    pass's smoothed value as the prior's mean, so for a linear-Gaussian state the final estimate moves by
+    (smoothed / prior variance) times that shift a second time. The z accelerometer's scale and bias (one
+    against the other under gravity) end 5.7-10.2 sigma off in the three seeds levelled 4-5 degrees off."""
+    z = []
+    for ds, result in runs:
+        est = result.smoothed.estimates
+        truth = {"ba": ds.imu_errors.accel.bias_history.mean(axis=0), "sa": ds.imu_errors.accel.scale_factor,
+                 "sg": ds.imu_errors.gyro.scale_factor}
+        z.append(np.concatenate([(est[b].value[-1] - truth[b]) / est[b].sd[-1] for b in ("ba", "sa", "sg")]))
+    z = np.abs(np.array(z))
+    relinearised = [r.relinearised_deg for _, r in runs]
+    print(f"relinearised [deg]: {[None if r is None else round(r, 2) for r in relinearised]}; |error| / sigma of "
+          f"ba, sa, sg: worst per component {z.max(axis=0).round(1)}, inside 3 sigma {np.mean(z < 3.0):.3f}")
+    assert sum(r is not None and r > 3.0 for r in relinearised) >= 3  # the case in point is there
+    assert np.mean(z < 3.0) >= 0.95 and z.max() < 4.0
 
 
 def test_a_stop_holds_the_gyro_bias_and_the_heading(scenario):
