@@ -155,16 +155,13 @@ def test_the_coast_out_of_the_first_stop_is_honest(scenario, runs):
     assert any(r is not None for r in relinearised) and any(r is None for r in relinearised)
 
 
-@pytest.mark.xfail(strict=True, reason="known defect: the second linearisation counts the data twice for the "
-                   "sensor errors a drive hardly excites (docs/filter.md, 'Starting far off')")
 def test_the_second_linearisation_counts_the_data_once(runs):
     """The smoothed accelerometer biases and scale factors and the gyro scale factors at the end, against the
-    simulator's truth: within 3 sigma for 95 % of the components over the nine seeds, and never beyond 4.
-
-    Fails today, and is kept to say so: the second linearisation starts every sensor error from the first
-    pass's smoothed value as the prior's mean, so for a linear-Gaussian state the final estimate moves by
-    (smoothed / prior variance) times that shift a second time. The z accelerometer's scale and bias (one
-    against the other under gravity) end 5.7-10.2 sigma off in the three seeds levelled 4-5 degrees off."""
+    simulator's truth: within 3 sigma for 95 % of the components over the nine seeds, and never beyond 4. A
+    second linearisation that started every sensor error from the first pass's smoothed value as its prior's
+    mean counted the data twice for those the drive hardly excites: the z accelerometer's scale and bias (one
+    against the other under gravity) ended 5.7-10.2 sigma off in the three seeds levelled 4-5 degrees off
+    (:func:`vanpos.filter.integration.relinearised_start`)."""
     z = []
     for ds, result in runs:
         est = result.smoothed.estimates

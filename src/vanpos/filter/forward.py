@@ -56,6 +56,12 @@ class InitialConditions:
 
     def covariance(self, state_layout: StateLayout, noise: NoiseModel, options: FilterOptions):
         """Initial P (n, n) of ``state_layout``: every block's prior sigma looked up by its name."""
+        active = list(state_layout.active)
+        return self.physical_covariance(noise, options)[np.ix_(active, active)]
+
+    def physical_covariance(self, noise: NoiseModel, options: FilterOptions):
+        """The prior (N_PHYSICAL, N_PHYSICAL) over the whole physical error vector (:meth:`covariance` picks
+        a layout's rows and columns)."""
         sd = np.zeros(N_PHYSICAL)
         sd[block_slice("pos")] = self.sd_pos_ned
         sd[block_slice("vel")] = self.sd_vel_ned
@@ -83,8 +89,7 @@ class InitialConditions:
             L[BLOCKS["att"]:BLOCKS["att"] + 2] = self.level_from_accel @ J
             # phi_ne = L x_sensor + noise: the sensor rows are independent, so P <- P + L P L^T + cross terms
             P = P + L @ P @ L.T + L @ P + P @ L.T
-        active = list(state_layout.active)
-        return P[np.ix_(active, active)]
+        return P
 
     def estimates(self, options: FilterOptions):
         """(N_ESTIMATES,) the estimates the filter starts from: the sensor errors, the optional blocks'

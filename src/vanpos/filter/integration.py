@@ -16,15 +16,17 @@ from vanpos.containers import GnssSolution, ImuData, Trajectory
 from vanpos.errors import FilterDiverged, VanposInputError
 from vanpos.filter.alignment import KINEMATIC_HEADING_SD, AlignmentResult, fine_align, initial_conditions, \
     kinematic_start
-from vanpos.filter.forward import ForwardResult, ForwardSource, run_forward, whole_trajectory
+from vanpos.filter.forward import ForwardResult, ForwardSource, InitialConditions, run_forward, whole_trajectory
 from vanpos.filter.measurements import NOT_REACHED, USED, Measurements
 from vanpos.filter.noise import GnssErrorModel, NoiseModel
+from vanpos.filter.layout import SENSOR_BLOCKS, block_slice
 from vanpos.filter.options import FilterOptions
 from vanpos.filter.smoother import SmoothedSource
 from vanpos.ins.alignment import MIN_COURSE_SPEED, baseline_angles, baseline_headings, coarse_level, course_of, \
     gnss_velocity, heading_changes, mean_heading
 from vanpos.ins.gaps import bridge_gaps
-from vanpos.rotation import angle_between_rph, wrap_pi
+from vanpos.rotation import angle_between_rph, mat_from_rotvec, mat_from_rph, rph_from_mat, rotvec_from_mat, \
+    wrap_pi
 
 
 @dataclass
@@ -388,16 +390,16 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
     relinearised = None
     if smoothing is not None:
         # Linearised again where the start was far off: the forward filter reruns from the first pass's
-        # smoothed attitude, velocity and sensor errors at the start, the priors' sigmas unchanged (one
-        # Gauss-Newton step). Started several degrees and tens of mg off (a moving start always is; a
-        # consumer MEMS levelled on a 50-80 mg bias is too), the first pass settles with small sigmas on a
-        # tilt and accelerometer bias its first-order error model got wrong by the neglected terms.
+        # smoothed start where that pass determined it (:func:`relinearised_start`), the priors' sigmas
+        # unchanged (one Gauss-Newton step). Started several degrees and tens of mg off (a moving start
+        # always is; a consumer MEMS levelled on a 50-80 mg bias is too), the first pass settles with small
+        # sigmas on a tilt and accelerometer bias its first-order error model got wrong by the neglected terms.
         first = smoothing.samples([0])
         moved = float(np.degrees(angle_between_rph(first.rph[0], init.rph)))
         if not parked_start or moved > RELINEARISE_DEG:
             relinearised = moved
-            init = replace(init, rph=first.rph[0].copy(), v_n=first.v_n[0].copy(),
-                           sensor=first.extra["sensor"][0].copy())
+            rph, v_n, sensor = relinearised_start(init, smoothing, first, noise, filter_options)
+            init = replace(init, rph=rph, v_n=v_n, sensor=sensor)
             forward.release()
             forward = smoothing = None
             forward = run_forward(imu, init, meas, noise, filter_options, start=start)
@@ -406,6 +408,49 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
                              relinearised_deg=relinearised)
 
 
+def relinearised_start(init: InitialConditions, smoothing, first, noise: NoiseModel, options: FilterOptions):
+    """(rph, v_n (3,), sensor (12,)) the second linearisation starts from, given the first pass's smoothed
+    start ``first`` (a one-sample trajectory of ``smoothing``).
+
+    The second pass takes its start as the prior's mean, with the prior's sigmas. For a linear-Gaussian state
+    that moves the final estimate a second time by (smoothed / prior covariance) times the start's shift: the
+    data are counted twice. In the prior's whitened coordinates, along each eigen-direction of the smoothed
+    start covariance (variance ``lambda`` of the prior's 1) that second move is ``sqrt(lambda) |a|`` smoothed
+    sigmas for a shift of ``a`` prior sigmas. Where the data pinned a direction (the attitude, the biases) it is
+    nothing, and the start takes the whole smoothed shift. Along a direction the data barely see and the first
+    pass moved far (the z accelerometer's scale against its bias under gravity; scale factors a drive's turns
+    hardly excite) the whole shift would move the estimate twice as far as the data said, at a sigma that said
+    otherwise: the start takes the shift only as far as its second move stays within
+    :data:`RELINEARISE_SECOND_MOVE_SD` smoothed sigmas (a step limited like a trust region's; the prior's mean
+    along the direction beyond). Components the layout does not carry start as smoothed."""
+    lay = smoothing.result.layout
+    P = init.physical_covariance(noise, options)
+    phys = np.r_[block_slice("att"), block_slice("vel"), np.r_[tuple(block_slice(b) for b in SENSOR_BLOCKS)]]
+    C_p, C_s = mat_from_rph(init.rph), mat_from_rph(first.rph[0])
+    # the prior start's error if the smoothed start were the truth, in the error state's convention (the
+    # filter's value minus the truth; a sensor block holds the residual error its estimate leaves):
+    # C_p = (I - [phi x]) C_s, v_p - v_s, s_s - s_p
+    e = np.concatenate([rotvec_from_mat(C_s @ C_p.T), init.v_n - first.v_n[0],
+                        first.extra["sensor"][0] - init.sensor])
+    carried = lay.index[phys] >= 0
+    rows, states = phys[carried], lay.index[phys[carried]]
+    L = np.linalg.cholesky(P[np.ix_(rows, rows)])
+    w = np.linalg.solve(L, e[carried])  # the shift in prior sigmas
+    Q = np.linalg.solve(L, np.linalg.solve(L, smoothing.P_start[np.ix_(states, states)]).T)
+    lam, U = np.linalg.eigh(0.5 * (Q + Q.T))
+    a = U.T @ w
+    # along each direction the shift whose second move is at most RELINEARISE_SECOND_MOVE_SD smoothed sigmas
+    limit = RELINEARISE_SECOND_MOVE_SD / np.sqrt(np.maximum(lam, 1e-300))
+    e_new = e.copy()
+    e_new[carried] = L @ (U @ np.clip(a, -limit, limit))
+    # the start's estimate of the truth from its error relative to the prior start
+    rph = rph_from_mat(mat_from_rotvec(e_new[0:3]) @ C_p)
+    return rph, init.v_n - e_new[3:6], init.sensor + e_new[6:]
+
+
+RELINEARISE_SECOND_MOVE_SD = 1.0
+"""[smoothed sigmas] largest second move (:func:`relinearised_start`) the second linearisation's start may
+cause along any direction: within one of its sigmas an estimate stays honest."""
 RELINEARISE_DEG = 1.0
 """A parked start whose first pass's smoothed start attitude lies further than this from the levelled
 one is run again from it: the error model's neglected second-order terms (half the angle squared) reach

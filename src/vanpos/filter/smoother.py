@@ -37,12 +37,14 @@ def smooth_epochs(result: ForwardResult):
 
 def smooth_epoch_parts(result: ForwardResult):
     """What the smoothed trajectory needs of :func:`smooth_epochs`, without its (E, n, n) covariances: the
-    error (E, n), the covariance's diagonal (E, n) and its attitude block (E, 3, 3)."""
-    return _smooth(result, np.asarray(result.layout.block("att"), np.int64), None)
+    error (E, n), the covariance's diagonal (E, n), its attitude block (E, 3, 3), and the whole covariance
+    (n, n) at the first epoch."""
+    return _smooth(result, np.asarray(result.layout.block("att"), np.int64), None, first=True)
 
 
-def _smooth(result, att, Ps_out):
-    """The backward pass over the records, last block first (:func:`_backward`)."""
+def _smooth(result, att, Ps_out, first=False):
+    """The backward pass over the records, last block first (:func:`_backward`); with ``first``, also the
+    smoothed covariance (n, n) at the first epoch (where the recursion ends)."""
     dx = np.ascontiguousarray(result.dx[:, list(result.layout.active)])
     count, n = dx.shape
     records = getattr(result, "records", None)
@@ -62,7 +64,7 @@ def _smooth(result, att, Ps_out):
         _backward(rows("P_minus"), rows("P_plus"), rows("Phi_top"), rows("Phi_diag"),
                   dx[start:upper], att, e[start:upper], diag[start:stop], att_block[start:stop], P_next,
                   stop == count, Ps_out[start:stop] if Ps_out is not None else np.empty((0, n, n)))
-    return e, diag, att_block
+    return (e, diag, att_block, P_next) if first else (e, diag, att_block)
 
 
 @njit(cache=True, nogil=True)
@@ -109,13 +111,14 @@ def _backward(P_minus, P_plus, Phi_top, Phi_diag, dx, att, e, diag, att_block, P
 class SmoothedSource(TrajectorySource):
     """The smoothed trajectory of a :class:`ForwardResult`: between epochs the smoothed error and its
     covariance are interpolated linearly, relative to the forward states (which carry the full dynamics);
-    ``extra["sensor"]`` (N, 12) the smoothed bg, ba, sg, sa at every sample. The smoothed state at stamp
+    ``extra["sensor"]`` (N, 12) the smoothed bg, ba, sg, sa at every sample; ``P_start`` (n, n) the whole
+    smoothed covariance at the first epoch. The smoothed state at stamp
     t_k is that of GPS time t_k - tau(t_k) (smoothed offset and drift, constants)."""
 
     def __init__(self, result: ForwardResult):
         super().__init__(result)
         r = result
-        e, diag_s, self.att_s = smooth_epoch_parts(r)
+        e, diag_s, self.att_s, self.P_start = smooth_epoch_parts(r)
         lay = r.layout
         active = np.asarray(lay.active)
         count = len(r.epoch_k)
