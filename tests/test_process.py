@@ -11,6 +11,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
+from vanpos.cli import main
 from vanpos.errors import VanposInputError
 from vanpos.runlog import RunLog
 from vanpos.geodesy import lla_difference_ned
@@ -527,3 +528,24 @@ def test_parquet_output_holds_the_csvs_numbers(sim_drive, tmp_path):
         decimals = [6, 11, 11, 5, 8, 6][i]
         np.testing.assert_allclose(table.column(name).to_numpy(), csv[:, col], atol=0.51 * 10.0 ** -decimals, rtol=0)
     assert "smoothed.parquet" in [o["file"] for o in log.outputs]
+
+
+def test_a_noise_table_without_scale_factors_runs(sim_drive, tmp_path):
+    """Only the four required datasheet keys (no scale factors, so their priors are 0): the smoother's
+    predicted covariance then has zero rows, which it solved as they were (LinAlgError: singular, a traceback
+    for the user), and the second linearisation whitened by them. Now the run ends with every product and
+    the scale-factor estimates held at 0."""
+    folder, ds = sim_drive
+    text = project_text(folder).replace(
+        'preset = "vg600ca"', "arw_deg_per_sqrt_h = 0.85\nvrw_mps_per_sqrt_h = 0.1\ngyro_bias_deg_per_h = 108.0\n"
+                              "accel_bias_mg = 8.5")
+    assert "preset" not in text
+    (tmp_path / "p.toml").write_text(text.replace('dir = "out"', f'dir = "{tmp_path / "out"}"'))
+    assert main(["process", str(tmp_path / "p.toml")]) == 0
+    log = json.loads((tmp_path / "out" / "log.json").read_text())
+    assert {"smoothed.csv", "smoothed.sbet"} <= {e["file"] for e in log["outputs"]}
+    assert log["sensor_errors_smoothed_end"]["gyro_scale_factor_ppm"] == [0.0, 0.0, 0.0]
+    traj = read_trajectory_csv(tmp_path / "out" / "smoothed.csv", int(ds.truth.time[0] // 604800))
+    t, err = _errors(traj, ds.truth)
+    print(f"smoothed horizontal RMS {np.sqrt(np.mean(err ** 2)):.3f} m")
+    assert np.sqrt(np.mean(err ** 2)) < 0.5

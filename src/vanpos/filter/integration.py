@@ -422,7 +422,8 @@ def relinearised_start(init: InitialConditions, smoothing, first, noise: NoiseMo
     hardly excite) the whole shift would move the estimate twice as far as the data said, at a sigma that said
     otherwise: the start takes the shift only as far as its second move stays within
     :data:`RELINEARISE_SECOND_MOVE_SD` smoothed sigmas (a step limited like a trust region's; the prior's mean
-    along the direction beyond). Components the layout does not carry start as smoothed."""
+    along the direction beyond). Components the layout does not carry, or whose prior sigma is 0, start as
+    smoothed."""
     lay = smoothing.result.layout
     P = init.physical_covariance(noise, options)
     phys = np.r_[block_slice("att"), block_slice("vel"), np.r_[tuple(block_slice(b) for b in SENSOR_BLOCKS)]]
@@ -432,9 +433,13 @@ def relinearised_start(init: InitialConditions, smoothing, first, noise: NoiseMo
     # C_p = (I - [phi x]) C_s, v_p - v_s, s_s - s_p
     e = np.concatenate([rotvec_from_mat(C_s @ C_p.T), init.v_n - first.v_n[0],
                         first.extra["sensor"][0] - init.sensor])
-    carried = lay.index[phys] >= 0
+    # the components the layout carries with a prior to whiten by (one of sigma 0 cannot have moved)
+    carried = (lay.index[phys] >= 0) & (np.diag(P)[phys] > 0.0)
     rows, states = phys[carried], lay.index[phys[carried]]
-    L = np.linalg.cholesky(P[np.ix_(rows, rows)])
+    try:
+        L = np.linalg.cholesky(P[np.ix_(rows, rows)])
+    except np.linalg.LinAlgError:  # a prior not positive definite: the smoothed start as it is
+        return first.rph[0].copy(), first.v_n[0].copy(), first.extra["sensor"][0].copy()
     w = np.linalg.solve(L, e[carried])  # the shift in prior sigmas
     Q = np.linalg.solve(L, np.linalg.solve(L, smoothing.P_start[np.ix_(states, states)]).T)
     lam, U = np.linalg.eigh(0.5 * (Q + Q.T))

@@ -94,6 +94,9 @@ def _backward(P_minus, P_plus, Phi_top, Phi_diag, dx, att, e, diag, att_block, P
                 Phi[i, i] = Phi_diag[k + 1, i]
             unpack_symmetric(P_minus[k + 1], P_pred)
             unpack_symmetric(P_plus[k], P_filt)
+            for i in range(n):  # a state held exactly (a prior sigma of 0, no process noise): its row and column
+                if P_pred[i, i] == 0.0:  # are zero, so a 1 there solves for the others and smooths it to 0
+                    P_pred[i, i] = 1.0
             C = np.ascontiguousarray(np.linalg.solve(P_pred, Phi @ P_filt).T)
             e[k] = C @ (e[k + 1] + dx[k + 1])
             P = P_filt + C @ (P_next - P_pred) @ C.T
