@@ -17,9 +17,9 @@ from vanpos.errors import FilterDiverged, VanposInputError
 from vanpos.filter.alignment import KINEMATIC_HEADING_SD, AlignmentResult, fine_align, initial_conditions, \
     kinematic_start
 from vanpos.filter.forward import ForwardResult, ForwardSource, InitialConditions, run_forward, whole_trajectory
+from vanpos.filter.layout import SENSOR_BLOCKS, block_slice
 from vanpos.filter.measurements import NOT_REACHED, USED, Measurements
 from vanpos.filter.noise import GnssErrorModel, NoiseModel
-from vanpos.filter.layout import SENSOR_BLOCKS, block_slice
 from vanpos.filter.options import FilterOptions
 from vanpos.filter.smoother import SmoothedSource
 from vanpos.ins.alignment import MIN_COURSE_SPEED, baseline_angles, baseline_headings, coarse_level, course_of, \
