@@ -15,12 +15,6 @@ _GIMBAL = 1e-9
 takes the whole rotation about the vertical (scipy's choice too)."""
 
 
-def _halves(rph):
-    rph = np.asarray(rph, dtype=float)
-    half = 0.5 * rph
-    return np.cos(half), np.sin(half)
-
-
 def mat_from_rph(rph):
     """(roll, pitch, heading) [rad] -> C_nb."""
     rph = np.asarray(rph, dtype=float)
@@ -43,7 +37,8 @@ def mat_from_rph(rph):
 def quat_from_rph(rph):
     """(roll, pitch, heading) [rad] -> q_nb (w, x, y, z): the product q(heading about z) q(pitch about y)
     q(roll about x) of the half-angle quaternions, its sign as that product gives it."""
-    c, s = _halves(rph)
+    half = 0.5 * np.asarray(rph, dtype=float)
+    c, s = np.cos(half), np.sin(half)
     cr, cp, ch = c[..., 0], c[..., 1], c[..., 2]
     sr, sp, sh = s[..., 0], s[..., 1], s[..., 2]
     return np.stack([cr * cp * ch + sr * sp * sh, sr * cp * ch - cr * sp * sh,
@@ -120,19 +115,10 @@ def quat_from_mat(mat):
     return q.reshape(mat.shape[:-2] + (4,))
 
 
-def _quat_multiply(a, b):
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], axis=-1)
-
-
 def angle_between_rph(rph_a, rph_b):
     """[rad] the angle of the rotation from attitude ``rph_b`` to ``rph_a`` ((roll, pitch, heading) [rad]
     each)."""
-    conj = quat_from_rph(rph_b) * np.array([1.0, -1.0, -1.0, -1.0])
-    q = _quat_multiply(quat_from_rph(rph_a), conj)
-    return float(2.0 * np.arctan2(np.linalg.norm(q[..., 1:]), abs(q[..., 0])))
+    return float(np.linalg.norm(rotvec_from_mat(mat_from_rph(rph_a) @ mat_from_rph(rph_b).T)))
 
 
 def mat_from_rotvec(rotvec):
