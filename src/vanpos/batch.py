@@ -77,20 +77,17 @@ def drives_of(projects):
         if name in seen:
             raise VanposInputError(f"drive {name!r} is named by two project files: {seen[name].project} and {path}",
                                    path, field="project.name")
-        seen[name] = Drive(name, path, _imu_bytes(root, path))
+        seen[name] = Drive(name, path, _imu_bytes(root))
     return list(seen.values())
 
 
-def _imu_bytes(root, path):
-    """The size of the IMU file a project file names (0 where it names none that exists: the drive's task
-    reports that)."""
-    imu = root.data.get("imu")
-    name = imu.get("file") if isinstance(imu, dict) else None
-    if not isinstance(name, str):
-        return 0
+def _imu_bytes(root):
+    """The size of the IMU file the project file ``root`` names, resolved as the project reader does (0 where
+    it names none that exists or names it wrongly: the drive's task reports that)."""
     try:
-        return (Path(path).parent / name).stat().st_size
-    except OSError:
+        path = root.table("imu").file("file", required=False)
+        return 0 if path is None else path.stat().st_size
+    except (VanposInputError, OSError, TypeError, AttributeError):  # a malformed [imu]: the task's error to say
         return 0
 
 
