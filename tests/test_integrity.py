@@ -420,3 +420,16 @@ def test_a_realigned_filter_is_honest_in_every_angle_over_seeds(short_van_scenar
               f"{inside.round(3)} inside 3 sigma")
         assert np.all(inside >= 0.95)
         assert np.degrees(np.abs(err[later, 2])).max() < 5.0
+
+
+def test_a_gap_between_two_fixes_takes_their_speed():
+    """A gap too short to hold a fix (0.4 s between fixes 0.5 s apart) still gets the speed the fixes either
+    side give it: the lateral force of the turn it may miss is that speed times the turn (it was 0 m/s)."""
+    from types import SimpleNamespace
+
+    from vanpos.ins.gaps import _course_change
+
+    t = 100.0 + 0.5 * np.arange(10)
+    courses = (np.radians(np.linspace(0.0, 9.0, 10)), np.full(10, 0.01), np.full(10, 12.0))
+    turn, _, speed = _course_change(SimpleNamespace(time=t), courses, 102.05, 102.45)
+    assert speed == pytest.approx(12.0) and turn == pytest.approx(np.radians(0.8))

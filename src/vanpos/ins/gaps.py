@@ -161,8 +161,8 @@ def _courses(gnss):
 
 def _course_change(gnss, courses, t0, t1):
     """(course change [rad] from ``t0`` to ``t1`` along the GNSS fixes between (unwrapped), its sigma
-    beyond :data:`COURSE_BRIDGE_SD`, the mean speed [m/s] of the fixes inside the gap) from the fixes'
-    ``courses`` (:func:`_courses`), or None where the
+    beyond :data:`COURSE_BRIDGE_SD`, the mean speed [m/s] of the fixes inside the gap, or of those either side
+    of a gap too short to hold one) from the fixes' ``courses`` (:func:`_courses`), or None where the
     solution is slow, or has no fix within 1.5 s of either end or a hole of more than 1.5 s in between."""
     if courses is None:
         return None
@@ -179,4 +179,4 @@ def _course_change(gnss, courses, t0, t1):
     inside = (t >= t0) & (t <= t1)
     return (float(np.interp(t1, t, course) - np.interp(t0, t, course)),
             float(np.hypot(np.interp(t0, t, sd), np.interp(t1, t, sd))),
-            float(np.mean(speed[inside])) if np.any(inside) else 0.0)
+            float(np.mean(speed[inside] if np.any(inside) else speed)))
