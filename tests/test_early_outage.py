@@ -119,7 +119,11 @@ def test_the_course_after_an_outage_is_turned_back_to_the_stop(scenario):
 @pytest.fixture(scope="module")
 def runs(scenario):
     """(dataset, result) per seed of :data:`SEEDS`."""
-    return [_run(scenario, seed)[::2] for seed in SEEDS]
+    out = []
+    for seed in SEEDS:
+        ds, _, result = _run(scenario, seed)
+        out.append((ds, result))
+    return out
 
 
 def test_the_coast_out_of_the_first_stop_is_honest(scenario, runs):
