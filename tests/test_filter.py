@@ -445,3 +445,19 @@ def test_record_store_reads_across_blocks_read_only(tmp_path):
         np.testing.assert_array_equal(store.take("x", [1, 7, 8, 29]), rows[[1, 7, 8, 29]])
         np.testing.assert_array_equal(store.array("x"), rows)
         store.close()
+
+
+def test_sorted_union_is_numpys_union():
+    """The trajectory's row union (a stable sort and a neighbour test) equals ``np.union1d`` of all its arrays:
+    sorted, unsorted, repeated, empty."""
+    from vanpos.filter.forward import sorted_union
+
+    rng = np.random.default_rng(7)
+    cases = [(np.arange(10), np.arange(10) + 1, [0, 10]), ([], []), ([5], []), (rng.integers(0, 50, 200),
+             np.sort(rng.integers(0, 50, 30)), [49, 0, 0])]
+    for arrays in cases:
+        expected = np.array([], np.int64)
+        for a in arrays:
+            expected = np.union1d(expected, np.asarray(a, np.int64))
+        got = sorted_union(*arrays)
+        assert got.dtype == np.int64 and np.array_equal(got, expected), arrays
