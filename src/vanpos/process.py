@@ -336,10 +336,22 @@ def _run(project: Project, outputs, outages, progress, fork_writers=True):
     imu = forward.imu  # with any gap bridged
     # the trajectories are made from the filter's records for the samples each use asks (a long run's
     # are never whole in memory): the scores at the reference epochs, the writers block by block
-    fwd_source, smoothed_source = ForwardSource(forward), result.smoothing
-    if len(fwd_source) <= WHOLE_SAMPLES:  # a short run: each trajectory made once, shared by its writers
+    fwd_source = ForwardSource(forward)
+    whole = len(fwd_source) <= WHOLE_SAMPLES  # a short run: each trajectory made once, shared by its writers
+    if whole:
         fwd_source = WholeSource(fwd_source)
-        smoothed_source = None if smoothed_source is None else WholeSource(smoothed_source)
+    # the outputs are independent: the forward CSV is written in a forked process from here on, while this
+    # one runs the final smoother; the report (slowest) later, beside this one's final trajectory files
+    stage = outputs.staging
+    forward_csv = None
+    if project.output.forward_csv:
+        forward_csv = _in_background(outputs, fork_writers, write_forward_csv, stage, fwd_source,
+                                     project.output.rate_hz)
+    t0 = _time.perf_counter()
+    smoothed_source = result.smoothing
+    t_filter += _time.perf_counter() - t0
+    if whole and smoothed_source is not None:
+        smoothed_source = WholeSource(smoothed_source)
     final = smoothed_source if smoothed_source is not None else fwd_source
     doubts = doubtful_periods(result, options.filter, project.imu.noise_model(imu.rate_hz))
     if doubts:
@@ -394,17 +406,14 @@ def _run(project: Project, outputs, outages, progress, fork_writers=True):
 
     progress(f"4/6 writing trajectories{' and the report' if project.output.report else ''} into {out}/")
     t0 = _time.perf_counter()
-    stage = outputs.staging
-    # the outputs are independent: the plots (slowest) and the forward CSV are written in forked
-    # processes while this one writes the final trajectory's files
     waits = []
     if project.output.report:
         from vanpos.report.process_report import write_report
 
         waits.append(_in_background(outputs, fork_writers, _report, write_report, stage, log, ref, gnss_used[0], fwd_source,
                                     smoothed_source, forward, windows, project))
-    if project.output.forward_csv:
-        waits.append(_in_background(outputs, fork_writers, write_forward_csv, stage, fwd_source, project.output.rate_hz))
+    if forward_csv is not None:
+        waits.append(forward_csv)
     written = write_products(project, stage, imu, forward, final, smoothed_source is not None)
     progress("5/6 waiting for the plots" if project.output.report else "5/6 waiting for the forward CSV")
     for wait in waits[::-1]:

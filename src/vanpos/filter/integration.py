@@ -138,11 +138,13 @@ class IntegrationOptions:
 @dataclass
 class IntegrationResult:
     """The alignment, the forward run and the smoothed trajectory (None without the smoother): ``smoothing``
-    makes it block by block (:class:`vanpos.filter.smoother.SmoothedSource`), ``smoothed`` is it whole."""
+    makes it block by block (:class:`vanpos.filter.smoother.SmoothedSource`), ``smoothed`` is it whole.
+    The final pass's smoother runs on first use of ``smoothing``: a caller starts what needs only the
+    forward run (its writers) first, and that work overlaps the backward pass."""
 
     alignment: AlignmentResult
     forward: ForwardResult
-    smoothing: SmoothedSource | None
+    _smoothing: SmoothedSource | None
     imu_gaps: list = field(default_factory=list)
     """:class:`vanpos.ins.gaps.ImuGap` found in the IMU data and bridged (``forward.imu`` is the bridged data)."""
     gnss_error: GnssErrorModel | None = None
@@ -152,7 +154,16 @@ class IntegrationResult:
     relinearised_deg: float | None = None
     """How far [deg] the first pass's smoothed start attitude lay from the start where the run was
     linearised again from it (:data:`RELINEARISE_DEG`); None where it was not."""
+    smoother: bool = True
+    """Whether the run is smoothed (``smoothing`` is None where not)."""
     _smoothed: Trajectory | None = None
+
+    @property
+    def smoothing(self) -> SmoothedSource | None:
+        """The final pass's smoothed trajectory, block by block (the backward pass runs on first use)."""
+        if self._smoothing is None and self.smoother:
+            self._smoothing = SmoothedSource(self.forward)
+        return self._smoothing
 
     @property
     def smoothed(self) -> Trajectory | None:
@@ -403,9 +414,9 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
             forward.release()
             forward = smoothing = None
             forward = run_forward(imu, init, meas, noise, filter_options, start=start)
-            smoothing = SmoothedSource(forward)
+            # its smoother runs on the result's first use (IntegrationResult.smoothing)
     return IntegrationResult(alignment, forward, smoothing, gaps, filter_options.gnss_error, factors,
-                             relinearised_deg=relinearised)
+                             relinearised_deg=relinearised, smoother=options.smoother)
 
 
 def relinearised_start(init: InitialConditions, smoothing, first, noise: NoiseModel, options: FilterOptions):
