@@ -37,6 +37,21 @@ def test_any_value_as_printf(value, decimals):
     assert _fixed([value], decimals) == [f"%.{decimals}f" % value]
 
 
+def test_trimmed_text_is_printfs_without_trailing_zeros(rng):
+    """``trim`` drops the trailing zero decimals and a bare point of printf's text, and nothing else."""
+    from vanpos.io.fixed_text import format_rows
+
+    values = np.concatenate([rng.normal(0, 1, 3000) * 10.0 ** rng.integers(-6, 10, 3000),
+                             [0.0, -0.0, 100.0, 10.5, 1e-12, -2.5, 7.0, np.nan, np.inf]])
+    for decimals in range(8):
+        dec = np.full(len(values), decimals, np.int64)
+        buf = np.empty(len(values) * (decimals + 19) + 1, np.uint8)
+        used = format_rows(values[None, :], dec, ord(","), buf, True)
+        got = bytes(buf[:used]).decode().rstrip("\n").split(",")
+        expected = [t.rstrip("0").rstrip(".") if "." in t else t for t in (f"%.{decimals}f" % x for x in values)]
+        assert got == expected
+
+
 def test_only_fixed_formats_qualify():
     assert fixed_decimals(["%.6f", "%.11f"]).tolist() == [6, 11]
     assert fixed_decimals(["%.6f", "%.3e"]) is None and fixed_decimals(["%d"]) is None and fixed_decimals(["%.16f"]) is None

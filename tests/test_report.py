@@ -123,6 +123,33 @@ def test_plotted_numbers_keep_their_precision_and_gaps():
     assert "</script><b>" not in p.html().split("<script>")[-1].replace("</script>\n</body>", "")
 
 
+def test_plotted_numbers_are_rounded_to_the_kept_digit_without_trailing_zeros():
+    """The compiled JSON text of a series: each number within half a unit of its last kept digit of the value
+    (7 significant digits of the series' largest magnitude), no trailing zero decimal or bare point, null for
+    NaN and inf; a page's script holds the series' text as it is."""
+    import json
+    import re
+
+    from vanpos.report.page import _json
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        a = rng.standard_normal(int(rng.integers(1, 40))) * 10.0 ** int(rng.integers(-9, 13))
+        a[rng.random(a.size) < 0.1] = rng.choice([np.nan, np.inf, -np.inf])
+        series = numbers(a)
+        values = json.loads(series.json)
+        finite = np.isfinite(a)
+        assert [v is None for v in values] == list(~finite)
+        if not finite.any():
+            continue
+        top = np.max(np.abs(a[finite]))
+        decimals = 6 - int(np.floor(np.log10(top)))
+        got = np.array([v for v in values if v is not None], float)
+        assert np.all(np.abs(got - a[finite]) <= 0.5 * 10.0 ** -decimals * (1 + 1e-9) + 1e-12 * np.abs(a[finite]))
+        assert not re.search(r"\.[0-9]*0(,|])|\.(,|])", series.json), series.json
+        assert _json({"y": series}) == '{"y":' + series.json + "}"
+
+
 def test_plot_data_in_json_has_no_nan_and_keeps_numpy_numbers():
     """The page's plot data: non-finite numbers anywhere (lists, nested, numpy scalars) become null, all-finite
     series go through unchanged, numpy integers and floats are plain numbers, text is kept."""

@@ -71,11 +71,12 @@ def _put_word(buf, pos, word):
 
 
 @njit(cache=True, nogil=True)
-def format_rows(table, decimals, delimiter, buf):
+def format_rows(table, decimals, delimiter, buf, trim=False):
     """Write the rows of ``table`` (N, C) as text into ``buf`` (uint8, large enough: :func:`row_bound`),
     column ``c`` with ``decimals[c]`` decimals, ``delimiter`` between columns and a newline after each
     row; returns the number of bytes written, or -1 at a finite value of magnitude :data:`MAX_MAGNITUDE`
-    or more (the caller formats the table otherwise)."""
+    or more (the caller formats the table otherwise). With ``trim``, a value's trailing zero decimals
+    and a point left bare are dropped (``2.50`` -> ``2.5``, ``3.00`` -> ``3``)."""
     nan = np.array([110, 97, 110], np.uint8)
     inf = np.array([105, 110, 102], np.uint8)
     pos = 0
@@ -122,6 +123,11 @@ def format_rows(table, decimals, delimiter, buf):
                 buf[pos] = 46  # '.'
                 pos += 1
                 pos = _put_int(buf, pos, digits_i, d)
+                if trim:
+                    while buf[pos - 1] == 48:  # '0'
+                        pos -= 1
+                    if buf[pos - 1] == 46:
+                        pos -= 1
         buf[pos] = 10
         pos += 1
     return pos

@@ -13,6 +13,8 @@ most a few thousand points (the callers thin theirs), so a page is the ~4.8 MB o
 import html
 import json
 import math
+import re
+import secrets
 from importlib.util import find_spec
 from pathlib import Path
 
@@ -40,19 +42,54 @@ def plotly_js():
     return path.read_text(encoding="utf-8") if path.is_file() else None
 
 
+class Series:
+    """A plotted series already written as a JSON array (:func:`numbers`): the page takes the text as it is,
+    instead of Python's encoder writing its numbers one by one. Compares equal to the list it holds."""
+
+    __slots__ = ("json",)
+
+    def __init__(self, text):
+        self.json = text
+
+    def tolist(self):
+        """The numbers as JSON reads them (None for a gap)."""
+        return json.loads(self.json)
+
+    def __len__(self):
+        return len(self.tolist())
+
+    def __eq__(self, other):
+        return self.tolist() == (other.tolist() if isinstance(other, Series) else list(other))
+
+    def __repr__(self):
+        return f"Series({self.json[:60]}{'...' if len(self.json) > 60 else ''})"
+
+
 def numbers(values, significant=SIGNIFICANT):
-    """``values`` as a JSON-ready list rounded to ``significant`` digits of its largest magnitude;
-    NaN and inf become None (a gap in a plotted line)."""
-    a = np.asarray(values, dtype=float)
+    """``values`` as a JSON array (:class:`Series`) rounded to ``significant`` digits of its largest
+    magnitude, trailing zeros dropped; NaN and inf become null (a gap in a plotted line). Printed by the
+    compiled fixed-point formatter (:func:`vanpos.io.fixed_text.format_rows`, ``printf``'s rounding)."""
+    from vanpos.io.fixed_text import MAX_MAGNITUDE, format_rows
+
+    a = np.asarray(values, dtype=float).ravel()
     finite = np.isfinite(a)
     if not np.any(finite):
-        return [None] * a.size
+        return Series("[" + ",".join(["null"] * a.size) + "]")
     top = float(np.max(np.abs(a[finite])))
     decimals = significant - 1 - (math.floor(math.log10(top)) if top > 0 else 0)
-    r = np.round(a, max(decimals, 0)) if decimals >= 0 else np.round(a, decimals)
-    out = r.astype(object)
-    out[~finite] = None
-    return out.tolist()
+    if decimals < 0 or top >= MAX_MAGNITUDE:
+        a = np.round(a, min(decimals, 0))
+    if top >= MAX_MAGNITUDE:  # beyond the compiled formatter: Python's, number by number
+        out = a.astype(object)
+        out[~finite] = None
+        return Series(json.dumps(out.tolist(), separators=(",", ":")))
+    d = max(decimals, 0)
+    buf = np.empty(a.size * (d + 19) + 1, np.uint8)
+    used = format_rows(a[None, :], np.full(a.size, d, np.int64), ord(","), buf, True)
+    text = bytes(memoryview(buf)[:used])
+    if not finite.all():
+        text = text.replace(b"-inf", b"null").replace(b"inf", b"null").replace(b"nan", b"null")
+    return Series("[" + text[:-1].decode("ascii") + "]")
 
 
 def line(x, y, name, **style):
@@ -91,27 +128,41 @@ def _titles(layout):
     return out
 
 
-def _finite(value):
-    """``value`` with every non-finite float (anywhere in its lists and dicts) made None: JSON has no NaN."""
+def _finite(value, place=None):
+    """``value`` with every non-finite float (anywhere in its lists and dicts) made None: JSON has no NaN;
+    each :class:`Series` replaced by ``place(series)`` (or its list, without ``place``)."""
     if isinstance(value, float):
         return value if math.isfinite(value) else None
+    if isinstance(value, Series):
+        return value.tolist() if place is None else place(value)
     if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
+        return {k: _finite(v, place) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         try:  # a plot's series of numbers, all finite: as it is, checked at C speed
             if all(map(math.isfinite, value)):
                 return value
         except (TypeError, OverflowError):  # not all numbers (or an int beyond a float): element by element
             pass
-        return [_finite(v) for v in value]
+        return [_finite(v, place) for v in value]
     if isinstance(value, np.generic):
         return _finite(value.item())
     return value
 
 
 def _json(value):
-    # "</" inside a <script> would end it
-    return json.dumps(_finite(value), separators=(",", ":"), allow_nan=False, default=_plain).replace("</", "<\\/")
+    """``value`` as JSON for a page's script: NaN and inf null (:func:`_finite`), each :class:`Series` as its
+    own text."""
+    texts = []
+    token = secrets.token_hex(8)
+
+    def place(series):
+        texts.append(series.json)
+        return f"{token}-{len(texts) - 1}"
+
+    text = json.dumps(_finite(value, place), separators=(",", ":"), allow_nan=False, default=_plain)
+    if texts:
+        text = re.sub(f'"{token}-([0-9]+)"', lambda m: texts[int(m.group(1))], text)
+    return text.replace("</", "<\\/")  # "</" inside a <script> would end it
 
 
 def _plain(value):
