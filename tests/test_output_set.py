@@ -15,6 +15,7 @@ import pytest
 
 from vanpos.errors import VanposInputError
 from vanpos.io.outputset import OutputSet, file_entry
+import vanpos.process
 from vanpos.process import process_file
 from vanpos.sim import parse_scenario, simulate, write_dataset
 
@@ -135,6 +136,48 @@ def test_process_rerun_with_fewer_products_and_a_failure_while_writing(drive, tm
     with pytest.raises(OSError):
         process_file(config, progress=lambda m: None)
     assert assert_complete_set(tmp_path / "out") == second
+
+
+def test_a_smoother_failing_beside_the_forward_writer_leaves_the_previous_set(drive, tmp_path, monkeypatch):
+    """The forward CSV's writer is forked before the final smoother runs: a run that fails in the smoother
+    stops that writer and keeps the previous set."""
+    import multiprocessing
+
+    import vanpos.filter.integration
+
+    config = _config(tmp_path, drive)
+    process_file(config, progress=lambda m: None)
+    before = assert_complete_set(tmp_path / "out")
+    started = []
+    real = vanpos.process._in_background
+
+    def watched(outputs, fork, job, *args):
+        started.append(job.__name__)
+        return real(outputs, fork, job, *args)
+
+    def broken(self):
+        assert started == ["write_forward_csv"] and multiprocessing.active_children()  # the writer runs beside
+        raise MemoryError("the backward pass ran out of memory")
+
+    monkeypatch.setattr(vanpos.process, "_in_background", watched)
+    monkeypatch.setattr(vanpos.filter.integration.IntegrationResult, "smoothing", property(broken))
+    with pytest.raises(MemoryError):
+        process_file(config, progress=lambda m: None)
+    assert assert_complete_set(tmp_path / "out") == before
+    assert not multiprocessing.active_children()
+
+
+def test_a_long_runs_block_by_block_products_are_the_short_runs(drive, tmp_path, monkeypatch):
+    """A run too long to hold its trajectories whole (:data:`vanpos.process.WHOLE_SAMPLES`, made small
+    here) writes them block by block, its forward CSV forked only with the report: the same files, byte for
+    byte, as the run that holds them whole."""
+    config = _config(tmp_path, drive)
+    process_file(config, progress=lambda m: None)
+    whole = {o["file"]: o["sha256"] for o in assert_complete_set(tmp_path / "out")}
+    monkeypatch.setattr(vanpos.process, "WHOLE_SAMPLES", 1000)
+    process_file(config, tmp_path / "blocks", progress=lambda m: None)
+    blocks = {o["file"]: o["sha256"] for o in assert_complete_set(tmp_path / "blocks")}
+    assert blocks == whole and "forward.csv" in whole
 
 
 def _children_of_run(marker):

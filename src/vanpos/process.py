@@ -340,11 +340,14 @@ def _run(project: Project, outputs, outages, progress, fork_writers=True):
     whole = len(fwd_source) <= WHOLE_SAMPLES  # a short run: each trajectory made once, shared by its writers
     if whole:
         fwd_source = WholeSource(fwd_source)
-    # the outputs are independent: the forward CSV is written in a forked process from here on, while this
-    # one runs the final smoother; the report (slowest) later, beside this one's final trajectory files
+    # the outputs are independent: the report (slowest) and the forward CSV are written in forked processes
+    # beside this one's final trajectory files. A short run forks the forward CSV's writer already here, to run
+    # beside the final smoother: its start (the fork, its first block) is then off the run's tail. A long run
+    # forks it later, with the report's: there it pairs with the smoothed files' writing, which takes as long,
+    # and its memory does not add to the smoother's (8 h: 1635 MiB, 1740 MiB forked early, no faster).
     stage = outputs.staging
     forward_csv = None
-    if project.output.forward_csv:
+    if project.output.forward_csv and whole:
         forward_csv = _in_background(outputs, fork_writers, write_forward_csv, stage, fwd_source,
                                      project.output.rate_hz)
     t0 = _time.perf_counter()
@@ -412,8 +415,9 @@ def _run(project: Project, outputs, outages, progress, fork_writers=True):
 
         waits.append(_in_background(outputs, fork_writers, _report, write_report, stage, log, ref, gnss_used[0], fwd_source,
                                     smoothed_source, forward, windows, project))
-    if forward_csv is not None:
-        waits.append(forward_csv)
+    if project.output.forward_csv:
+        waits.append(forward_csv or _in_background(outputs, fork_writers, write_forward_csv, stage, fwd_source,
+                                                   project.output.rate_hz))
     written = write_products(project, stage, imu, forward, final, smoothed_source is not None)
     progress("5/6 waiting for the plots" if project.output.report else "5/6 waiting for the forward CSV")
     for wait in waits[::-1]:
