@@ -1,5 +1,7 @@
 """`vanpos batch` on this machine: 8 simulated 10-minute drives on 1 worker and on 2, and the same batch
-through a separately started `dask scheduler` + `dask worker` processes on localhost.
+through a separately started `dask scheduler` + `dask worker` processes on localhost (started for its own
+runs only, and warm: a local cluster's workers start with each batch, and pay their imports and the loading of
+the compiled code on their first drive).
 
 Run: ``python bench/batch.py [--drives 8] [--repeat 2]``. Not a test: it prints figures. Each batch is a
 fresh `vanpos batch --force` in a subprocess (cluster start included, as a user times it), repeated and
@@ -163,19 +165,24 @@ def main():
         projects, span = make_drives(tmp, args.drives, args.imu_rate)
         print(f"{args.drives} simulated drives of {span / 60:.1f} min (short-van's sensors, IMU at "
               f"{args.imu_rate or 50:g} Hz, 1 Hz GNSS, odometer); machine: {os.cpu_count()} cores")
-        address, external = start_external(2)
         results = {"1 worker": [], "2 workers": [], "external scheduler + 2 workers": []}
-        try:
-            batch(projects, tmp / "warm", ["--workers", "1"])  # numba's cache filled once, not counted
-            for r in range(args.repeat):
-                for label, extra in (("1 worker", ["--workers", "1"]), ("2 workers", ["--workers", "2"]),
-                                     ("external scheduler + 2 workers", ["--scheduler", address])):
-                    results[label].append(batch(projects, tmp / f"out-{r}-{label.split()[0]}", extra))
-        finally:
-            for p in external:
-                p.terminate()
-            for p in external:
-                p.wait(20)
+        batch(projects, tmp / "warm", ["--workers", "1"])  # numba's cache filled once, not counted
+        for r in range(args.repeat):
+            for label, extra in (("1 worker", ["--workers", "1"]), ("2 workers", ["--workers", "2"])):
+                results[label].append(batch(projects, tmp / f"out-{r}-{label.split()[0]}", extra))
+            # the external cluster runs only for its own batch: idle, its 5 processes take ~14 % of a core
+            # (heartbeats), which the local runs' workers would lose. Its workers are warm from the second
+            # batch on (imports and compiled code loaded): one warm-up batch first, not counted
+            address, external = start_external(2)
+            try:
+                batch(projects, tmp / f"warm-{r}", ["--scheduler", address])
+                results["external scheduler + 2 workers"].append(batch(projects, tmp / f"out-{r}-external",
+                                                                       ["--scheduler", address]))
+            finally:
+                for p in external:
+                    p.terminate()
+                for p in external:
+                    p.wait(20)
         walls = {k: statistics.median(r[0] for r in v) for k, v in results.items()}
         drives = {k: statistics.median(r[3]["drives_s"] for r in v) for k, v in results.items()}
         for label, runs in results.items():

@@ -123,20 +123,25 @@ def test_plotted_numbers_keep_their_precision_and_gaps():
     assert "</script><b>" not in p.html().split("<script>")[-1].replace("</script>\n</body>", "")
 
 
-def test_plotted_numbers_are_rounded_to_the_kept_digit_without_trailing_zeros():
-    """The compiled JSON text of a series: each number within half a unit of its last kept digit of the value
+def test_plotted_numbers_are_rounded_to_the_kept_digit_without_trailing_zeros(monkeypatch):
+    """The JSON text of a series: each number within half a unit of its last kept digit of the value
     (7 significant digits of the series' largest magnitude), no trailing zero decimal or bare point, null for
-    NaN and inf; a page's script holds the series' text as it is."""
+    NaN and inf; the same text from the compiled formatter (numba loaded) and from Python's (not); a page's
+    script holds the series' text as it is."""
     import json
     import re
+    import sys
 
     from vanpos.report.page import _json
 
     rng = np.random.default_rng(3)
     for _ in range(200):
-        a = rng.standard_normal(int(rng.integers(1, 40))) * 10.0 ** int(rng.integers(-9, 13))
+        a = rng.standard_normal(int(rng.integers(1, 40))) * 10.0 ** int(rng.integers(-9, 18))
         a[rng.random(a.size) < 0.1] = rng.choice([np.nan, np.inf, -np.inf])
         series = numbers(a)
+        with monkeypatch.context() as m:  # a process without numba: Python's formatting
+            m.delitem(sys.modules, "numba")
+            assert numbers(a).json == series.json
         values = json.loads(series.json)
         finite = np.isfinite(a)
         assert [v is None for v in values] == list(~finite)

@@ -15,6 +15,7 @@ import json
 import math
 import re
 import secrets
+import sys
 from importlib.util import find_spec
 from pathlib import Path
 
@@ -67,29 +68,37 @@ class Series:
 
 def numbers(values, significant=SIGNIFICANT):
     """``values`` as a JSON array (:class:`Series`) rounded to ``significant`` digits of its largest
-    magnitude, trailing zeros dropped; NaN and inf become null (a gap in a plotted line). Printed by the
-    compiled fixed-point formatter (:func:`vanpos.io.fixed_text.format_rows`, ``printf``'s rounding)."""
-    from vanpos.io.fixed_text import MAX_MAGNITUDE, format_rows
-
+    magnitude, trailing zeros dropped; NaN and inf become null (a gap in a plotted line). Printed as
+    ``printf``'s ``%.Nf`` prints: by the compiled fixed-point formatter
+    (:func:`vanpos.io.fixed_text.format_rows`) in a process that has numba loaded already (a run's report),
+    else by Python, number by number (a batch's page, whose process would otherwise import numba for it:
+    0.4 s); the text is the same."""
     a = np.asarray(values, dtype=float).ravel()
     finite = np.isfinite(a)
     if not np.any(finite):
         return Series("[" + ",".join(["null"] * a.size) + "]")
     top = float(np.max(np.abs(a[finite])))
     decimals = significant - 1 - (math.floor(math.log10(top)) if top > 0 else 0)
-    if decimals < 0 or top >= MAX_MAGNITUDE:
-        a = np.round(a, min(decimals, 0))
-    if top >= MAX_MAGNITUDE:  # beyond the compiled formatter: Python's, number by number
-        out = a.astype(object)
-        out[~finite] = None
-        return Series(json.dumps(out.tolist(), separators=(",", ":")))
+    if decimals < 0:
+        a = np.round(a, decimals)
     d = max(decimals, 0)
-    buf = np.empty(a.size * (d + 19) + 1, np.uint8)
-    used = format_rows(a[None, :], np.full(a.size, d, np.int64), ord(","), buf, True)
-    text = bytes(memoryview(buf)[:used])
-    if not finite.all():
-        text = text.replace(b"-inf", b"null").replace(b"inf", b"null").replace(b"nan", b"null")
-    return Series("[" + text[:-1].decode("ascii") + "]")
+    if "numba" in sys.modules:
+        from vanpos.io.fixed_text import format_rows
+
+        buf = np.empty(a.size * (d + 19) + 1, np.uint8)
+        used = format_rows(a[None, :], np.full(a.size, d, np.int64), ord(","), buf, True)
+        if used >= 0:  # else a magnitude beyond it: Python's, below
+            text = bytes(memoryview(buf)[:used])
+            if not finite.all():
+                text = text.replace(b"-inf", b"null").replace(b"inf", b"null").replace(b"nan", b"null")
+            return Series("[" + text[:-1].decode("ascii") + "]")
+    return Series("[" + ",".join(_fixed_text(x, d) if math.isfinite(x) else "null" for x in a.tolist()) + "]")
+
+
+def _fixed_text(x, decimals):
+    """``"%.Nf" % x`` without trailing zero decimals or a bare point (what ``format_rows`` prints with trim)."""
+    text = "%.*f" % (decimals, x)
+    return text.rstrip("0").rstrip(".") if decimals else text
 
 
 def line(x, y, name, **style):
