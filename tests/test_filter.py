@@ -461,3 +461,30 @@ def test_sorted_union_is_numpys_union():
             expected = np.union1d(expected, np.asarray(a, np.int64))
         got = sorted_union(*arrays)
         assert got.dtype == np.int64 and np.array_equal(got, expected), arrays
+
+
+def test_the_backward_pass_in_threads_is_the_pass_in_one(short_van_scenario, monkeypatch):
+    """The smoother's gains computed in a pool of threads beside the recursion, block by block, give the
+    numbers of one block in one thread bit for bit (error, covariances, the first epoch's); an error in a pool
+    thread reaches the caller."""
+    import vanpos.filter.smoother as smoother
+    from vanpos.filter.smoother import smooth_epoch_parts
+
+    ds, noise, gnss_error, antennas, windows = _setup(short_van_scenario, 4)
+    result = integrate(ds.imu, antennas, windows, noise, _options(gnss_error)).forward
+    assert len(result.epoch_k) > 4 * smoother.EPOCH_BLOCK
+    threaded, threaded_parts = smooth_epochs(result), smooth_epoch_parts(result)
+    monkeypatch.setattr(smoother, "GAIN_THREADS", 1)
+    monkeypatch.setattr(smoother, "EPOCH_BLOCK", 1 << 30)
+    single, single_parts = smooth_epochs(result), smooth_epoch_parts(result)
+    for a, b in zip(threaded + threaded_parts, single + single_parts):
+        np.testing.assert_array_equal(a, b)
+
+    def broken(*args):
+        raise MemoryError("no room for the gains")
+
+    monkeypatch.setattr(smoother, "GAIN_THREADS", 2)
+    monkeypatch.setattr(smoother, "EPOCH_BLOCK", 97)
+    monkeypatch.setattr(smoother, "_gains", broken)
+    with pytest.raises(MemoryError, match="no room"):
+        smooth_epoch_parts(result)

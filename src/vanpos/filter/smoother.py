@@ -12,6 +12,9 @@ epoch after the last update to the epoch before the next, both relative to the f
 carry the full dynamics.
 """
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 from numba import njit
 
@@ -23,8 +26,17 @@ from vanpos.filter.kernel import block_offsets, smoothed_states
 from vanpos.filter.layout import FIRST_ESTIMATE, N_PHYSICAL, SENSOR_BLOCKS, SIZES
 
 
-EPOCH_BLOCK = 4096
-"""Epochs the backward pass reads from the records at a time."""
+EPOCH_BLOCK = 256
+"""Epochs the backward pass takes at a time: each block's gains are one task of the pool
+(:data:`GAIN_THREADS`), small enough that the pool keeps ahead of the recursion from the run's last block on,
+large enough that a task's overhead (tens of microseconds) is lost in its milliseconds of work."""
+GAIN_THREADS = min(2, os.cpu_count() or 1)
+"""Threads that compute the gains (:func:`_gains`) beside the recursion (:func:`_recurse`, in the calling
+thread): the gains need only the forward pass's records, not the recursion, and take some 70 % of the
+backward pass's arithmetic; the compiled loops release the GIL."""
+GAINS_AHEAD = 4
+"""Blocks whose gains are computed ahead of the recursion at most (their memory: 4 blocks of n^2 doubles per
+epoch, 6 MB at n = 28)."""
 
 
 def smooth_epochs(result: ForwardResult):
@@ -43,8 +55,10 @@ def smooth_epoch_parts(result: ForwardResult):
 
 
 def _smooth(result, att, Ps_out, first=False):
-    """The backward pass over the records, last block first (:func:`_backward`); with ``first``, also the
-    smoothed covariance (n, n) at the first epoch (where the recursion ends)."""
+    """The backward pass over the records, last block of :data:`EPOCH_BLOCK` epochs first: each block's
+    gains (:func:`_gains`) in a pool of :data:`GAIN_THREADS` threads, the recursion (:func:`_recurse`) here,
+    block after block as their gains are ready (the same numbers as one pass in one thread, bit for bit).
+    With ``first``, also the smoothed covariance (n, n) at the first epoch (where the recursion ends)."""
     dx = np.ascontiguousarray(result.dx[:, list(result.layout.active)])
     count, n = dx.shape
     records = getattr(result, "records", None)
@@ -52,24 +66,70 @@ def _smooth(result, att, Ps_out, first=False):
     diag = np.empty((count, n))
     att_block = np.empty((count, 3, 3))
     P_next = np.empty((n, n))
-    for start in range((count - 1) // EPOCH_BLOCK * EPOCH_BLOCK, -1, -EPOCH_BLOCK):
-        stop = min(count, start + EPOCH_BLOCK)
-        upper = min(count, stop + 1)  # and the next block's first epoch, whose prediction this block's last needs
+    starts = list(range((count - 1) // EPOCH_BLOCK * EPOCH_BLOCK, -1, -EPOCH_BLOCK))
 
-        def rows(name):
-            if records is not None:
-                return records.read(name, start, upper)
-            return np.ascontiguousarray(getattr(result, name)[start:upper])
+    def rows(name, start, upper):
+        if records is not None:
+            return records.read(name, start, upper)
+        return np.ascontiguousarray(getattr(result, name)[start:upper])
 
-        _backward(rows("P_minus"), rows("P_plus"), rows("Phi_top"), rows("Phi_diag"),
-                  dx[start:upper], att, e[start:upper], diag[start:stop], att_block[start:stop], P_next,
-                  stop == count, Ps_out[start:stop] if Ps_out is not None else np.empty((0, n, n)))
+    def block(start):
+        """A block's epochs and, unless it is the run's last, the next block's first (whose prediction this
+        block's last needs): its records and its gains (in a pool thread)."""
+        upper = min(count, start + EPOCH_BLOCK + 1)
+        P_minus, P_plus = rows("P_minus", start, upper), rows("P_plus", start, upper)
+        gains = np.empty((upper - start, n, n))
+        _gains(P_minus, P_plus, rows("Phi_top", start, upper), rows("Phi_diag", start, upper), gains[:-1])
+        return P_minus, P_plus, gains
+
+    with ThreadPoolExecutor(GAIN_THREADS, thread_name_prefix="vanpos-gains") as pool:
+        pending = [pool.submit(block, start) for start in starts[:GAINS_AHEAD]]
+        for i, start in enumerate(starts):
+            P_minus, P_plus, gains = pending[i].result()
+            pending[i] = None
+            if i + GAINS_AHEAD < len(starts):
+                pending.append(pool.submit(block, starts[i + GAINS_AHEAD]))
+            stop = min(count, start + EPOCH_BLOCK)
+            upper = min(count, stop + 1)
+            _recurse(P_minus, P_plus, gains, dx[start:upper], att, e[start:upper], diag[start:stop],
+                     att_block[start:stop], P_next, stop == count,
+                     Ps_out[start:stop] if Ps_out is not None else np.empty((0, n, n)))
     return (e, diag, att_block, P_next) if first else (e, diag, att_block)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _predicted(P_minus, k, P_pred):
+    """The predicted covariance of record row ``k`` unpacked into ``P_pred``, a 1 on each exactly-zero
+    diagonal: a state held exactly (a prior sigma of 0, no process noise) has a zero row and column, and a 1
+    there solves for the others and smooths it to 0."""
+    unpack_symmetric(P_minus[k], P_pred)
+    for i in range(P_pred.shape[0]):
+        if P_pred[i, i] == 0.0:
+            P_pred[i, i] = 1.0
+
+
 @njit(cache=True, nogil=True)
-def _backward(P_minus, P_plus, Phi_top, Phi_diag, dx, att, e, diag, att_block, P_next, last, Ps_out):
-    """The RTS recursion over one block of epochs, packed covariances (:func:`vanpos.filter.kalman.pack_symmetric`).
+def _gains(P_minus, P_plus, Phi_top, Phi_diag, gains):
+    """The RTS gains ``C_k = P_k Phi_k+1^T P_k+1|k^-1`` of a block's epochs k = 0 .. len(gains) - 1 into
+    ``gains``, from the packed covariances (:func:`vanpos.filter.kalman.pack_symmetric`) and the transitions
+    (navigation rows ``Phi_top``, the others' diagonal ``Phi_diag``) of rows k and k + 1."""
+    n = Phi_diag.shape[1]
+    m = Phi_top.shape[1]
+    P_pred = np.empty((n, n))
+    P_filt = np.empty((n, n))
+    Phi = np.zeros((n, n))
+    for k in range(gains.shape[0]):
+        Phi[:m] = Phi_top[k + 1]
+        for i in range(m, n):
+            Phi[i, i] = Phi_diag[k + 1, i]
+        _predicted(P_minus, k + 1, P_pred)
+        unpack_symmetric(P_plus[k], P_filt)
+        gains[k] = np.ascontiguousarray(np.linalg.solve(P_pred, Phi @ P_filt).T)
+
+
+@njit(cache=True, nogil=True)
+def _recurse(P_minus, P_plus, gains, dx, att, e, diag, att_block, P_next, last, Ps_out):
+    """The RTS recursion over one block of epochs, with their gains (:func:`_gains`).
 
     The arrays hold the block's epochs and, unless ``last`` (the run's final block), one epoch more: the
     next block's first, whose error ``e`` and covariance ``P_next`` (its smoothed one, in and out) the
@@ -79,25 +139,17 @@ def _backward(P_minus, P_plus, Phi_top, Phi_diag, dx, att, e, diag, att_block, P
     """
     count = diag.shape[0]
     n = dx.shape[1]
-    m = Phi_top.shape[1]
     P_pred = np.empty((n, n))
     P_filt = np.empty((n, n))
     full = Ps_out.shape[0] == count
-    Phi = np.zeros((n, n))
     for k in range(count - 1, -1, -1):
         if last and k == count - 1:
             unpack_symmetric(P_plus[k], P_next)
             e[k, :] = 0.0
         else:
-            Phi[:m] = Phi_top[k + 1]
-            for i in range(m, n):
-                Phi[i, i] = Phi_diag[k + 1, i]
-            unpack_symmetric(P_minus[k + 1], P_pred)
+            _predicted(P_minus, k + 1, P_pred)
             unpack_symmetric(P_plus[k], P_filt)
-            for i in range(n):  # a state held exactly (a prior sigma of 0, no process noise): its row and column
-                if P_pred[i, i] == 0.0:  # are zero, so a 1 there solves for the others and smooths it to 0
-                    P_pred[i, i] = 1.0
-            C = np.ascontiguousarray(np.linalg.solve(P_pred, Phi @ P_filt).T)
+            C = gains[k]
             e[k] = C @ (e[k + 1] + dx[k + 1])
             P = P_filt + C @ (P_next - P_pred) @ C.T
             P_next[:, :] = 0.5 * (P + P.T)
