@@ -223,3 +223,56 @@ def test_chi_square_quantile_matches_scipy():
     for bad in ((0, 0.1), (2.5, 0.1), (2, 0.0), (2, 1.0)):
         with pytest.raises(ValueError):
             chi_square_quantile(*bad)
+
+
+def test_reordered_products_give_the_dot_products_numbers_bit_for_bit(rng):
+    """The congruence's loops ordered to run along rows, and a measurement's mostly zero rows taken by
+    their non-zero entries, give the numbers of the plain dot products in the same order (k from 0), bit for
+    bit; and Phi P Phi^T to rounding."""
+    from numba import njit
+
+    from vanpos.filter.kalman import congruence_into, sparse_transpose_into, times_transpose_into, \
+        top_transpose_into
+
+    @njit
+    def reference(Phi, P, m):  # each element a dot product, summed from 0 in the order of k
+        n = P.shape[0]
+        T = np.empty((n, n))
+        for i in range(n):
+            for j in range(n):
+                total = 0.0
+                if i < m:
+                    for k in range(n):
+                        total += Phi[i, k] * P[k, j]
+                else:
+                    total = Phi[i, i] * P[i, j]
+                T[i, j] = total
+        out = np.empty((n, n))
+        for i in range(n):
+            for j in range(n):
+                total = 0.0
+                if j < m:
+                    for k in range(n):
+                        total += T[i, k] * Phi[j, k]
+                else:
+                    total = T[i, j] * Phi[j, j]
+                out[i, j] = total
+        return out
+
+    for n, m in ((28, 9), (12, 5), (7, 7), (5, 0)):
+        Phi = np.eye(n)
+        Phi[:m] = rng.normal(0.0, 1.0, (m, n))
+        Phi[np.arange(m, n), np.arange(m, n)] = rng.uniform(0.9, 1.0, n - m)
+        L = rng.normal(size=(n, n))
+        P = L @ L.T
+        PhiT, T, out = np.empty((n, m)), np.empty((n, n)), np.empty((n, n))
+        top_transpose_into(Phi, m, PhiT)
+        congruence_into(Phi, PhiT, P, m, T, out)
+        assert np.array_equal(out, reference(Phi, P, m))
+        np.testing.assert_allclose(out, Phi @ P @ Phi.T, rtol=1e-12, atol=1e-12 * np.abs(P).max())
+        H = np.where(rng.random((3, n)) < 0.2, rng.normal(size=(3, n)), 0.0)
+        H[:, 0] = -0.0  # a negative zero adds nothing either
+        dense, sparse = np.empty((n, 3)), np.empty((n, 3))
+        times_transpose_into(P, H, dense)
+        sparse_transpose_into(P, H, sparse)
+        assert np.array_equal(dense.view(np.int64), sparse.view(np.int64))  # the bits, signs of zeros too

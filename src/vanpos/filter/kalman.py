@@ -41,6 +41,22 @@ def times_transpose_into(A, B, out):
 
 
 @njit(cache=True)
+def sparse_transpose_into(A, H, out):
+    """``out = A H^T`` as :func:`times_transpose_into` for a mostly zero ``H`` (m, k) (a measurement's rows):
+    the products of its non-zero entries only, summed in the same order. A zero's product adds nothing to a
+    sum that starts at 0 (whose sign it may not flip), so the numbers are the same, for a finite ``A``."""
+    n = A.shape[0]
+    for a in range(H.shape[0]):
+        for i in range(n):
+            out[i, a] = 0.0
+        for k in range(H.shape[1]):
+            h = H[a, k]
+            if h != 0.0:
+                for i in range(n):
+                    out[i, a] += A[i, k] * h
+
+
+@njit(cache=True)
 def _structured_product(A, B, m, out):
     """``out = A B`` for ``A`` and ``B`` whose rows from ``m`` on hold only their diagonal."""
     n = A.shape[0]
@@ -83,24 +99,41 @@ def transition_into(A, m, out, A2, A3):
 
 
 @njit(cache=True)
-def congruence_into(Phi, P, m, T, out):
-    """``out = Phi P Phi^T`` for ``Phi`` whose rows from ``m`` on hold only their diagonal, in O(m n^2),
-    with the workspace ``T`` (n, n)."""
+def congruence_into(Phi, PhiT, P, m, T, out):
+    """``out = Phi P Phi^T`` for ``Phi`` whose rows from ``m`` on hold only their diagonal, in O(m n^2), with
+    ``PhiT`` (n, m) the transpose of its first ``m`` rows (:func:`top_transpose_into`) and the workspace ``T``
+    (n, n). Each element is the sum of its products in the order of the inner index from 0 (the dot
+    product's order), the loops ordered so that the innermost runs along rows: compiled to vector
+    instructions, with the same numbers."""
     n = P.shape[0]
     for i in range(m):
         for j in range(n):
-            total = 0.0
-            for k in range(n):
-                total += Phi[i, k] * P[k, j]
-            T[i, j] = total
+            T[i, j] = 0.0
+        for k in range(n):
+            a = Phi[i, k]
+            for j in range(n):
+                T[i, j] += a * P[k, j]
     for i in range(m, n):
         d = Phi[i, i]
         for j in range(n):
             T[i, j] = d * P[i, j]
-    times_transpose_into(T, Phi[:m], out[:, :m])
     for i in range(n):
+        for a in range(m):
+            out[i, a] = 0.0
+        for k in range(n):
+            t = T[i, k]
+            for a in range(m):
+                out[i, a] += t * PhiT[k, a]
         for j in range(m, n):
             out[i, j] = T[i, j] * Phi[j, j]
+
+
+@njit(cache=True)
+def top_transpose_into(Phi, m, out):
+    """``out`` (n, m) = the transpose of the first ``m`` rows of ``Phi`` (n, n)."""
+    for i in range(m):
+        for k in range(Phi.shape[1]):
+            out[k, i] = Phi[i, k]
 
 
 @njit(cache=True)
@@ -108,15 +141,16 @@ def predict_structured(P, Phi, Qc_dt, m):
     """``P <- Phi P Phi^T + Qd`` with the trapezoidal ``Qd`` of :func:`discrete_noise`, for the
     structured ``Phi`` of :func:`transition_from_rate_structured`; in place, symmetrised."""
     n = P.shape[0]
-    predict_into(P, Phi, Qc_dt, m, np.empty((n, n)), np.empty((n, n)), np.empty((n, n)))
+    predict_into(P, Phi, Qc_dt, m, np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, m)))
 
 
 @njit(cache=True)
-def predict_into(P, Phi, Qc_dt, m, work, T, Q):
-    """:func:`predict_structured` with the workspace ``work``, ``T``, ``Q`` (n, n) given."""
+def predict_into(P, Phi, Qc_dt, m, work, T, Q, PhiT):
+    """:func:`predict_structured` with the workspace ``work``, ``T``, ``Q`` (n, n) and ``PhiT`` (n, m) given."""
     n = P.shape[0]
-    congruence_into(Phi, P, m, work, T)
-    congruence_into(Phi, Qc_dt, m, work, Q)
+    top_transpose_into(Phi, m, PhiT)
+    congruence_into(Phi, PhiT, P, m, work, T)
+    congruence_into(Phi, PhiT, Qc_dt, m, work, Q)
     for i in range(n):
         for j in range(i, n):
             value = 0.5 * (T[i, j] + T[j, i]) + 0.25 * (Q[i, j] + Q[j, i] + Qc_dt[i, j] + Qc_dt[j, i])
@@ -205,7 +239,7 @@ def innovation_into(P, H, R, innovation, PHt, S, L, y):
     ``y`` (m,) is workspace."""
     n = P.shape[0]
     m = H.shape[0]
-    times_transpose_into(P, H, PHt)
+    sparse_transpose_into(P, H, PHt)
     for a in range(m):
         for b in range(m):
             total = R[a, b]
