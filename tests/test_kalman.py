@@ -276,3 +276,52 @@ def test_reordered_products_give_the_dot_products_numbers_bit_for_bit(rng):
         times_transpose_into(P, H, dense)
         sparse_transpose_into(P, H, sparse)
         assert np.array_equal(dense.view(np.int64), sparse.view(np.int64))  # the bits, signs of zeros too
+
+
+def test_the_joseph_update_in_columns_gives_the_rows_numbers_bit_for_bit(rng):
+    """The Joseph update with every state's gain solved at once (the state index innermost) gives the
+    numbers of one row's substitution at a time, in the same order, bit for bit: P, the correction."""
+    from numba import njit
+
+    from vanpos.filter.kalman import cholesky_solve_into, innovation_into, joseph_update_into
+
+    @njit
+    def reference(P, PHt, S, L, innovation):  # row by row, each sum in the order of the measurement's rows
+        n, m = P.shape[0], S.shape[0]
+        K, KS, y, x, dx = np.empty((n, m)), np.empty((n, m)), np.empty(m), np.empty(m), np.empty(n)
+        for i in range(n):
+            cholesky_solve_into(L, PHt[i], y, x)
+            K[i] = x
+        for i in range(n):
+            for a in range(m):
+                total = 0.0
+                for b in range(m):
+                    total += K[i, b] * S[b, a]
+                KS[i, a] = total
+        for i in range(n):
+            for j in range(i, n):
+                value = P[i, j]
+                for a in range(m):
+                    value += -K[i, a] * PHt[j, a] - PHt[i, a] * K[j, a] + KS[i, a] * K[j, a]
+                P[i, j] = value
+                P[j, i] = value
+        for i in range(n):
+            total = 0.0
+            for a in range(m):
+                total += K[i, a] * innovation[a]
+            dx[i] = total
+        return dx
+
+    for n, m in ((28, 3), (28, 2), (9, 1), (12, 6)):
+        A = rng.normal(size=(n, n))
+        P = A @ A.T + np.eye(n)
+        H = np.where(rng.random((m, n)) < 0.3, rng.normal(size=(m, n)), 0.0)
+        R = np.diag(rng.uniform(0.1, 1.0, m))
+        z = rng.normal(size=m)
+        PHt, S, L = np.empty((n, m)), np.empty((m, m)), np.empty((m, m))
+        innovation_into(P, H, R, z, PHt, S, L, np.empty(m))
+        expected_P = P.copy()
+        expected_dx = reference(expected_P, PHt, S, L, z)
+        dx = np.empty(n)
+        joseph_update_into(P, PHt, S, L, z, np.empty((m, n)), np.empty((m, n)), np.empty((m, n)), dx)
+        assert np.array_equal(P, expected_P) and np.array_equal(dx, expected_dx)

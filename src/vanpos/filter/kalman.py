@@ -190,7 +190,7 @@ def joseph_update(P, H, R, S, innovation):
     if not cholesky_into(S, L):
         dx[:] = np.nan
         return dx
-    joseph_update_into(P, PHt, S, L, innovation, np.empty((n, m)), np.empty((n, m)), np.empty(m), np.empty(m), dx)
+    joseph_update_into(P, PHt, S, L, innovation, np.empty((m, n)), np.empty((m, n)), np.empty((m, n)), dx)
     return dx
 
 
@@ -264,32 +264,56 @@ def innovation_into(P, H, R, innovation, PHt, S, L, y):
 
 
 @njit(cache=True)
-def joseph_update_into(P, PHt, S, L, innovation, K, KS, y, x, dx):
-    """:func:`joseph_update` without allocating, from the products :func:`innovation_into` left:
-    ``K`` (n, m), ``KS`` (n, m), ``y``, ``x`` (m,) workspace; the correction ``K innovation`` into ``dx`` (n,)."""
+def joseph_update_into(P, PHt, S, L, innovation, KT, KST, PHtT, dx):
+    """:func:`joseph_update` without allocating, from the products :func:`innovation_into` left: the
+    correction ``K innovation`` into ``dx`` (n,); ``KT``, ``KST``, ``PHtT`` (m, n) workspace (the gain
+    ``K = P H^T S^-1``, ``K S`` and ``P H^T``, transposed).
+
+    The gain solves ``L L^T k_i = (P H^T)_i`` for every state's row i, ``P <- P - K H P - P H^T K^T + K S K^T``
+    element by element; every number is summed in the order of the measurement's rows, as one row's
+    substitution at a time would, with the state index innermost (vector instructions); the upper triangle
+    of ``P`` row by row, mirrored into the lower."""
     n = P.shape[0]
     m = S.shape[0]
-    for i in range(n):  # K = P H^T S^-1, row by row: S k_i = (P H^T)_i
-        cholesky_solve_into(L, PHt[i], y, x)
-        for a in range(m):
-            K[i, a] = x[a]
+    for a in range(m):
+        for i in range(n):
+            PHtT[a, i] = PHt[i, a]
+    for r in range(m):  # forward substitution, L y = b, every state's row at once
+        for i in range(n):
+            KT[r, i] = PHtT[r, i]
+        for k in range(r):
+            c = L[r, k]
+            for i in range(n):
+                KT[r, i] -= c * KT[k, i]
+        d = L[r, r]
+        for i in range(n):
+            KT[r, i] /= d
+    for r in range(m - 1, -1, -1):  # back substitution, L^T x = y
+        for k in range(r + 1, m):
+            c = L[k, r]
+            for i in range(n):
+                KT[r, i] -= c * KT[k, i]
+        d = L[r, r]
+        for i in range(n):
+            KT[r, i] /= d
+    for a in range(m):
+        for i in range(n):
+            KST[a, i] = 0.0
+        for b in range(m):
+            c = S[b, a]
+            for i in range(n):
+                KST[a, i] += KT[b, i] * c
     for i in range(n):
         for a in range(m):
-            total = 0.0
-            for b in range(m):
-                total += K[i, b] * S[b, a]
-            KS[i, a] = total
-    for i in range(n):
-        for j in range(i, n):
-            value = P[i, j]
-            for a in range(m):
-                value += -K[i, a] * PHt[j, a] - PHt[i, a] * K[j, a] + KS[i, a] * K[j, a]
-            P[i, j] = value
-            P[j, i] = value
+            k, h, s = -KT[a, i], PHt[i, a], KST[a, i]
+            for j in range(i, n):  # reads only the upper triangle, which no earlier row has written
+                P[i, j] += k * PHtT[a, j] - h * KT[a, j] + s * KT[a, j]
+        for j in range(i + 1, n):
+            P[j, i] = P[i, j]
     for i in range(n):
         total = 0.0
         for a in range(m):
-            total += K[i, a] * innovation[a]
+            total += KT[a, i] * innovation[a]
         dx[i] = total
 
 

@@ -656,10 +656,10 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
     PHt = np.zeros((n, max_rows))
     S = np.zeros((max_rows, max_rows))
     L = np.zeros((max_rows, max_rows))
-    K = np.zeros((n, max_rows))
-    KS = np.zeros((n, max_rows))
+    KT = np.zeros((max_rows, n))
+    KST = np.zeros((max_rows, n))
+    PHtT = np.zeros((max_rows, n))
     y1 = np.zeros(max_rows)
-    y2 = np.zeros(max_rows)
     dx = np.zeros(n)
     work = np.zeros((WORK_ROWS, 3))
     dxp = np.zeros(n_physical)
@@ -848,7 +848,7 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
                     j += 1
                     continue
                 Hm, Rm, zm = Hr[:m], Rr[:m, :m], zr[:m]
-                PHm, Sm, Lm, Km, KSm = PHt[:, :m], S[:m, :m], L[:m, :m], K[:, :m], KS[:, :m]
+                PHm, Sm, Lm = PHt[:, :m], S[:m, :m], L[:m, :m]
                 nis = innovation_into(P, Hm, Rm, zm, PHm, Sm, Lm, y1[:m])
                 m_nis[j] = nis
                 passed = chi2_gate(nis, m_gate[j])
@@ -955,7 +955,7 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
                     forced = math.isfinite(nis)
                 if passed or forced:
                     rejections[src] = 0
-                    joseph_update_into(P, PHm, Sm, Lm, zm, Km, KSm, y1[:m], y2[:m], dx)
+                    joseph_update_into(P, PHm, Sm, Lm, zm, KT[:m], KST[:m], PHtT[:m], dx)
                     dxp[:] = 0.0
                     for c in range(n):
                         dxp[active[c]] = dx[c]
