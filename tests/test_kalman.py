@@ -231,8 +231,7 @@ def test_reordered_products_give_the_dot_products_numbers_bit_for_bit(rng):
     bit; and Phi P Phi^T to rounding."""
     from numba import njit
 
-    from vanpos.filter.kalman import congruence_into, sparse_transpose_into, times_transpose_into, \
-        top_transpose_into
+    from vanpos.filter.kalman import congruence_into, sparse_transpose_into, times_transpose_into
 
     @njit
     def reference(Phi, P, m):  # each element a dot product, summed from 0 in the order of k
@@ -265,9 +264,8 @@ def test_reordered_products_give_the_dot_products_numbers_bit_for_bit(rng):
         Phi[np.arange(m, n), np.arange(m, n)] = rng.uniform(0.9, 1.0, n - m)
         L = rng.normal(size=(n, n))
         P = L @ L.T
-        PhiT, T, out = np.empty((n, m)), np.empty((n, n)), np.empty((n, n))
-        top_transpose_into(Phi, m, PhiT)
-        congruence_into(Phi, PhiT, P, m, T, out)
+        out = np.empty((n, n))
+        congruence_into(Phi, P, m, np.empty((n, n)), np.empty((n, n)), np.empty((m, n)), out)
         assert np.array_equal(out, reference(Phi, P, m))
         np.testing.assert_allclose(out, Phi @ P @ Phi.T, rtol=1e-12, atol=1e-12 * np.abs(P).max())
         H = np.where(rng.random((3, n)) < 0.2, rng.normal(size=(3, n)), 0.0)

@@ -99,12 +99,12 @@ def transition_into(A, m, out, A2, A3):
 
 
 @njit(cache=True)
-def congruence_into(Phi, PhiT, P, m, T, out):
+def congruence_into(Phi, P, m, T, TT, outT, out):
     """``out = Phi P Phi^T`` for ``Phi`` whose rows from ``m`` on hold only their diagonal, in O(m n^2), with
-    ``PhiT`` (n, m) the transpose of its first ``m`` rows (:func:`top_transpose_into`) and the workspace ``T``
-    (n, n). Each element is the sum of its products in the order of the inner index from 0 (the dot
-    product's order), the loops ordered so that the innermost runs along rows: compiled to vector
-    instructions, with the same numbers."""
+    the workspace ``T``, ``TT`` (n, n) and ``outT`` (m, n). Each element is the sum of its products in the
+    order of the inner index from 0 (the dot product's order), the loops ordered so that the innermost runs
+    along rows (``T = Phi P`` transposed for the second product): compiled to vector instructions, with the
+    same numbers."""
     n = P.shape[0]
     for i in range(m):
         for j in range(n):
@@ -118,22 +118,20 @@ def congruence_into(Phi, PhiT, P, m, T, out):
         for j in range(n):
             T[i, j] = d * P[i, j]
     for i in range(n):
-        for a in range(m):
-            out[i, a] = 0.0
         for k in range(n):
-            t = T[i, k]
-            for a in range(m):
-                out[i, a] += t * PhiT[k, a]
+            TT[k, i] = T[i, k]
+    for a in range(m):
+        for i in range(n):
+            outT[a, i] = 0.0
+        for k in range(n):
+            c = Phi[a, k]
+            for i in range(n):
+                outT[a, i] += c * TT[k, i]
+    for i in range(n):
+        for a in range(m):
+            out[i, a] = outT[a, i]
         for j in range(m, n):
             out[i, j] = T[i, j] * Phi[j, j]
-
-
-@njit(cache=True)
-def top_transpose_into(Phi, m, out):
-    """``out`` (n, m) = the transpose of the first ``m`` rows of ``Phi`` (n, n)."""
-    for i in range(m):
-        for k in range(Phi.shape[1]):
-            out[k, i] = Phi[i, k]
 
 
 @njit(cache=True)
@@ -141,16 +139,16 @@ def predict_structured(P, Phi, Qc_dt, m):
     """``P <- Phi P Phi^T + Qd`` with the trapezoidal ``Qd`` of :func:`discrete_noise`, for the
     structured ``Phi`` of :func:`transition_from_rate_structured`; in place, symmetrised."""
     n = P.shape[0]
-    predict_into(P, Phi, Qc_dt, m, np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, m)))
+    predict_into(P, Phi, Qc_dt, m, np.empty((4, n, n)), np.empty((m, n)))
 
 
 @njit(cache=True)
-def predict_into(P, Phi, Qc_dt, m, work, T, Q, PhiT):
-    """:func:`predict_structured` with the workspace ``work``, ``T``, ``Q`` (n, n) and ``PhiT`` (n, m) given."""
+def predict_into(P, Phi, Qc_dt, m, work, workT):
+    """:func:`predict_structured` with the workspace ``work`` (4, n, n) and ``workT`` (m, n) given."""
     n = P.shape[0]
-    top_transpose_into(Phi, m, PhiT)
-    congruence_into(Phi, PhiT, P, m, work, T)
-    congruence_into(Phi, PhiT, Qc_dt, m, work, Q)
+    T, Q = work[2], work[3]
+    congruence_into(Phi, P, m, work[0], work[1], workT, T)
+    congruence_into(Phi, Qc_dt, m, work[0], work[1], workT, Q)
     for i in range(n):
         for j in range(i, n):
             value = 0.5 * (T[i, j] + T[j, i]) + 0.25 * (Q[i, j] + Q[j, i] + Qc_dt[i, j] + Qc_dt[j, i])

@@ -643,8 +643,8 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
     Ar = np.zeros((n, n))
     Phi = np.zeros((n, n))
     Qc = np.zeros((n, n))
-    W1, W2, W3 = np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
-    PhiT = np.empty((n, n_nav))
+    W1, W2 = np.empty((n, n)), np.empty((n, n))
+    W_pred, W_predT = np.empty((4, n, n)), np.empty((n_nav, n))  # the prediction's workspace
     dth_c = np.empty(3)
     dv_c = np.empty(3)
     # measurement workspace, sized once for the largest measurement
@@ -795,7 +795,7 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
                         Qc[r, r] += acc_bridge_v
                     elif att <= active[r] < att + 3:
                         Qc[r, r] += acc_bridge_a
-            predict_into(P, Phi, Qc, n_nav, W1, W2, W3, PhiT)
+            predict_into(P, Phi, Qc, n_nav, W_pred, W_predT)
             for i in range(first, n_physical):
                 if math.isfinite(tau[i]):  # a Gauss-Markov estimate decays with its process
                     sensor[i - first] *= math.exp(-acc_dt / tau[i])
