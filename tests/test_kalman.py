@@ -229,33 +229,15 @@ def test_reordered_products_give_the_dot_products_numbers_bit_for_bit(rng):
     """The congruence's loops ordered to run along rows, and a measurement's mostly zero rows taken by
     their non-zero entries, give the numbers of the plain dot products in the same order (k from 0), bit for
     bit; and Phi P Phi^T to rounding."""
-    from numba import njit
-
     from vanpos.filter.kalman import congruence_into, sparse_transpose_into, times_transpose_into
 
-    @njit
-    def reference(Phi, P, m):  # each element a dot product, summed from 0 in the order of k
+    def reference(Phi, P, m):  # each element a dot product (times_transpose_into), summed from 0 in k's order
         n = P.shape[0]
-        T = np.empty((n, n))
-        for i in range(n):
-            for j in range(n):
-                total = 0.0
-                if i < m:
-                    for k in range(n):
-                        total += Phi[i, k] * P[k, j]
-                else:
-                    total = Phi[i, i] * P[i, j]
-                T[i, j] = total
-        out = np.empty((n, n))
-        for i in range(n):
-            for j in range(n):
-                total = 0.0
-                if j < m:
-                    for k in range(n):
-                        total += T[i, k] * Phi[j, k]
-                else:
-                    total = T[i, j] * Phi[j, j]
-                out[i, j] = total
+        T, out = np.empty((n, n)), np.empty((n, n))
+        times_transpose_into(Phi, np.ascontiguousarray(P.T), T)
+        T[m:] = np.diag(Phi)[m:, None] * P[m:]
+        times_transpose_into(T, Phi, out)
+        out[:, m:] = T[:, m:] * np.diag(Phi)[m:]
         return out
 
     for n, m in ((28, 9), (12, 5), (7, 7), (5, 0)):

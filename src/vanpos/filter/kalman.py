@@ -99,20 +99,25 @@ def transition_into(A, m, out, A2, A3):
 
 
 @njit(cache=True)
+def _top_product(A, X, m, out):
+    """``out[:m] = A[:m] X`` (X (k, j)), each element the sum of its products in the order of the inner
+    index from 0 (the dot product's order), the innermost loop along ``X``'s rows (vector instructions)."""
+    for i in range(m):
+        for j in range(X.shape[1]):
+            out[i, j] = 0.0
+        for k in range(X.shape[0]):
+            a = A[i, k]
+            for j in range(X.shape[1]):
+                out[i, j] += a * X[k, j]
+
+
+@njit(cache=True)
 def congruence_into(Phi, P, m, T, TT, outT, out):
     """``out = Phi P Phi^T`` for ``Phi`` whose rows from ``m`` on hold only their diagonal, in O(m n^2), with
-    the workspace ``T``, ``TT`` (n, n) and ``outT`` (m, n). Each element is the sum of its products in the
-    order of the inner index from 0 (the dot product's order), the loops ordered so that the innermost runs
-    along rows (``T = Phi P`` transposed for the second product): compiled to vector instructions, with the
-    same numbers."""
+    the workspace ``T``, ``TT`` (n, n) and ``outT`` (m, n): ``T = Phi P``, then ``(Phi T^T)^T``, both by
+    :func:`_top_product` (the same numbers as the dot products, faster)."""
     n = P.shape[0]
-    for i in range(m):
-        for j in range(n):
-            T[i, j] = 0.0
-        for k in range(n):
-            a = Phi[i, k]
-            for j in range(n):
-                T[i, j] += a * P[k, j]
+    _top_product(Phi, P, m, T)
     for i in range(m, n):
         d = Phi[i, i]
         for j in range(n):
@@ -120,13 +125,7 @@ def congruence_into(Phi, P, m, T, TT, outT, out):
     for i in range(n):
         for k in range(n):
             TT[k, i] = T[i, k]
-    for a in range(m):
-        for i in range(n):
-            outT[a, i] = 0.0
-        for k in range(n):
-            c = Phi[a, k]
-            for i in range(n):
-                outT[a, i] += c * TT[k, i]
+    _top_product(Phi, TT, m, outT)
     for i in range(n):
         for a in range(m):
             out[i, a] = outT[a, i]
@@ -262,6 +261,25 @@ def innovation_into(P, H, R, innovation, PHt, S, L, y):
 
 
 @njit(cache=True)
+def _substitute(L, X, lower):
+    """``X <- L^-1 X`` (``lower``) or ``L^-T X``, in place, for the lower triangular ``L`` (m, m) and ``X``
+    (m, n) whose columns are right-hand sides: row by row (forward, or backward for ``L^T``), each element
+    its right-hand side minus the products in the order of the rows, then divided by the diagonal (as
+    :func:`cholesky_solve_into` does for one), the columns innermost."""
+    m, n = X.shape
+    for step in range(m):
+        r = step if lower else m - 1 - step
+        lo, hi = (0, r) if lower else (r + 1, m)
+        for k in range(lo, hi):
+            c = L[r, k] if lower else L[k, r]
+            for i in range(n):
+                X[r, i] -= c * X[k, i]
+        d = L[r, r]
+        for i in range(n):
+            X[r, i] /= d
+
+
+@njit(cache=True)
 def joseph_update_into(P, PHt, S, L, innovation, KT, KST, PHtT, dx):
     """:func:`joseph_update` without allocating, from the products :func:`innovation_into` left: the
     correction ``K innovation`` into ``dx`` (n,); ``KT``, ``KST``, ``PHtT`` (m, n) workspace (the gain
@@ -276,31 +294,10 @@ def joseph_update_into(P, PHt, S, L, innovation, KT, KST, PHtT, dx):
     for a in range(m):
         for i in range(n):
             PHtT[a, i] = PHt[i, a]
-    for r in range(m):  # forward substitution, L y = b, every state's row at once
-        for i in range(n):
-            KT[r, i] = PHtT[r, i]
-        for k in range(r):
-            c = L[r, k]
-            for i in range(n):
-                KT[r, i] -= c * KT[k, i]
-        d = L[r, r]
-        for i in range(n):
-            KT[r, i] /= d
-    for r in range(m - 1, -1, -1):  # back substitution, L^T x = y
-        for k in range(r + 1, m):
-            c = L[k, r]
-            for i in range(n):
-                KT[r, i] -= c * KT[k, i]
-        d = L[r, r]
-        for i in range(n):
-            KT[r, i] /= d
-    for a in range(m):
-        for i in range(n):
-            KST[a, i] = 0.0
-        for b in range(m):
-            c = S[b, a]
-            for i in range(n):
-                KST[a, i] += KT[b, i] * c
+    KT[:, :] = PHtT
+    _substitute(L, KT, True)  # L y = b, every state's row at once
+    _substitute(L, KT, False)  # L^T x = y
+    _top_product(S.T, KT, m, KST)  # (K S)^T = S^T K^T
     for i in range(n):
         for a in range(m):
             k, h, s = -KT[a, i], PHt[i, a], KST[a, i]
