@@ -170,9 +170,10 @@ def main():
         for r in range(args.repeat):
             for label, extra in (("1 worker", ["--workers", "1"]), ("2 workers", ["--workers", "2"])):
                 results[label].append(batch(projects, tmp / f"out-{r}-{label.split()[0]}", extra))
-            # the external cluster runs only for its own batch: idle, its processes (scheduler, nannies, workers) take ~14 % of a core
-            # (heartbeats), which the local runs' workers would lose. Its workers are warm from the second
-            # batch on (imports and compiled code loaded): one warm-up batch first, not counted
+            # the external cluster runs only for its own batch: idle, its processes (scheduler, nannies,
+            # workers) take ~14 % of a core (heartbeats), which the local runs' workers would lose. Its workers
+            # are warm from the second batch on (imports and compiled code loaded): one warm-up batch first,
+            # not counted
             address, external = start_external(2)
             try:
                 batch(projects, tmp / f"warm-{r}", ["--scheduler", address])
