@@ -263,15 +263,23 @@ def test_the_joseph_update_in_columns_gives_the_rows_numbers_bit_for_bit(rng):
     numbers of one row's substitution at a time, in the same order, bit for bit: P, the correction."""
     from numba import njit
 
-    from vanpos.filter.kalman import cholesky_solve_into, innovation_into, joseph_update_into
+    from vanpos.filter.kalman import innovation_into, joseph_update_into
 
     @njit
     def reference(P, PHt, S, L, innovation):  # row by row, each sum in the order of the measurement's rows
         n, m = P.shape[0], S.shape[0]
-        K, KS, y, x, dx = np.empty((n, m)), np.empty((n, m)), np.empty(m), np.empty(m), np.empty(n)
-        for i in range(n):
-            cholesky_solve_into(L, PHt[i], y, x)
-            K[i] = x
+        K, KS, y, dx = np.empty((n, m)), np.empty((n, m)), np.empty(m), np.empty(n)
+        for i in range(n):  # L L^T k_i = (P H^T)_i: forward, then back substitution
+            for r in range(m):
+                total = PHt[i, r]
+                for k in range(r):
+                    total -= L[r, k] * y[k]
+                y[r] = total / L[r, r]
+            for r in range(m - 1, -1, -1):
+                total = y[r]
+                for k in range(r + 1, m):
+                    total -= L[k, r] * K[i, k]
+                K[i, r] = total / L[r, r]
         for i in range(n):
             for a in range(m):
                 total = 0.0

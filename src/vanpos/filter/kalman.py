@@ -214,22 +214,6 @@ def cholesky_into(S, L):
 
 
 @njit(cache=True)
-def cholesky_solve_into(L, b, y, x):
-    """``x = (L L^T)^-1 b`` (m,), with ``y`` (m,) as workspace."""
-    m = L.shape[0]
-    for i in range(m):
-        total = b[i]
-        for k in range(i):
-            total -= L[i, k] * y[k]
-        y[i] = total / L[i, i]
-    for i in range(m - 1, -1, -1):
-        total = y[i]
-        for k in range(i + 1, m):
-            total -= L[k, i] * x[k]
-        x[i] = total / L[i, i]
-
-
-@njit(cache=True)
 def innovation_into(P, H, R, innovation, PHt, S, L, y):
     """:func:`innovation_statistics` without allocating: fills ``PHt = P H^T`` (n, m), ``S = H P H^T + R``
     and its Cholesky factor ``L`` (m, m); returns the NIS (NaN where ``S`` is not positive definite).
@@ -264,8 +248,8 @@ def innovation_into(P, H, R, innovation, PHt, S, L, y):
 def _substitute(L, X, lower):
     """``X <- L^-1 X`` (``lower``) or ``L^-T X``, in place, for the lower triangular ``L`` (m, m) and ``X``
     (m, n) whose columns are right-hand sides: row by row (forward, or backward for ``L^T``), each element
-    its right-hand side minus the products in the order of the rows, then divided by the diagonal (as
-    :func:`cholesky_solve_into` does for one), the columns innermost."""
+    its right-hand side minus the products in the order of the rows, then divided by the diagonal, the
+    columns innermost."""
     m, n = X.shape
     for step in range(m):
         r = step if lower else m - 1 - step
