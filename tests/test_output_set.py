@@ -169,12 +169,15 @@ def test_a_smoother_failing_beside_the_forward_writer_leaves_the_previous_set(dr
 
 def test_a_long_runs_block_by_block_products_are_the_short_runs(drive, tmp_path, monkeypatch):
     """A run too long to hold its trajectories whole (:data:`vanpos.process.WHOLE_SAMPLES`, made small
-    here) writes them block by block, its forward CSV forked only with the report: the same files, byte for
-    byte, as the run that holds them whole."""
+    here) writes them block by block (blocks of 997 samples here), its forward CSV forked only with the
+    report: the same files, byte for byte, as the run that holds them whole."""
+    import vanpos.filter.forward
+
     config = _config(tmp_path, drive)
     process_file(config, progress=lambda m: None)
     whole = {o["file"]: o["sha256"] for o in assert_complete_set(tmp_path / "out")}
     monkeypatch.setattr(vanpos.process, "WHOLE_SAMPLES", 1000)
+    monkeypatch.setattr(vanpos.filter.forward, "BLOCK_SAMPLES", 997)
     process_file(config, tmp_path / "blocks", progress=lambda m: None)
     blocks = {o["file"]: o["sha256"] for o in assert_complete_set(tmp_path / "blocks")}
     assert blocks == whole and "forward.csv" in whole
