@@ -15,7 +15,7 @@ import pytest
 
 from vanpos.errors import VanposInputError
 from vanpos.io.outputset import OutputSet, file_entry
-import vanpos.process
+from vanpos import process as process_module
 from vanpos.process import process_file
 from vanpos.sim import parse_scenario, simulate, write_dataset
 
@@ -136,6 +136,18 @@ def test_process_rerun_with_fewer_products_and_a_failure_while_writing(drive, tm
     with pytest.raises(OSError):
         process_file(config, progress=lambda m: None)
     assert assert_complete_set(tmp_path / "out") == second
+    monkeypatch.undo()
+
+    # the smoothed CSV is written in a thread beside the other files: its failure is the run's
+    import vanpos.io.trajectory_csv
+
+    def full(self, traj):
+        raise OSError(28, "No space left on device", "smoothed.csv")
+
+    monkeypatch.setattr(vanpos.io.trajectory_csv.TrajectoryCsvWriter, "write", full)
+    with pytest.raises(OSError, match="No space left"):
+        process_file(config, progress=lambda m: None)
+    assert assert_complete_set(tmp_path / "out") == second
 
 
 def test_a_smoother_failing_beside_the_forward_writer_leaves_the_previous_set(drive, tmp_path, monkeypatch):
@@ -149,7 +161,7 @@ def test_a_smoother_failing_beside_the_forward_writer_leaves_the_previous_set(dr
     process_file(config, progress=lambda m: None)
     before = assert_complete_set(tmp_path / "out")
     started = []
-    real = vanpos.process._in_background
+    real = process_module._in_background
 
     def watched(outputs, fork, job, *args):
         started.append(job.__name__)
@@ -159,7 +171,7 @@ def test_a_smoother_failing_beside_the_forward_writer_leaves_the_previous_set(dr
         assert started == ["write_forward_csv"] and multiprocessing.active_children()  # the writer runs beside
         raise MemoryError("the backward pass ran out of memory")
 
-    monkeypatch.setattr(vanpos.process, "_in_background", watched)
+    monkeypatch.setattr(process_module, "_in_background", watched)
     monkeypatch.setattr(vanpos.filter.integration.IntegrationResult, "smoothing", property(broken))
     with pytest.raises(MemoryError):
         process_file(config, progress=lambda m: None)
@@ -176,7 +188,7 @@ def test_a_long_runs_block_by_block_products_are_the_short_runs(drive, tmp_path,
     config = _config(tmp_path, drive)
     process_file(config, progress=lambda m: None)
     whole = {o["file"]: o["sha256"] for o in assert_complete_set(tmp_path / "out")}
-    monkeypatch.setattr(vanpos.process, "WHOLE_SAMPLES", 1000)
+    monkeypatch.setattr(process_module, "WHOLE_SAMPLES", 1000)
     monkeypatch.setattr(vanpos.filter.forward, "BLOCK_SAMPLES", 997)
     process_file(config, tmp_path / "blocks", progress=lambda m: None)
     blocks = {o["file"]: o["sha256"] for o in assert_complete_set(tmp_path / "blocks")}

@@ -549,3 +549,91 @@ def test_a_noise_table_without_scale_factors_runs(sim_drive, tmp_path):
     t, err = _errors(traj, ds.truth)
     print(f"smoothed horizontal RMS {np.sqrt(np.mean(err ** 2)):.3f} m")
     assert np.sqrt(np.mean(err ** 2)) < 0.5
+
+
+def test_importing_the_command_line_and_the_processing_does_not_load_numba():
+    """numba's start (~0.3-0.6 s) runs while a forked process reads the inputs (``_read_beside``): that needs
+    the command line, the processing and the project and input modules to load without it."""
+    code = ("import sys, vanpos.cli, vanpos.process, vanpos.project, vanpos.io.imu_csv, vanpos.io.rtklib_pos, "
+            "vanpos.filter.integrity, vanpos.filter.stops; print(sorted(m for m in sys.modules if m.startswith('numba')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def test_inputs_read_beside_are_the_inputs_read_here(sim_drive, tmp_path, monkeypatch):
+    """The forked reading hands over what reading here gives; where the reading process dies, or the inputs
+    are too large to hand over, they are read here instead, and the products are the same."""
+    import os
+
+    from vanpos import process as process_module
+
+    folder, _ = sim_drive
+    config = tmp_path / "p.toml"
+    config.write_text(project_text(folder))
+    project = load_project(config)
+    here = process_module.read_inputs(project)
+    beside = process_module._read_beside(project)()
+    gnss_h, gnss_b = here[0], beside[0]
+    assert len(gnss_h) == len(gnss_b) == 2
+    for a, b in zip(gnss_h, gnss_b):
+        assert np.array_equal(a.time, b.time) and np.array_equal(a.lla, b.lla) and np.array_equal(a.cov_ned, b.cov_ned)
+    assert np.array_equal(here[3].time, beside[3].time) and np.array_equal(here[3].dtheta_b, beside[3].dtheta_b)
+    assert np.array_equal(here[3].dv_b, beside[3].dv_b) and here[5].items == beside[5].items
+    process_file(config, tmp_path / "normal", progress=lambda m: None)
+
+    parent, real, readers = os.getpid(), process_module.read_inputs, []
+
+    def dies_in_the_child(p):
+        readers.append(os.getpid())
+        if os.getpid() != parent:
+            os._exit(3)  # the reading process killed
+        return real(p)
+
+    monkeypatch.setattr(process_module, "read_inputs", dies_in_the_child)
+    process_file(config, tmp_path / "died", progress=lambda m: None)
+    assert readers == [parent]  # the child's append stayed in the child: the parent read once, after it died
+    monkeypatch.setattr(process_module, "READ_BESIDE_BYTES", 0)  # too large to hand over: read here only
+    seen = []
+    monkeypatch.setattr(process_module, "read_inputs", lambda p: seen.append(os.getpid()) or real(p))
+    process_file(config, tmp_path / "large", progress=lambda m: None)
+    assert seen == [parent]
+    for name in ("forward.csv", "smoothed.csv", "smoothed.sbet"):
+        normal = (tmp_path / "normal" / name).read_bytes()
+        assert (tmp_path / "died" / name).read_bytes() == normal and (tmp_path / "large" / name).read_bytes() == normal
+
+
+def test_a_reading_error_in_the_forked_reader_is_raised_as_reading_here_raises_it(sim_drive, tmp_path):
+    """A user mistake found by the forked reading is raised in this process with its file, line and field."""
+    folder, _ = sim_drive
+    imu = tmp_path / "imu.csv"
+    lines = (folder / "imu.csv").read_text().splitlines()
+    lines[40] = lines[40].replace(",", ",x", 1)
+    imu.write_text("\n".join(lines) + "\n")
+    config = tmp_path / "p.toml"
+    config.write_text(project_text(folder).replace(str(folder / "imu.csv"), str(imu)))
+    with pytest.raises(VanposInputError) as beside:
+        process_file(config, tmp_path / "out", progress=lambda m: None)
+    from vanpos import process as process_module
+
+    with pytest.raises(VanposInputError) as here:
+        process_module.read_inputs(load_project(config))
+    assert str(beside.value) == str(here.value) and beside.value.line == 41 and str(imu) in str(beside.value)
+
+
+def test_the_first_run_of_an_install_says_it_compiles(sim_drive, tmp_path, monkeypatch, capsys):
+    """A run that finds no compiled forward loop in the cache folder says it compiles first (a minute without
+    output looks like a hang); once a run has filled the folder, runs do not."""
+    from vanpos import cli, numba_cache
+
+    folder, _ = sim_drive
+    config = tmp_path / "p.toml"
+    config.write_text(project_text(folder))
+    process_file(config, tmp_path / "out", progress=lambda m: None)
+    assert numba_cache.filled()  # numba's own layout of the folder, as this run left it
+    assert not numba_cache.filled(tmp_path / "empty")
+    capsys.readouterr()
+    assert main(["process", str(config), "--out", str(tmp_path / "warm")]) == 0
+    assert numba_cache.FIRST_RUN_MESSAGE not in capsys.readouterr().err
+    monkeypatch.setattr(numba_cache, "filled", lambda folder=None: False)
+    cli._note_first_compile()
+    assert capsys.readouterr().err == f"[vanpos] {numba_cache.FIRST_RUN_MESSAGE}\n"

@@ -98,10 +98,20 @@ def cmd_ins(args):
     return 0
 
 
+def _note_first_compile():
+    """Say so where this run compiles the loops first (:func:`vanpos.numba_cache.filled`): a minute without
+    output looks like a hang."""
+    from vanpos import numba_cache
+
+    if not numba_cache.filled():
+        _progress(numba_cache.FIRST_RUN_MESSAGE)
+
+
 def cmd_demo(args):
     """``vanpos demo``: the paper's simulation end to end (:func:`vanpos.demo.run_demo`), its table printed."""
     from vanpos.demo import format_table, run_demo
 
+    _note_first_compile()
     summary = run_demo(args.out, args.seed, progress=_progress, twin_antenna=args.twin_antenna)
     print(format_table(summary))
     print(f"wrote {args.out}/ (report.html, summary.json, trajectory CSVs, plots, the simulated data set) "
@@ -113,6 +123,7 @@ def cmd_process(args):
     """``vanpos process CONFIG``: a drive's project file to trajectories, log and report; prints the scores."""
     from vanpos.process import process_file
 
+    _note_first_compile()
     log = process_file(args.config, args.out, args.outages, args.outage_file, progress=_progress)
     for label, e in log.evaluation.scores():
         line = f"{label}: RMS {e.rms_not_withheld_m:.3f} m from the GNSS fixes not withheld" \

@@ -87,3 +87,21 @@ def prune(folder: Path, keep_days=KEEP_DAYS, now=None):
                 shutil.rmtree(old, ignore_errors=True)
         except OSError:
             continue
+
+
+def filled(folder=None):
+    """Whether the cache folder (default: the one :func:`configure` chose) holds the compiled forward loop: where
+    it does not (the first run after an install, an upgrade or an edit of a compiled source), the run compiles
+    the loops for this machine first, about a minute. A guess from the file names, for the progress output."""
+    folder = folder or os.environ.get("NUMBA_CACHE_DIR")
+    if not folder:
+        return False
+    try:
+        return any(Path(folder).glob("*/kernel.run_forward-*.nbi"))
+    except OSError:
+        return False
+
+
+FIRST_RUN_MESSAGE = ("first run of this install: compiling the filter's loops for this machine (about a minute, "
+                     "once; later runs load them in a fraction of a second)")
+"""What the commands that filter print where :func:`filled` is false."""

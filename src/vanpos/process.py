@@ -16,10 +16,7 @@ from vanpos.containers import GnssSolution, ImuData
 from vanpos.errors import VanposInputError
 from vanpos.evaluation import horizontal_errors, in_windows, outage_score, parse_outages, seconds_of_week, \
     withhold
-from vanpos.filter.integration import PARKED_START_S, AidingOptions, Antenna, HeadingSeries, IntegrationOptions, NonholonomicAid, \
-    OdometerAid, integrate
 from vanpos.filter.layout import BLOCK, estimate_slice
-from vanpos.filter.forward import ForwardSource, WholeSource, bracketing
 from vanpos.filter.integrity import doubtful_periods, gyro_scale_against_course, verdict
 from vanpos.filter.measurements import FORCED
 from vanpos.filter.noise import GnssErrorModel
@@ -109,6 +106,89 @@ def read_gnss(gnss_in, repairs: Repairs):
                        None if sol.cov_v_ned is None else sol.cov_v_ned[keep] * scale2,
                        sol.quality[keep], sol.n_sat[keep], sol.sigma_source, sol.device_clock)
     return sol, headings
+
+
+def read_inputs(project: Project):
+    """(GNSS solutions, heading series, device clock, IMU, odometer, repairs) of ``project``: everything its
+    files hold, read and checked (:class:`vanpos.errors.VanposInputError` for a user mistake)."""
+    repairs = Repairs()
+    gnss_all, headings_all = [], []
+    for g in project.gnss:
+        sol, hdt = read_gnss(g, repairs)
+        gnss_all.append(sol)
+        headings_all.append(hdt)
+    # a device clock fitted on a GNSS table that stamps its rows with it maps the IMU's and odometer's
+    clock = next((s.device_clock for s in gnss_all if s.device_clock is not None), None)
+    imu = read_imu(project, repairs, clock)
+    if project.output.rate_hz is not None and project.output.rate_hz > imu.rate_hz * 1.01:
+        raise VanposInputError(f"expected at most the IMU rate ({imu.rate_hz:.1f} Hz), got {project.output.rate_hz:g}",
+                               project.path, field="output.rate_hz")
+    odometer = None
+    if project.odometer is not None and project.odometer.table is not None:
+        from vanpos.io.odometer_table import read_odometer_table
+
+        odometer = read_odometer_table(project.odometer.file, project.odometer.table, repairs, clock)
+    elif project.odometer is not None:
+        from vanpos.io.odometer_csv import read_odometer_csv
+
+        odometer = read_odometer_csv(project.odometer.file)
+    return gnss_all, headings_all, clock, imu, odometer, repairs
+
+
+READ_BESIDE_BYTES = 64 * 2**20
+"""Inputs of at most this many bytes together are read in a forked process while this one starts numba
+(~0.3-0.6 s: its import, its registries, the compiled loops' caches). Beyond, the reading takes many times
+that, and handing its arrays over (a pickle through a pipe) would hold them twice."""
+
+
+def _read_beside(project: Project, fork=True):
+    """A function giving :func:`read_inputs` of ``project``, read meanwhile in a forked process where that
+    helps (small inputs, ``fork``, fork available and this process not daemonic; see :data:`READ_BESIDE_BYTES`),
+    else read here and now. Only a complete reading comes back from the fork: where it failed (a user mistake,
+    or the process died) the inputs are read again here, so each error is raised, and worded, as it always is."""
+    import multiprocessing
+    import os
+
+    size = sum(Path(f).stat().st_size for f in project_inputs(project) if Path(f).is_file())
+    if not fork or size > READ_BESIDE_BYTES or "fork" not in multiprocessing.get_all_start_methods() \
+            or multiprocessing.current_process().daemon:
+        inputs = read_inputs(project)
+        return lambda: inputs
+    ctx = multiprocessing.get_context("fork")
+    receiver, sender = ctx.Pipe(duplex=False)
+    parent = os.getpid()
+
+    def child():
+        _die_with_parent(parent)
+        try:
+            inputs = read_inputs(project)
+        except BaseException:  # noqa: BLE001 - the parent reads again and raises it
+            inputs = None
+        sender.send(inputs)
+
+    proc = ctx.Process(target=child, daemon=True)
+    proc.start()
+    sender.close()  # the child's copy stays open: if it dies, recv() sees the end of the pipe
+
+    def wait():
+        try:
+            inputs = receiver.recv()
+        except (EOFError, OSError):
+            inputs = None
+        finally:
+            receiver.close()
+            proc.join()
+        return inputs if inputs is not None else read_inputs(project)
+
+    return wait
+
+
+def _start_compiled():
+    """numba's one-time start (its registries and the BLAS it looks for, ~0.3 s) by a first call of a small
+    compiled function, so that it runs while a forked process reads the inputs (:func:`_read_beside`)."""
+    from vanpos.filter.kalman import pack_symmetric
+
+    pack_symmetric(np.eye(1), np.empty(1))
 
 
 def _week_seconds(entries):
@@ -216,12 +296,15 @@ def check_gyro_unit(project: Project, imu: ImuData, gnss: GnssSolution):
                                field="imu.sensor_to_body_rph_deg" if project.imu.format == "table" else key)
 
 
-def integration_options(project: Project, headings=(), odometer=None) -> IntegrationOptions:
-    """The run's :class:`IntegrationOptions` from the project file, in SI: built once, here.
+def integration_options(project: Project, headings=(), odometer=None):
+    """The run's :class:`vanpos.filter.integration.IntegrationOptions` from the project file, in SI: built
+    once, here.
 
-    ``headings``: the heading series read from the GNSS files (:class:`HeadingSeries`); ``odometer``:
-    the odometer's data (:class:`vanpos.containers.OdometerData`) where the project has one.
+    ``headings``: the heading series read from the GNSS files (:class:`vanpos.filter.integration.HeadingSeries`);
+    ``odometer``: the odometer's data (:class:`vanpos.containers.OdometerData`) where the project has one.
     """
+    from vanpos.filter.integration import AidingOptions, IntegrationOptions, NonholonomicAid, OdometerAid
+
     f, ai, imu = project.filter, project.aiding, project.imu
     if f.gnss_error_sd_m:
         gnss_error = GnssErrorModel(f.gnss_error_sd_m, f.gnss_error_tau_s)
@@ -268,32 +351,17 @@ def _run(project: Project, outputs, outages, progress, fork_writers=True):
     out = outputs.target
     from vanpos.io.outputset import input_checksums
 
-    checksums = input_checksums(project_inputs(project))
-    repairs = Repairs()
     progress(f"1/6 reading {project.imu.file.name} and {len(project.gnss)} GNSS file(s)")
-    gnss_all, headings_all = [], []
-    for g in project.gnss:
-        sol, hdt = read_gnss(g, repairs)
-        gnss_all.append(sol)
-        headings_all.append(hdt)
-    # a device clock fitted on a GNSS table that stamps its rows with it maps the IMU's and odometer's
-    clock = next((s.device_clock for s in gnss_all if s.device_clock is not None), None)
+    inputs = _read_beside(project, fork_writers)  # while numba starts here
+    checksums = input_checksums(project_inputs(project))
+    from vanpos.filter.integration import PARKED_START_S, Antenna, HeadingSeries, integrate
+    from vanpos.filter.forward import ForwardSource, WholeSource, bracketing
+
+    _start_compiled()
+    gnss_all, headings_all, clock, imu, odometer, repairs = inputs()
     if clock is not None:
         progress(f"    device clock from the GNSS rows: drift {clock.drift * 1e6:.1f} ppm, residual "
                  f"{clock.residual_rms_s * 1e3:.2f} ms RMS over {clock.pairs} pairs")
-    imu = read_imu(project, repairs, clock)
-    if project.output.rate_hz is not None and project.output.rate_hz > imu.rate_hz * 1.01:
-        raise VanposInputError(f"expected at most the IMU rate ({imu.rate_hz:.1f} Hz), got {project.output.rate_hz:g}",
-                               project.path, field="output.rate_hz")
-    odometer = None
-    if project.odometer is not None and project.odometer.table is not None:
-        from vanpos.io.odometer_table import read_odometer_table
-
-        odometer = read_odometer_table(project.odometer.file, project.odometer.table, repairs, clock)
-    elif project.odometer is not None:
-        from vanpos.io.odometer_csv import read_odometer_csv
-
-        odometer = read_odometer_csv(project.odometer.file)
     for message in repairs.messages():
         progress(f"    repaired: {message}")
     windows = list(project.outages) + (parse_outages(path=project.outage_file) if project.outage_file else [])
@@ -546,6 +614,7 @@ def write_forward_csv(out: Path, source, rate_hz=None):
 def write_products(project: Project, out: Path, imu, forward, final, is_smoothed):
     """The final trajectory's files from its source ``final``, block by block (one pass for the CSV, the SBET
     and smrmsg, the KF-GINS nav): ``smoothed.csv``, the SBET and smrmsg, the tracks."""
+    from concurrent.futures import ThreadPoolExecutor
     from contextlib import ExitStack
 
     from vanpos.containers import sample_ticks
@@ -565,13 +634,19 @@ def write_products(project: Project, out: Path, imu, forward, final, is_smoothed
         smrmsg = files.enter_context(SmrmsgWriter(out / f"{stem}_smrmsg.out")) if o.sbet else None
         nav = files.enter_context(NavWriter(out / f"{stem}.nav")) if o.kfgins_nav else None
         parquet = files.enter_context(TrajectoryParquetWriter(out / f"{stem}.parquet")) if o.parquet else None
+        # the CSV's formatting (compiled, without the GIL) and writing run in a thread beside the other files'
+        # blocks, one block at a time: the thread finishes each block before the next is handed to it
+        pool = files.enter_context(ThreadPoolExecutor(1, thread_name_prefix="vanpos-csv")) if csv is not None else None
+        pending = None
         rows = np.arange(len(final)) if index is None else index
         done = 0
         for block in blocks(final, index=index):
             at = rows[done:done + len(block)]
             done += len(block)
             if csv is not None:
-                csv.write(block)
+                if pending is not None:
+                    pending.result()  # raises what the thread raised
+                pending = pool.submit(csv.write, block)
             if sbet is not None:
                 accel, rate = body_motion(block, imu, forward.start + at)
                 sbet.write(block, accel, rate)
@@ -580,6 +655,8 @@ def write_products(project: Project, out: Path, imu, forward, final, is_smoothed
                 nav.write(block)
             if parquet is not None:
                 parquet.write(block)
+        if pending is not None:
+            pending.result()
     written += (["smoothed.csv"] if csv is not None else []) + ([f"{stem}.sbet", f"{stem}_smrmsg.out"] if sbet else []) \
         + ([f"{stem}.nav"] if nav is not None else []) + ([f"{stem}.parquet"] if parquet is not None else [])
     if o.kml or o.geojson:

@@ -6,12 +6,22 @@ forward loop and its Jacobians) <- ``forward`` (Python face) <- ``smoother`` <- 
 ``integration`` (alignment + forward + smoother of one drive).
 """
 
-from vanpos.filter.forward import InitialConditions, run_forward
+from importlib import import_module
+
 from vanpos.filter.layout import LAYOUTS, layout
 from vanpos.filter.measurements import Measurements
 from vanpos.filter.noise import NoiseModel
 from vanpos.filter.options import FilterOptions
-from vanpos.filter.smoother import smooth
+
+_COMPILED = {"InitialConditions": "forward", "run_forward": "forward", "smooth": "smoother"}
+"""Names whose modules load numba (~0.3 s): imported on first use, so that reading a project and its
+inputs (which need the options and the noise model only) can run beside numba's start."""
 
 __all__ = ["FilterOptions", "InitialConditions", "LAYOUTS", "Measurements", "NoiseModel", "layout", "run_forward",
            "smooth"]
+
+
+def __getattr__(name):
+    if name in _COMPILED:
+        return getattr(import_module(f"vanpos.filter.{_COMPILED[name]}"), name)
+    raise AttributeError(f"module 'vanpos.filter' has no attribute {name!r}")
