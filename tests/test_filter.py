@@ -463,6 +463,58 @@ def test_sorted_union_is_numpys_union():
         assert got.dtype == np.int64 and np.array_equal(got, expected), arrays
 
 
+def test_gains_made_during_the_forward_pass_are_the_backward_passs_own(short_van_scenario, monkeypatch):
+    """The gains :class:`GainsAhead` makes while the forward pass runs (its chunks of records not aligned with
+    the gains' blocks, its memory running out part way) give the smoother's numbers bit for bit; a pass that
+    fails leaves no thread of it."""
+    import threading
+
+    import vanpos.filter.forward as forward
+    import vanpos.filter.integration as integration
+    import vanpos.filter.smoother as smoother
+    from vanpos.filter.smoother import GainsAhead, smooth_epoch_parts
+
+    ds, noise, gnss_error, antennas, windows = _setup(short_van_scenario, 4)
+    calls = []
+    real_run = forward.run_forward
+    monkeypatch.setattr(integration, "run_forward", lambda *a, **k: calls.append((a, k)) or real_run(*a, **k))
+    integrate(ds.imu, antennas, windows, noise, _options(gnss_error))
+    args, kwargs = calls[-1]  # the final pass
+    kwargs = {k: v for k, v in kwargs.items() if k != "listener"}
+    plain = real_run(*args, **kwargs)
+    expected = smooth_epoch_parts(plain)
+    monkeypatch.setattr(smoother, "EPOCH_BLOCK", 97)
+    monkeypatch.setattr(forward, "LISTENED_CHUNK_EPOCHS", 61)
+    n = plain.layout.n
+    made = []
+    real_block = GainsAhead._block
+    monkeypatch.setattr(GainsAhead, "_block", lambda self, *a: made.append(a[1]) or real_block(self, *a))
+    blocks = -(-len(plain.epoch_k) // 97)
+    for budget, ahead_blocks in ((1 << 40, blocks), (8 * n * n * 98 * 3, 3)):  # all of them; room for three
+        made.clear()
+        ahead = GainsAhead(n, budget)
+        result = real_run(*args, **kwargs, listener=ahead)
+        assert sorted(made) == [97 * i for i in range(ahead_blocks)]
+        assert not [t for t in threading.enumerate() if t.name.startswith("vanpos-gains-ahead")]  # done with the pass
+        for a, b in zip(smooth_epoch_parts(result, ahead), expected):
+            np.testing.assert_array_equal(a, b)
+        assert not ahead._blocks  # each taken once
+
+    real_kernel, count = forward.kernel.run_forward, []
+
+    def fails_on_the_third_chunk(*a):
+        count.append(1)
+        if len(count) == 3:
+            raise MemoryError("no room for the records")
+        return real_kernel(*a)
+
+    monkeypatch.setattr(forward.kernel, "run_forward", fails_on_the_third_chunk)
+    ahead = GainsAhead(n)
+    with pytest.raises(MemoryError, match="no room"):
+        real_run(*args, **kwargs, listener=ahead)
+    assert not [t for t in threading.enumerate() if t.name.startswith("vanpos-gains-ahead")] and not ahead._blocks
+
+
 def test_the_backward_pass_in_threads_is_the_pass_in_one(short_van_scenario, monkeypatch):
     """The smoother's gains computed in a pool of threads beside the recursion, block by block, give the
     numbers of one block in one thread bit for bit (error, covariances, the first epoch's); an error in a pool

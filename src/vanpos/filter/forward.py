@@ -292,6 +292,9 @@ CHUNK_SAMPLES = 1 << 16
 """IMU samples the compiled forward pass runs per call (it resumes from its carried state)."""
 CHUNK_EPOCHS = 4096
 """Epoch records the compiled forward pass fills per call."""
+LISTENED_CHUNK_EPOCHS = 512
+"""The same, where a listener takes the records as they are made (:func:`run_forward`): small enough that it
+works beside the pass, not after it (each call costs some 0.3 ms besides)."""
 
 
 def new_carry(start_in, n, n_sources):
@@ -308,12 +311,16 @@ def new_carry(start_in, n, n_sources):
 
 
 def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurements, noise: NoiseModel,
-                options: FilterOptions = FilterOptions(), start=0, stop=None) -> ForwardResult:
+                options: FilterOptions = FilterOptions(), start=0, stop=None, listener=None) -> ForwardResult:
     """Run the forward filter over ``imu`` rows ``start:stop`` (the initial state is at ``start``).
 
     ``options`` decides the state (:meth:`FilterOptions.state_layout`) and the priors of its optional
     blocks. With a vertical-reset layout (``paper19``) the vertical rows of position, velocity and
     height measurements reset the vertical channel instead of entering the filter.
+
+    ``listener``: an object handed each chunk's epoch records as the pass makes them, in chunks of
+    :data:`LISTENED_CHUNK_EPOCHS` (``chunk(P_minus, P_plus, Phi_top, Phi_diag, last)``, arrays never written
+    again), and told if the pass fails (``cancel()``): the smoother's :class:`vanpos.filter.smoother.GainsAhead`.
     """
     state_layout = options.state_layout(noise)
     stop = len(imu) if stop is None else stop
@@ -358,34 +365,41 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
     nav = RecordStore({"lla": (float, (3,)), "v_n": (float, (3,)), "q_nb": (float, (4,))})
     size = min(CHUNK_SAMPLES, n_samples)
     nav_out = (np.empty((size, 3)), np.empty((size, 3)), np.empty((size, 4)))
-    capacity = min(CHUNK_EPOCHS, n_samples + 1)
+    capacity = min(CHUNK_EPOCHS if listener is None else LISTENED_CHUNK_EPOCHS, n_samples + 1)
     small = []
-    k0 = 0
-    while k0 < n_samples:  # in chunks: the kernel resumes from its carry, the result is that of one pass
-        k1 = min(n_samples, k0 + size)
-        # new epoch buffers each chunk: the record store keeps them as they are, no copy
-        epoch_out = (np.empty(capacity, np.int64), np.empty((capacity, packed)), np.empty((capacity, packed)),
-                     np.empty((capacity, n_nav, n)), np.empty((capacity, n)), np.empty((capacity, N_PHYSICAL)),
-                     np.empty((capacity, N_ESTIMATES)))
-        count, k_next = kernel.run_forward(imu_in, start_in, model, kind_arrays(), meas_in, nav_out, epoch_out,
-                                           (innovation, nis, status), carry, (k0, k1))
-        rows = k_next - k0
-        block = [x[:rows] for x in nav_out]
-        finite = np.isfinite(block[0]).all(axis=1) & np.isfinite(block[1]).all(axis=1) & np.isfinite(block[2]).all(axis=1)
-        if not finite.all():
-            k = k0 + int(np.argmin(finite))
-            raise FilterDiverged(f"the filter diverged at GPS {time[k]:.3f} s (week second {time[k] % 604800.0:.3f}): "
-                                 "the state is no longer finite; check the IMU's units and axes, the lever arms and "
-                                 "the GNSS sigmas", field="filter")
-        nav.append(lla=block[0], v_n=block[1], q_nb=block[2])
-        ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_est = (x[:count] for x in epoch_out)
-        records.append(own=True, P_minus=ep_Pm, P_plus=ep_Pp, Phi_top=ep_Phi, Phi_diag=ep_Phi_diag)
-        var_p, att_p = physical_covariance_parts(ep_Pp, state_layout)
-        var_m, att_m = physical_covariance_parts(ep_Pm, state_layout)
-        small.append([ep_k, ep_dx, ep_est, var_p, att_p, var_m, att_m, packed_diagonal(ep_Pp, n)])
-        if rows <= 0 and k0 < n_samples - 1:
-            raise RuntimeError(f"the forward pass made no progress at sample {k0}")
-        k0 = k_next
+    try:
+        k0 = 0
+        while k0 < n_samples:  # in chunks: the kernel resumes from its carry, the result is that of one pass
+            k1 = min(n_samples, k0 + size)
+            # new epoch buffers each chunk: the record store keeps them as they are, no copy
+            epoch_out = (np.empty(capacity, np.int64), np.empty((capacity, packed)), np.empty((capacity, packed)),
+                         np.empty((capacity, n_nav, n)), np.empty((capacity, n)), np.empty((capacity, N_PHYSICAL)),
+                         np.empty((capacity, N_ESTIMATES)))
+            count, k_next = kernel.run_forward(imu_in, start_in, model, kind_arrays(), meas_in, nav_out, epoch_out,
+                                               (innovation, nis, status), carry, (k0, k1))
+            rows = k_next - k0
+            block = [x[:rows] for x in nav_out]
+            finite = np.isfinite(block[0]).all(axis=1) & np.isfinite(block[1]).all(axis=1) & np.isfinite(block[2]).all(axis=1)
+            if not finite.all():
+                k = k0 + int(np.argmin(finite))
+                raise FilterDiverged(f"the filter diverged at GPS {time[k]:.3f} s (week second {time[k] % 604800.0:.3f}): "
+                                     "the state is no longer finite; check the IMU's units and axes, the lever arms and "
+                                     "the GNSS sigmas", field="filter")
+            nav.append(lla=block[0], v_n=block[1], q_nb=block[2])
+            ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_est = (x[:count] for x in epoch_out)
+            records.append(own=True, P_minus=ep_Pm, P_plus=ep_Pp, Phi_top=ep_Phi, Phi_diag=ep_Phi_diag)
+            if listener is not None:
+                listener.chunk(ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, k_next >= n_samples)
+            var_p, att_p = physical_covariance_parts(ep_Pp, state_layout)
+            var_m, att_m = physical_covariance_parts(ep_Pm, state_layout)
+            small.append([ep_k, ep_dx, ep_est, var_p, att_p, var_m, att_m, packed_diagonal(ep_Pp, n)])
+            if rows <= 0 and k0 < n_samples - 1:
+                raise RuntimeError(f"the forward pass made no progress at sample {k0}")
+            k0 = k_next
+    except BaseException:
+        if listener is not None:
+            listener.cancel()  # its thread stops with the pass
+        raise
     whole = []
     for field_index in range(len(small[0])):  # one field at a time: never the chunks and the whole of all at once
         whole.append(np.concatenate([c[field_index] for c in small]))

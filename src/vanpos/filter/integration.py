@@ -21,7 +21,7 @@ from vanpos.filter.layout import SENSOR_BLOCKS, block_slice
 from vanpos.filter.measurements import NOT_REACHED, USED, Measurements
 from vanpos.filter.noise import GnssErrorModel, NoiseModel
 from vanpos.filter.options import FilterOptions
-from vanpos.filter.smoother import SmoothedSource
+from vanpos.filter.smoother import GainsAhead, SmoothedSource
 from vanpos.ins.alignment import MIN_COURSE_SPEED, baseline_angles, baseline_headings, coarse_level, course_of, \
     gnss_velocity, heading_changes, mean_heading
 from vanpos.ins.gaps import bridge_gaps
@@ -157,12 +157,15 @@ class IntegrationResult:
     smoother: bool = True
     """Whether the run is smoothed (``smoothing`` is None where not)."""
     _smoothed: Trajectory | None = None
+    _gains: GainsAhead | None = None
+    """The final pass's gains made while it ran, for its smoother (taken by it)."""
 
     @property
     def smoothing(self) -> SmoothedSource | None:
         """The final pass's smoothed trajectory, block by block (the backward pass runs on first use)."""
         if self._smoothing is None and self.smoother:
-            self._smoothing = SmoothedSource(self.forward)
+            gains, self._gains = self._gains, None
+            self._smoothing = SmoothedSource(self.forward, gains)
         return self._smoothing
 
     @property
@@ -383,11 +386,20 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
     if aid.odometer is not None:
         filter_options = replace(filter_options, odometer_scale_sd=aid.odometer.scale_sd)
     factors = {}
+    n = filter_options.state_layout(noise).n
+
+    def ahead():
+        """The smoother's gains made beside a pass that will be smoothed (:class:`GainsAhead`)."""
+        return GainsAhead(n) if options.smoother else None
+
     for attempt in range(ADAPT_ROUNDS + 1):
         meas = _measurements(imu, primary, factors, static_windows, window, baseline, aid, filter_options,
                              noise)
-        forward = run_forward(imu, init, meas, noise, filter_options, start=start)
-        if not aid.adapt_gnss or attempt == ADAPT_ROUNDS:
+        final = not aid.adapt_gnss or attempt == ADAPT_ROUNDS
+        # an adaptation round is rerun unless its factors come out 1: its smoother, where it has one, makes its own gains
+        gains = ahead() if final else None
+        forward = run_forward(imu, init, meas, noise, filter_options, start=start, listener=gains)
+        if final:
             break
         found = gnss_variance_factors(forward, primary.name, primary.gnss)
         if not found:
@@ -397,7 +409,7 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
         for name, per_quality in found.items():
             for q, f in per_quality.items():
                 factors.setdefault(name, {})[q] = factors.get(name, {}).get(q, 1.0) * f
-    smoothing = SmoothedSource(forward) if options.smoother else None
+    smoothing = SmoothedSource(forward, gains) if options.smoother else None
     relinearised = None
     if smoothing is not None:
         # Linearised again where the start was far off: the forward filter reruns from the first pass's
@@ -413,10 +425,12 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
             init = replace(init, rph=rph, v_n=v_n, sensor=sensor)
             forward.release()
             forward = smoothing = None
-            forward = run_forward(imu, init, meas, noise, filter_options, start=start)
+            gains = ahead()
+            forward = run_forward(imu, init, meas, noise, filter_options, start=start, listener=gains)
             # its smoother runs on the result's first use (IntegrationResult.smoothing)
     return IntegrationResult(alignment, forward, smoothing, gaps, filter_options.gnss_error, factors,
-                             relinearised_deg=relinearised, smoother=options.smoother)
+                             relinearised_deg=relinearised, smoother=options.smoother,
+                             _gains=gains if smoothing is None else None)
 
 
 def relinearised_start(init: InitialConditions, smoothing, first, noise: NoiseModel, options: FilterOptions):

@@ -39,6 +39,80 @@ GAINS_AHEAD = 4
 epoch, 6 MB at n = 28)."""
 
 
+GAINS_AHEAD_BYTES = 128 * 2**20
+"""Most memory the gains made during a forward pass (:class:`GainsAhead`) may take: n^2 doubles per epoch, the
+9-minute real drive's 48 MB at n = 28. A longer run's later gains are made by its backward pass, as without."""
+
+
+class GainsAhead:
+    """The RTS gains (:func:`_gains`) of a forward pass made in a thread while the pass runs, as its epoch records
+    come (its ``listener``, :func:`vanpos.filter.forward.run_forward`): the pass holds one core, the gains the
+    other, and the backward pass then has mostly the recursion left. The same blocks of :data:`EPOCH_BLOCK` epochs
+    as :func:`_smooth` makes, from the same records: the same numbers, bit for bit. At most
+    :data:`GAINS_AHEAD_BYTES` of gains; the blocks beyond are left to the backward pass."""
+
+    def __init__(self, n, budget=GAINS_AHEAD_BYTES):
+        self.n = n
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="vanpos-gains-ahead")
+        self._chunks = []  # (first epoch, P_minus, P_plus, Phi_top, Phi_diag) of the chunks later blocks need
+        self._have = 0  # epochs received
+        self._next = 0  # the next block's first epoch
+        self._room = budget // (8 * n * n)  # epochs whose gains still fit
+        self._blocks = {}  # block start -> future of its gains (upper - start, n, n)
+        self._open = True
+
+    def chunk(self, P_minus, P_plus, Phi_top, Phi_diag, last):
+        """The pass's next chunk of epoch records (``last``: its final one): every block whose epochs (and the
+        next block's first) have come is handed to the thread."""
+        if not self._open:
+            return
+        self._chunks.append((self._have, P_minus, P_plus, Phi_top, Phi_diag))
+        self._have += len(P_minus)
+        while self._next < self._have and (last or self._next + EPOCH_BLOCK < self._have):
+            start, upper = self._next, min(self._have, self._next + EPOCH_BLOCK + 1)
+            if upper - start > self._room:
+                last = True  # no room for more: the backward pass makes the rest
+                break
+            self._room -= upper - start
+            needed = [c for c in self._chunks if c[0] < upper and c[0] + len(c[1]) > start]
+            self._blocks[start] = self._pool.submit(self._block, needed, start, upper)
+            self._next += EPOCH_BLOCK
+        self._chunks = [c for c in self._chunks if c[0] + len(c[1]) > self._next]
+        if last:  # the pass returns once its thread is done: a process forked after it (a writer) must not
+            # inherit a lock a running thread holds (numba's compiler lock, taken as it loads a compiled loop)
+            self._close()
+
+    def _block(self, chunks, start, upper):
+        fields = []
+        for f in range(1, 5):
+            parts = [c[f][max(start - c[0], 0):upper - c[0]] for c in chunks]
+            fields.append(parts[0] if len(parts) == 1 else np.concatenate(parts))
+        gains = np.empty((upper - start, self.n, self.n))
+        _gains(fields[0], fields[1], fields[2], fields[3], gains[:-1])
+        return gains
+
+    def take(self, start, upper):
+        """The gains of the block of epochs ``start:upper`` (waiting for the thread), or None where it was not
+        made here; each block is taken once."""
+        future = self._blocks.pop(start, None)
+        if future is None:
+            return None
+        gains = future.result()
+        return gains if len(gains) == upper - start else None
+
+    def cancel(self):
+        """Drop what is not made yet (the pass failed, or another replaces it)."""
+        for future in self._blocks.values():
+            future.cancel()
+        self._blocks.clear()
+        self._close()
+
+    def _close(self):
+        self._open = False
+        self._chunks = []
+        self._pool.shutdown(wait=True)
+
+
 def smooth_epochs(result: ForwardResult):
     """Smoothed error (E, n) relative to the corrected forward state at each epoch, and covariance (E, n, n)."""
     n = result.layout.n
@@ -47,18 +121,19 @@ def smooth_epochs(result: ForwardResult):
     return e, Ps
 
 
-def smooth_epoch_parts(result: ForwardResult):
+def smooth_epoch_parts(result: ForwardResult, ahead: GainsAhead | None = None):
     """What the smoothed trajectory needs of :func:`smooth_epochs`, without its (E, n, n) covariances: the
     error (E, n), the covariance's diagonal (E, n), its attitude block (E, 3, 3), and the whole covariance
-    (n, n) at the first epoch."""
-    return _smooth(result, np.asarray(result.layout.block("att"), np.int64), None, first=True)
+    (n, n) at the first epoch. ``ahead``: the gains made during the pass, where they were."""
+    return _smooth(result, np.asarray(result.layout.block("att"), np.int64), None, first=True, ahead=ahead)
 
 
-def _smooth(result, att, Ps_out, first=False):
+def _smooth(result, att, Ps_out, first=False, ahead=None):
     """The backward pass over the records, last block of :data:`EPOCH_BLOCK` epochs first: each block's
     gains (:func:`_gains`) in a pool of :data:`GAIN_THREADS` threads, the recursion (:func:`_recurse`) here,
     block after block as their gains are ready (the same numbers as one pass in one thread, bit for bit).
-    With ``first``, also the smoothed covariance (n, n) at the first epoch (where the recursion ends)."""
+    With ``first``, also the smoothed covariance (n, n) at the first epoch (where the recursion ends). The
+    blocks whose gains ``ahead`` made (:class:`GainsAhead`) take them from it."""
     dx = np.ascontiguousarray(result.dx[:, list(result.layout.active)])
     count, n = dx.shape
     records = getattr(result, "records", None)
@@ -78,8 +153,10 @@ def _smooth(result, att, Ps_out, first=False):
         block's last needs): its records and its gains (in a pool thread)."""
         upper = min(count, start + EPOCH_BLOCK + 1)
         P_minus, P_plus = rows("P_minus", start, upper), rows("P_plus", start, upper)
-        gains = np.empty((upper - start, n, n))
-        _gains(P_minus, P_plus, rows("Phi_top", start, upper), rows("Phi_diag", start, upper), gains[:-1])
+        gains = ahead.take(start, upper) if ahead is not None else None
+        if gains is None:
+            gains = np.empty((upper - start, n, n))
+            _gains(P_minus, P_plus, rows("Phi_top", start, upper), rows("Phi_diag", start, upper), gains[:-1])
         return P_minus, P_plus, gains
 
     with ThreadPoolExecutor(GAIN_THREADS, thread_name_prefix="vanpos-gains") as pool:
@@ -168,12 +245,13 @@ class SmoothedSource(TrajectorySource):
     covariance are interpolated linearly, relative to the forward states (which carry the full dynamics);
     ``extra["sensor"]`` (N, 12) the smoothed bg, ba, sg, sa at every sample; ``P_start`` (n, n) the whole
     smoothed covariance at the first epoch. The smoothed state at stamp
-    t_k is that of GPS time t_k - tau(t_k) (smoothed offset and drift, constants)."""
+    t_k is that of GPS time t_k - tau(t_k) (smoothed offset and drift, constants). ``ahead``: the gains made
+    while the forward pass ran (:class:`GainsAhead`), where they were."""
 
-    def __init__(self, result: ForwardResult):
+    def __init__(self, result: ForwardResult, ahead: GainsAhead | None = None):
         super().__init__(result)
         r = result
-        e, diag_s, self.att_s, self.P_start = smooth_epoch_parts(r)
+        e, diag_s, self.att_s, self.P_start = smooth_epoch_parts(r, ahead)
         lay = r.layout
         active = np.asarray(lay.active)
         count = len(r.epoch_k)
