@@ -465,8 +465,8 @@ def test_sorted_union_is_numpys_union():
 
 def test_gains_made_during_the_forward_pass_are_the_backward_passs_own(short_van_scenario, monkeypatch):
     """The gains :class:`GainsAhead` makes while the forward pass runs (its chunks of records not aligned with
-    the gains' blocks, its memory running out part way) give the smoother's numbers bit for bit; a pass that
-    fails leaves no thread of it."""
+    the gains' blocks) give the smoother's numbers bit for bit; where its memory runs out part way it keeps none
+    and the smoother makes them all, to the same numbers; a pass that fails leaves no thread of it."""
     import threading
 
     import vanpos.filter.forward as forward
@@ -490,11 +490,14 @@ def test_gains_made_during_the_forward_pass_are_the_backward_passs_own(short_van
     real_block = GainsAhead._block
     monkeypatch.setattr(GainsAhead, "_block", lambda self, *a: made.append(a[1]) or real_block(self, *a))
     blocks = -(-len(plain.epoch_k) // 97)
-    for budget, ahead_blocks in ((1 << 40, blocks), (8 * n * n * 98 * 3, 3)):  # all of them; room for three
+    for budget in (1 << 40, 8 * n * n * 98 * 3):  # room for all of them; for three blocks only
         made.clear()
         ahead = GainsAhead(n, budget)
         result = real_run(*args, **kwargs, listener=ahead)
-        assert sorted(made) == [97 * i for i in range(ahead_blocks)]
+        if budget == 1 << 40:
+            assert sorted(made) == [97 * i for i in range(blocks)] and len(ahead._blocks) == blocks
+        else:  # those begun before it ran out are dropped with the rest
+            assert set(made) <= {0, 97, 194} and not ahead._blocks
         assert not [t for t in threading.enumerate() if t.name.startswith("vanpos-gains-ahead")]  # done with the pass
         for a, b in zip(smooth_epoch_parts(result, ahead), expected):
             np.testing.assert_array_equal(a, b)

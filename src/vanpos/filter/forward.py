@@ -293,8 +293,9 @@ CHUNK_SAMPLES = 1 << 16
 CHUNK_EPOCHS = 4096
 """Epoch records the compiled forward pass fills per call."""
 LISTENED_CHUNK_EPOCHS = 512
-"""The same, where a listener takes the records as they are made (:func:`run_forward`): small enough that it
-works beside the pass, not after it (each call costs some 0.3 ms besides)."""
+"""The same, while a listener takes the records as they are made (:func:`run_forward`): small enough that it
+works beside the pass, not after it (each call costs some 0.3 ms besides; an 8 h pass all in such chunks
+held some 80 MB more at its peak)."""
 
 
 def new_carry(start_in, n, n_sources):
@@ -319,8 +320,9 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
     height measurements reset the vertical channel instead of entering the filter.
 
     ``listener``: an object handed each chunk's epoch records as the pass makes them, in chunks of
-    :data:`LISTENED_CHUNK_EPOCHS` (``chunk(P_minus, P_plus, Phi_top, Phi_diag, last)``, arrays never written
-    again), and told if the pass fails (``cancel()``): the smoother's :class:`vanpos.filter.smoother.GainsAhead`.
+    :data:`LISTENED_CHUNK_EPOCHS` while it is ``active`` (``chunk(P_minus, P_plus, Phi_top, Phi_diag, last)``,
+    arrays never written again), and told if the pass fails (``cancel()``): the smoother's
+    :class:`vanpos.filter.smoother.GainsAhead`.
     """
     state_layout = options.state_layout(noise)
     stop = len(imu) if stop is None else stop
@@ -365,12 +367,13 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
     nav = RecordStore({"lla": (float, (3,)), "v_n": (float, (3,)), "q_nb": (float, (4,))})
     size = min(CHUNK_SAMPLES, n_samples)
     nav_out = (np.empty((size, 3)), np.empty((size, 3)), np.empty((size, 4)))
-    capacity = min(CHUNK_EPOCHS if listener is None else LISTENED_CHUNK_EPOCHS, n_samples + 1)
     small = []
     try:
         k0 = 0
         while k0 < n_samples:  # in chunks: the kernel resumes from its carry, the result is that of one pass
             k1 = min(n_samples, k0 + size)
+            listened = listener is not None and listener.active
+            capacity = min(LISTENED_CHUNK_EPOCHS if listened else CHUNK_EPOCHS, n_samples + 1)
             # new epoch buffers each chunk: the record store keeps them as they are, no copy
             epoch_out = (np.empty(capacity, np.int64), np.empty((capacity, packed)), np.empty((capacity, packed)),
                          np.empty((capacity, n_nav, n)), np.empty((capacity, n)), np.empty((capacity, N_PHYSICAL)),
@@ -388,7 +391,7 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
             nav.append(lla=block[0], v_n=block[1], q_nb=block[2])
             ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_est = (x[:count] for x in epoch_out)
             records.append(own=True, P_minus=ep_Pm, P_plus=ep_Pp, Phi_top=ep_Phi, Phi_diag=ep_Phi_diag)
-            if listener is not None:
+            if listened:
                 listener.chunk(ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, k_next >= n_samples)
             var_p, att_p = physical_covariance_parts(ep_Pp, state_layout)
             var_m, att_m = physical_covariance_parts(ep_Pm, state_layout)

@@ -41,15 +41,16 @@ epoch, 6 MB at n = 28)."""
 
 GAINS_AHEAD_BYTES = 128 * 2**20
 """Most memory the gains made during a forward pass (:class:`GainsAhead`) may take: n^2 doubles per epoch, the
-9-minute real drive's 48 MB at n = 28. A longer run's later gains are made by its backward pass, as without."""
+9-minute real drive's 48 MB at n = 28. A run whose gains need more drops them where they outgrow it (the
+smoother, going backwards, would use the first ones last): its backward pass makes them all, as without."""
 
 
 class GainsAhead:
     """The RTS gains (:func:`_gains`) of a forward pass made in a thread while the pass runs, as its epoch records
     come (its ``listener``, :func:`vanpos.filter.forward.run_forward`): the pass holds one core, the gains the
     other, and the backward pass then has mostly the recursion left. The same blocks of :data:`EPOCH_BLOCK` epochs
-    as :func:`_smooth` makes, from the same records: the same numbers, bit for bit. At most
-    :data:`GAINS_AHEAD_BYTES` of gains; the blocks beyond are left to the backward pass."""
+    as :func:`_smooth` makes, from the same records: the same numbers, bit for bit. Only for a pass whose gains
+    fit in :data:`GAINS_AHEAD_BYTES`."""
 
     def __init__(self, n, budget=GAINS_AHEAD_BYTES):
         self.n = n
@@ -61,6 +62,12 @@ class GainsAhead:
         self._blocks = {}  # block start -> future of its gains (upper - start, n, n)
         self._open = True
 
+    @property
+    def active(self):
+        """Whether it still takes records (not once the pass's last chunk came, its memory ran out or it was
+        cancelled)."""
+        return self._open
+
     def chunk(self, P_minus, P_plus, Phi_top, Phi_diag, last):
         """The pass's next chunk of epoch records (``last``: its final one): every block whose epochs (and the
         next block's first) have come is handed to the thread."""
@@ -70,9 +77,9 @@ class GainsAhead:
         self._have += len(P_minus)
         while self._next < self._have and (last or self._next + EPOCH_BLOCK < self._have):
             start, upper = self._next, min(self._have, self._next + EPOCH_BLOCK + 1)
-            if upper - start > self._room:
-                last = True  # no room for more: the backward pass makes the rest
-                break
+            if upper - start > self._room:  # a long run: the gains kept from its start would be used last, and
+                self.cancel()  # would hold their memory all the while; its backward pass makes them all
+                return
             self._room -= upper - start
             needed = [c for c in self._chunks if c[0] < upper and c[0] + len(c[1]) > start]
             self._blocks[start] = self._pool.submit(self._block, needed, start, upper)
