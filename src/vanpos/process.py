@@ -164,7 +164,10 @@ def _read_beside(project: Project, fork=True):
             inputs = read_inputs(project)
         except BaseException:  # noqa: BLE001 - the parent reads again and raises it
             inputs = None
-        sender.send(inputs)
+        try:
+            sender.send(inputs)
+        except BaseException:  # noqa: BLE001 - not to be pickled, or the parent gone: it reads itself, if at all
+            pass
 
     proc = ctx.Process(target=child, daemon=True)
     proc.start()
