@@ -59,8 +59,8 @@ def main():
                 inner.append(log["wall_time_s"])
             med = {key: statistics.median(x[key] for x in inner) for key in inner[0]}
             print(f"  {label}: wall min {min(walls):.2f} s, median {statistics.median(walls):.2f} s; inside: read "
-                  f"{med['read']:.2f} s, filter + smoother {med['filter_and_smoother']:.2f} s, write "
-                  f"{med['write']:.2f} s; peak RSS {peak:.0f} MiB (largest child so far)")
+                  f"(beside numba's start) {med['read']:.2f} s, filter + smoother {med['filter_and_smoother']:.2f} s, "
+                  f"write {med['write']:.2f} s; peak RSS {peak:.0f} MiB (largest child so far)")
     print(f"machine: {os.cpu_count()} cores")
 
 

@@ -555,7 +555,8 @@ def test_importing_the_command_line_and_the_processing_does_not_load_numba():
     """numba's start (~0.3-0.6 s) runs while a forked process reads the inputs (``_read_beside``): that needs
     the command line, the processing and the project and input modules to load without it."""
     code = ("import sys, vanpos.cli, vanpos.process, vanpos.project, vanpos.io.imu_csv, vanpos.io.rtklib_pos, "
-            "vanpos.filter.integrity, vanpos.filter.stops; print(sorted(m for m in sys.modules if m.startswith('numba')))")
+            "vanpos.filter.integrity, vanpos.filter.stops; "
+            "print(sorted(m for m in sys.modules if m.startswith('numba')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
 

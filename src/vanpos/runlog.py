@@ -124,7 +124,8 @@ class RunLog:
     outputs: list = field(default_factory=list)
     outputs_dir: str = ""
     wall_time_s: dict = field(default_factory=dict)
-    """read, filter_and_smoother, write, total [s]."""
+    """read, filter_and_smoother, write, total [s]; ``read`` ends when the inputs are read and the compiled loops
+    have started (a small run's inputs are read beside that start, :func:`vanpos.process._read_beside`)."""
 
     def as_dict(self):
         """The JSON-ready dictionary of ``log.json`` (non-finite numbers as None)."""

@@ -396,7 +396,8 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
         meas = _measurements(imu, primary, factors, static_windows, window, baseline, aid, filter_options,
                              noise)
         final = not aid.adapt_gnss or attempt == ADAPT_ROUNDS
-        # an adaptation round is rerun unless its factors come out 1: its smoother, where it has one, makes its own gains
+        # an adaptation round is rerun unless its factors come out 1: its smoother, where it has one, makes its
+        # own gains
         gains = ahead() if final else None
         forward = run_forward(imu, init, meas, noise, filter_options, start=start, listener=gains)
         if final:
