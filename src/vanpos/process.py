@@ -409,8 +409,8 @@ def _run(project: Project, outputs, outages, progress, fork_writers=True):
     # are never whole in memory): the scores at the reference epochs, the writers block by block
     fwd_source = ForwardSource(forward)
     whole = len(fwd_source) <= WHOLE_SAMPLES  # a short run: each trajectory made once, shared by its writers
-    if whole:
-        fwd_source = WholeSource(fwd_source)
+    if whole and (project.output.report or not fork_writers):
+        fwd_source = WholeSource(fwd_source)  # else its one user, the forked forward CSV, makes it there
     # the outputs are independent: the report (slowest) and the forward CSV are written in forked processes
     # beside this one's final trajectory files. A short run forks the forward CSV's writer already here, to run
     # beside the final smoother: its start (the fork, its first block) is then off the run's tail. A long run
