@@ -466,7 +466,8 @@ def test_sorted_union_is_numpys_union():
 def test_gains_made_during_the_forward_pass_are_the_backward_passs_own(short_van_scenario, monkeypatch):
     """The gains :class:`GainsAhead` makes while the forward pass runs (its chunks of records not aligned with
     the gains' blocks) give the smoother's numbers bit for bit; where its memory runs out part way it keeps none
-    and the smoother makes them all, to the same numbers; a pass that fails leaves no thread of it."""
+    and the smoother makes them all, to the same numbers; settled, or after a pass that fails, no thread of it
+    is left."""
     import threading
 
     import vanpos.filter.forward as forward
@@ -494,11 +495,12 @@ def test_gains_made_during_the_forward_pass_are_the_backward_passs_own(short_van
         made.clear()
         ahead = GainsAhead(n, budget)
         result = real_run(*args, **kwargs, listener=ahead)
+        ahead.settle()  # what a caller does before it forks
+        assert not [t for t in threading.enumerate() if t.name.startswith("vanpos-gains-ahead")]
         if budget == 1 << 40:
             assert sorted(made) == [97 * i for i in range(blocks)] and len(ahead._blocks) == blocks
         else:  # those begun before it ran out are dropped with the rest
             assert set(made) <= {0, 97, 194} and not ahead._blocks
-        assert not [t for t in threading.enumerate() if t.name.startswith("vanpos-gains-ahead")]  # done with the pass
         for a, b in zip(smooth_epoch_parts(result, ahead), expected):
             np.testing.assert_array_equal(a, b)
         assert not ahead._blocks  # each taken once

@@ -8,6 +8,7 @@ withheld fixes.
 """
 
 import time as _time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -395,7 +396,7 @@ def _run(project: Project, outputs, outages, progress, fork_writers=True):
             keep = ~in_windows(seconds_of_week(hdt[0]), windows)
             headings.append(HeadingSeries(f"{g.name} heading", hdt[0][keep],
                                           hdt[1][keep] - np.radians(g.heading_offset_deg), np.radians(g.heading_sd_deg)))
-    options = integration_options(project, headings, odometer)
+    options = replace(integration_options(project, headings, odometer), spare_core=fork_writers)
     check_gyro_unit(project, imu, primary)
     parked = bool(stops) and stops[0][0] <= imu.time[0] + PARKED_START_S
     how = f"aligning in {stops[0][1] - stops[0][0]:.0f} s parked" if parked else "starting while moving"

@@ -133,6 +133,11 @@ class IntegrationOptions:
     filter: FilterOptions = field(default_factory=FilterOptions)
     aiding: AidingOptions = field(default_factory=AidingOptions)
     smoother: bool = True
+    spare_core: bool = True
+    """Whether a core is free beside the run: every GNSS adaptation round then makes its smoother's gains while
+    it runs (:class:`vanpos.filter.smoother.GainsAhead`), as the last round and the second linearisation always
+    do, though a round that is rerun throws them away (the same numbers either way). False where the runs
+    already keep every core busy (a batch's workers): only the passes sure to be smoothed make them."""
 
 
 @dataclass
@@ -396,9 +401,8 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
         meas = _measurements(imu, primary, factors, static_windows, window, baseline, aid, filter_options,
                              noise)
         final = not aid.adapt_gnss or attempt == ADAPT_ROUNDS
-        # an adaptation round is rerun unless its factors come out 1: its smoother, where it has one, makes its
-        # own gains
-        gains = ahead() if final else None
+        # an adaptation round is rerun unless its factors come out 1: it makes gains that may be thrown away
+        gains = ahead() if final or options.spare_core else None
         forward = run_forward(imu, init, meas, noise, filter_options, start=start, listener=gains)
         if final:
             break
@@ -407,6 +411,8 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
             break
         forward.release()  # the rerun replaces it: not two runs' records in memory at once
         forward = None
+        if gains is not None:
+            gains.cancel()
         for name, per_quality in found.items():
             for q, f in per_quality.items():
                 factors.setdefault(name, {})[q] = factors.get(name, {}).get(q, 1.0) * f
@@ -428,7 +434,10 @@ def integrate(imu: ImuData, antennas, static_windows, noise: NoiseModel,
             forward = smoothing = None
             gains = ahead()
             forward = run_forward(imu, init, meas, noise, filter_options, start=start, listener=gains)
-            # its smoother runs on the result's first use (IntegrationResult.smoothing)
+            # its smoother runs on the result's first use (IntegrationResult.smoothing); its gains are made by
+            # then: the caller may fork its writers first
+            if gains is not None:
+                gains.settle()
     return IntegrationResult(alignment, forward, smoothing, gaps, filter_options.gnss_error, factors,
                              relinearised_deg=relinearised, smoother=options.smoother,
                              _gains=gains if smoothing is None else None)

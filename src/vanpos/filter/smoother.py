@@ -85,9 +85,8 @@ class GainsAhead:
             self._blocks[start] = self._pool.submit(self._block, needed, start, upper)
             self._next += EPOCH_BLOCK
         self._chunks = [c for c in self._chunks if c[0] + len(c[1]) > self._next]
-        if last:  # the pass returns once its thread is done: a process forked after it (a writer) must not
-            # inherit a lock a running thread holds (numba's compiler lock, taken as it loads a compiled loop)
-            self._close()
+        if last:
+            self._close(wait=False)  # the thread finishes its blocks beside what follows the pass
 
     def _block(self, chunks, start, upper):
         fields = []
@@ -108,16 +107,23 @@ class GainsAhead:
         return gains if len(gains) == upper - start else None
 
     def cancel(self):
-        """Drop what is not made yet (the pass failed, or another replaces it)."""
+        """Drop what is not made yet (the pass failed, or another replaces it); returns once the thread is done
+        (with the block it was making)."""
         for future in self._blocks.values():
             future.cancel()
         self._blocks.clear()
-        self._close()
+        self._close(wait=True)
 
-    def _close(self):
+    def settle(self):
+        """Return once every block handed over is made and the thread is done: before this process forks (a
+        writer), which must not inherit a lock a running thread holds (numba's compiler lock, taken as it
+        loads a compiled loop)."""
+        self._close(wait=True)
+
+    def _close(self, wait):
         self._open = False
         self._chunks = []
-        self._pool.shutdown(wait=True)
+        self._pool.shutdown(wait=wait)
 
 
 def smooth_epochs(result: ForwardResult):
