@@ -632,6 +632,10 @@ def test_the_first_run_of_an_install_says_it_compiles(sim_drive, tmp_path, monke
     process_file(config, tmp_path / "out", progress=lambda m: None)
     assert numba_cache.filled()  # numba's own layout of the folder, as this run left it
     assert not numba_cache.filled(tmp_path / "empty")
+    other = tmp_path / "shared" / "filter_0123456789abcdef0123456789abcdef01234567"  # another install's loops
+    other.mkdir(parents=True)
+    (other / "kernel.run_forward-600.py311.nbi").write_bytes(b"")
+    assert not numba_cache.filled(tmp_path / "shared")
     capsys.readouterr()
     assert main(["process", str(config), "--out", str(tmp_path / "warm")]) == 0
     assert numba_cache.FIRST_RUN_MESSAGE not in capsys.readouterr().err

@@ -96,8 +96,12 @@ def filled(folder=None):
     folder = folder or os.environ.get("NUMBA_CACHE_DIR")
     if not folder:
         return False
+    # numba's subfolder for this install's filter/ (its _CacheLocator.get_suitable_cache_subpath): another
+    # install of the same sources shares the folder, not the subfolder
+    source = os.path.dirname(os.path.abspath(Path(__file__).parent / "filter" / "kernel.py"))
+    sub = f"{os.path.basename(source)}_{hashlib.sha1(source.encode()).hexdigest()}"
     try:
-        return any(Path(folder).glob("*/kernel.run_forward-*.nbi"))
+        return any((Path(folder) / sub).glob("kernel.run_forward-*.nbi"))
     except OSError:
         return False
 
