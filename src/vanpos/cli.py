@@ -383,26 +383,16 @@ def _terminate(signum, frame):
     raise Terminated(signum)
 
 
-def _return_freed_memory():
-    """glibc: arrays of 256 KiB or more in their own mappings, given back to the system when freed. By default
-    glibc raises that threshold as large arrays come and go, and a long run's freed blocks then stay in the
-    process (a third more resident memory on a 2 h mission)."""
-    import ctypes
-
-    if sys.platform.startswith("linux"):
-        try:
-            ctypes.CDLL(None).mallopt(-3, 256 * 1024)  # M_MMAP_THRESHOLD, fixed
-        except (OSError, AttributeError):
-            pass
-
-
 def main(argv=None):
     """Run the command line; a user's mistake (:class:`VanposInputError`) is one line on stderr and exit 2.
     SIGTERM and SIGHUP unwind as Ctrl-C does (exit 143 / 129): the output folder keeps its previous set."""
     import signal
 
-    _return_freed_memory()
     args = build_parser().parse_args(argv)
+    if args.command != "process":  # a run decides for itself, once it knows its length
+        from vanpos.process import return_freed_memory
+
+        return_freed_memory()
     for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
         if sig is not None:
             signal.signal(sig, _terminate)

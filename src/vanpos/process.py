@@ -136,6 +136,21 @@ def read_inputs(project: Project):
     return gnss_all, headings_all, clock, imu, odometer, repairs
 
 
+def return_freed_memory():
+    """glibc: arrays of 256 KiB or more in their own mappings, given back to the system when freed. By default
+    glibc raises that threshold as large arrays come and go, and a long run's freed blocks then stay in the
+    process (a third more resident memory on a 2 h mission). A short run keeps the default: its arrays are then
+    reused instead of mapped afresh, each page faulted in again (0.1-0.25 s of the real drive's ~2 s)."""
+    import ctypes
+    import sys
+
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None).mallopt(-3, 256 * 1024)  # M_MMAP_THRESHOLD, fixed
+        except (OSError, AttributeError):
+            pass
+
+
 READ_BESIDE_BYTES = 64 * 2**20
 """Inputs of at most this many bytes together are read in a forked process while this one starts numba
 (~0.3-0.6 s: its import, its registries, the compiled loops' caches). Beyond, the reading takes many times
@@ -363,6 +378,8 @@ def _run(project: Project, outputs, outages, progress, fork_writers=True):
 
     _start_compiled()
     gnss_all, headings_all, clock, imu, odometer, repairs = inputs()
+    if len(imu) > WHOLE_SAMPLES:
+        return_freed_memory()
     if clock is not None:
         progress(f"    device clock from the GNSS rows: drift {clock.drift * 1e6:.1f} ppm, residual "
                  f"{clock.residual_rms_s * 1e3:.2f} ms RMS over {clock.pairs} pairs")
