@@ -315,3 +315,13 @@ def test_pos_latitude_out_of_range_is_an_error_naming_the_line(tmp_path):
     with pytest.raises(VanposInputError, match="latitude within") as info:
         read_pos(path)
     assert info.value.line == 3 and info.value.field == "latitude(deg)"
+
+
+@pytest.mark.parametrize("q, ns, field", [("1e30", "21", "Q"), ("1.5", "21", "Q"), ("1", "-3", "ns")])
+def test_pos_quality_and_satellite_count_are_whole_numbers(tmp_path, q, ns, field):
+    """A quality flag or satellite count that is no whole number is named with its line (1e30 was cast to any
+    integer, with a RuntimeWarning, and filtered by the accepted flags as that)."""
+    line = LLH_LINE.replace("   1  21   ", f"   {q}  {ns}   ")
+    with pytest.raises(VanposInputError, match="whole number") as info:
+        read_pos(_write(tmp_path, "q.pos", LLH_HEADER + LLH_LINE + line.replace("18.499", "18.749")))
+    assert info.value.line == 3 and info.value.field == field

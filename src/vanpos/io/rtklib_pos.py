@@ -22,6 +22,9 @@ from vanpos.io.table import is_number, read_lines, require_file
 from vanpos.timescale import calendar_strings, gps_seconds, gps_seconds_from_calendar, utc_to_gps
 
 
+MAX_COUNT = 1e6
+"""Largest quality flag or satellite count a line may hold (RTKLIB's Q is 1-6, ns a few dozen)."""
+
 def _signed_square(x):
     return np.sign(x) * x * x
 
@@ -107,6 +110,14 @@ def read_pos(path) -> GnssSolution:
         raise VanposInputError(f"expected a sigma above 0, got {values[row, sigma_columns[col]]:g} (a solution "
                                "that states no uncertainty: scale it with sd_scale or drop the epoch)",
                                path, lines[row], name)
+    for col in (3, 4):  # Q and ns: whole numbers (a 1e30 would turn into any integer as it is cast)
+        column = values[:, col]
+        bad = np.flatnonzero((column != np.round(column)) | (column < 0) | (column > MAX_COUNT))
+        if bad.size:
+            names = header[1:]
+            name = names[col] if col < len(names) else ("Q", "ns")[col - 3]
+            raise VanposInputError(f"expected a whole number from 0 to {MAX_COUNT:g}, got {column[bad[0]]:g}", path,
+                                   lines[bad[0]], name)
     quality, n_sat = values[:, 3].astype(int), values[:, 4].astype(int)
     if xyz:
         lla = geodesy.ecef2lla(values[:, 0:3])
