@@ -567,13 +567,19 @@ def test_inputs_read_beside_are_the_inputs_read_here(sim_drive, tmp_path, monkey
     import os
 
     from vanpos import process as process_module
+    from vanpos.io.outputset import OutputSet
 
     folder, _ = sim_drive
     config = tmp_path / "p.toml"
     config.write_text(project_text(folder))
     project = load_project(config)
     here = process_module.read_inputs(project)
-    beside = process_module._read_beside(project)()
+    parent, real, readers = os.getpid(), process_module.read_inputs, []
+    monkeypatch.setattr(process_module, "read_inputs", lambda p: readers.append(os.getpid()) or real(p))
+    with OutputSet(tmp_path / "set") as outputs:
+        beside = process_module._read_beside(outputs, project)()
+    assert readers == []  # read by the forked process only: the parent did not read again
+    monkeypatch.setattr(process_module, "read_inputs", real)
     gnss_h, gnss_b = here[0], beside[0]
     assert len(gnss_h) == len(gnss_b) == 2
     for a, b in zip(gnss_h, gnss_b):
@@ -582,7 +588,7 @@ def test_inputs_read_beside_are_the_inputs_read_here(sim_drive, tmp_path, monkey
     assert np.array_equal(here[3].dv_b, beside[3].dv_b) and here[5].items == beside[5].items
     process_file(config, tmp_path / "normal", progress=lambda m: None)
 
-    parent, real, readers = os.getpid(), process_module.read_inputs, []
+    readers = []
 
     def dies_in_the_child(p):
         readers.append(os.getpid())

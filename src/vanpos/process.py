@@ -157,49 +157,22 @@ READ_BESIDE_BYTES = 64 * 2**20
 that, and handing its arrays over (a pickle through a pipe) would hold them twice."""
 
 
-def _read_beside(project: Project, fork=True):
-    """A function giving :func:`read_inputs` of ``project``, read meanwhile in a forked process where that
-    helps (small inputs, ``fork``, fork available and this process not daemonic; see :data:`READ_BESIDE_BYTES`),
-    else read here and now. Only a complete reading comes back from the fork: where it failed (a user mistake,
-    or the process died) the inputs are read again here, so each error is raised, and worded, as it always is."""
-    import multiprocessing
-    import os
-
+def _read_beside(outputs, project: Project, fork=True):
+    """A function giving :func:`read_inputs` of ``project``, read meanwhile in a forked process (:func:`_forked`)
+    where that helps (small inputs, see :data:`READ_BESIDE_BYTES`), else read here and now. Only a complete
+    reading comes back from the fork: where it failed (a user mistake, or the process died) the inputs are read
+    again here, so each error is raised, and worded, as it always is."""
     size = sum(Path(f).stat().st_size for f in project_inputs(project) if Path(f).is_file())
-    if not fork or size > READ_BESIDE_BYTES or "fork" not in multiprocessing.get_all_start_methods() \
-            or multiprocessing.current_process().daemon:
+    wait = _forked(outputs, read_inputs, project) if fork and size <= READ_BESIDE_BYTES else None
+    if wait is None:
         inputs = read_inputs(project)
         return lambda: inputs
-    ctx = multiprocessing.get_context("fork")
-    receiver, sender = ctx.Pipe(duplex=False)
-    parent = os.getpid()
 
-    def child():
-        _die_with_parent(parent)
-        try:
-            inputs = read_inputs(project)
-        except BaseException:  # noqa: BLE001 - the parent reads again and raises it
-            inputs = None
-        try:
-            sender.send(inputs)
-        except BaseException:  # noqa: BLE001 - not to be pickled, or the parent gone: it reads itself, if at all
-            pass
+    def read():
+        ok, inputs = wait()
+        return inputs if ok else read_inputs(project)
 
-    proc = ctx.Process(target=child, daemon=True)
-    proc.start()
-    sender.close()  # the child's copy stays open: if it dies, recv() sees the end of the pipe
-
-    def wait():
-        try:
-            inputs = receiver.recv()
-        except (EOFError, OSError):
-            inputs = None
-        finally:
-            receiver.close()
-            proc.join()
-        return inputs if inputs is not None else read_inputs(project)
-
-    return wait
+    return read
 
 
 def _start_compiled():
@@ -371,7 +344,7 @@ def _run(project: Project, outputs, outages, progress, fork_writers=True):
     from vanpos.io.outputset import input_checksums
 
     progress(f"1/6 reading {project.imu.file.name} and {len(project.gnss)} GNSS file(s)")
-    inputs = _read_beside(project, fork_writers)  # while numba starts here
+    inputs = _read_beside(outputs, project, fork_writers)  # while numba starts here
     checksums = input_checksums(project_inputs(project))
     from vanpos.filter.integration import PARKED_START_S, Antenna, HeadingSeries, integrate
     from vanpos.filter.forward import ForwardSource, WholeSource, bracketing
@@ -550,29 +523,34 @@ def _die_with_parent(parent):
         os._exit(1)
 
 
-def _in_background(outputs, fork, job, *args):
-    """Run ``job(*args)`` (which returns file names) in a forked process while the caller goes on;
-    returns a function that waits and gives the names, raising if the job failed. The process is
-    adopted by ``outputs`` (:class:`vanpos.io.outputset.OutputSet`: stopped if the run is abandoned) and
-    dies with its parent. Without ``fork``, where fork is not available, or in a daemonic process, the
-    job runs here and now."""
+def _forked(outputs, job, *args):
+    """Start ``job(*args)`` in a forked process while the caller goes on; returns a function that waits and
+    gives (True, its value) or (False, why it failed), or None where no process can be forked (the system has
+    no fork, or this process is daemonic: a Dask worker's may not have children). The process is adopted by
+    ``outputs`` (:class:`vanpos.io.outputset.OutputSet`: stopped if the run is abandoned) and dies with its
+    parent."""
     import multiprocessing
+    import os
 
-    # no fork where the system has none, nor from a daemonic process (a Dask worker's: it may not have children)
-    if not fork or "fork" not in multiprocessing.get_all_start_methods() \
-            or multiprocessing.current_process().daemon:
-        names = job(*args)
-        return lambda: names
+    if "fork" not in multiprocessing.get_all_start_methods() or multiprocessing.current_process().daemon:
+        return None
     ctx = multiprocessing.get_context("fork")
     receiver, sender = ctx.Pipe(duplex=False)
-    parent = __import__("os").getpid()
+    parent = os.getpid()
 
     def child():
         _die_with_parent(parent)
         try:
-            sender.send(("ok", job(*args)))
+            result = ("ok", job(*args))
         except BaseException as exc:  # noqa: BLE001 - everything goes back to the parent
-            sender.send(("error", f"{type(exc).__name__}: {exc}"))
+            result = ("error", f"{type(exc).__name__}: {exc}")
+        try:
+            sender.send(result)
+        except BaseException as exc:  # noqa: BLE001 - a value that does not pickle, or the parent gone
+            try:
+                sender.send(("error", f"the result could not be handed over: {type(exc).__name__}: {exc}"))
+            except BaseException:  # noqa: BLE001 - the parent gone: nobody to tell
+                pass
 
     proc = ctx.Process(target=child, daemon=True)
     proc.start()
@@ -582,14 +560,32 @@ def _in_background(outputs, fork, job, *args):
     def wait():
         try:
             status, value = receiver.recv()
-        except EOFError:
-            status, value = "error", f"the writing process ended with code {proc.exitcode}"
-        proc.join()
-        if status != "ok":
+        except (EOFError, OSError):
+            status, value = "error", f"the process ended with code {proc.exitcode}"
+        finally:
+            receiver.close()
+            proc.join()
+        return status == "ok", value
+
+    return wait
+
+
+def _in_background(outputs, fork, job, *args):
+    """Run ``job(*args)`` (which returns file names) in a forked process while the caller goes on
+    (:func:`_forked`); returns a function that waits and gives the names, raising if the job failed. Without
+    ``fork``, or where no process can be forked, the job runs here and now."""
+    wait = _forked(outputs, job, *args) if fork else None
+    if wait is None:
+        names = job(*args)
+        return lambda: names
+
+    def written():
+        ok, value = wait()
+        if not ok:
             raise RuntimeError(f"writing {job.__name__} failed: {value}")
         return value
 
-    return wait
+    return written
 
 
 WHOLE_SAMPLES = 250_000
