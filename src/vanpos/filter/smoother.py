@@ -53,7 +53,6 @@ class GainsAhead:
     fit in :data:`GAINS_AHEAD_BYTES`."""
 
     def __init__(self, n, budget=GAINS_AHEAD_BYTES):
-        self.n = n
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="vanpos-gains-ahead")
         self._chunks = []  # (first epoch, P_minus, P_plus, Phi_top, Phi_diag) of the chunks later blocks need
         self._have = 0  # epochs received
@@ -93,9 +92,7 @@ class GainsAhead:
         for f in range(1, 5):
             parts = [c[f][max(start - c[0], 0):upper - c[0]] for c in chunks]
             fields.append(parts[0] if len(parts) == 1 else np.concatenate(parts))
-        gains = np.empty((upper - start, self.n, self.n))
-        _gains(fields[0], fields[1], fields[2], fields[3], gains[:-1])
-        return gains
+        return _block_gains(*fields)
 
     def take(self, start, upper):
         """The gains of the block of epochs ``start:upper`` (waiting for the thread), or None where it was not
@@ -168,8 +165,7 @@ def _smooth(result, att, Ps_out, first=False, ahead=None):
         P_minus, P_plus = rows("P_minus", start, upper), rows("P_plus", start, upper)
         gains = ahead.take(start, upper) if ahead is not None else None
         if gains is None:
-            gains = np.empty((upper - start, n, n))
-            _gains(P_minus, P_plus, rows("Phi_top", start, upper), rows("Phi_diag", start, upper), gains[:-1])
+            gains = _block_gains(P_minus, P_plus, rows("Phi_top", start, upper), rows("Phi_diag", start, upper))
         return P_minus, P_plus, gains
 
     with ThreadPoolExecutor(GAIN_THREADS, thread_name_prefix="vanpos-gains") as pool:
@@ -185,6 +181,15 @@ def _smooth(result, att, Ps_out, first=False, ahead=None):
                      att_block[start:stop], P_next, stop == count,
                      Ps_out[start:stop] if Ps_out is not None else np.empty((0, n, n)))
     return (e, diag, att_block, P_next) if first else (e, diag, att_block)
+
+
+def _block_gains(P_minus, P_plus, Phi_top, Phi_diag):
+    """(rows, n, n): the gains (:func:`_gains`) of a block's record rows but the last (whose gain needs the next
+    row's prediction; left unset)."""
+    n = Phi_diag.shape[1]
+    gains = np.empty((len(P_minus), n, n))
+    _gains(P_minus, P_plus, Phi_top, Phi_diag, gains[:-1])
+    return gains
 
 
 @njit(cache=True, nogil=True, inline="always")
