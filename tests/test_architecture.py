@@ -9,6 +9,8 @@ Function-level imports count too: a cycle hidden in a function is still a cycle.
 """
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -171,6 +173,45 @@ def test_the_numba_cache_folder_falls_back_where_home_cannot_be_written(tmp_path
     monkeypatch.setattr(numba_cache.os, "access", lambda path, mode: False)
     monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
     assert numba_cache.configure() is None  # nowhere to write: numba is left to find a folder itself
+
+
+def test_compiled_linear_algebra_runs_without_scipy_linalgs_package_init():
+    """numba's start and compiled ``@`` / ``np.linalg.solve`` (the smoother's gains) find the two extension
+    modules :func:`vanpos.numba_cache.load_blas` loads, so ``scipy.linalg``'s ``__init__`` (0.1 s of every
+    run's start) never runs; the gains are numpy's; a later ``import scipy.linalg`` works as usual. In a fresh
+    interpreter (this one has scipy.linalg already), and the compiled modules take numba only by that door."""
+    code = """if True:
+        import sys
+        import numpy as np
+        from vanpos.filter.smoother import _gains
+        from vanpos.filter.kalman import pack_symmetric
+        rng = np.random.default_rng(4)
+        n, m = 5, 3
+        A = rng.normal(size=(2, n, n))
+        P = [a @ a.T + n * np.eye(n) for a in A]
+        packed = np.empty((2, n * (n + 1) // 2))
+        for k in range(2):
+            pack_symmetric(P[k], packed[k])
+        Phi = np.eye(n) + 0.1 * rng.normal(size=(n, n))
+        Phi[m:] = 0.0
+        Phi[m:, m:] = np.diag(rng.uniform(0.5, 1.0, n - m))
+        gains = np.empty((1, n, n))
+        _gains(packed, packed, Phi[None, :m].repeat(2, 0), np.diag(Phi)[None].repeat(2, 0), gains)
+        P_pred = P[1]
+        expected = np.linalg.solve(P_pred, Phi @ P[0]).T
+        assert np.allclose(gains[0], expected, rtol=1e-12, atol=1e-14), (gains[0], expected)
+        assert "scipy.linalg" not in sys.modules, "scipy.linalg's __init__ ran"
+        assert "scipy.linalg.cython_lapack" in sys.modules
+        import scipy.linalg
+        from scipy.linalg import cython_blas
+        assert np.allclose(scipy.linalg.solve(P_pred, Phi @ P[0]), expected.T)
+        print("ok")
+    """
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-3000:]
+    for path in SRC.rglob("*.py"):
+        if path.name != "numba_cache.py":
+            assert "from numba import" not in path.read_text(), path
 
 
 def test_every_public_function_and_class_has_a_docstring():

@@ -8,6 +8,10 @@ machine code is never loaded. The folder is under the user's cache folder (``$XD
 ``~/.cache``), or a temporary one where that cannot be written (a read-only home or package).
 A ``NUMBA_CACHE_DIR`` set by the user is left alone.
 
+The compiled modules take ``njit`` from here (``from vanpos.numba_cache import njit``), not from numba:
+the first to do so loads the two BLAS/LAPACK extension modules numba's start looks for
+(:func:`load_blas`) without the 0.1 s of their package's ``__init__``, then numba.
+
 Every upgrade (and every edit of a compiled source) makes a new folder of a few megabytes, so each run marks
 its folder as used and removes the sibling ``numba-*`` folders unused for :data:`KEEP_DAYS` days (another
 vanpos installed beside this one and run within that time keeps its own).
@@ -24,6 +28,54 @@ COMPILED_SOURCES = ("earth.py", "ins/strapdown.py", "filter/kalman.py", "filter/
 """The package's files (relative to the package folder) that compiled code is built from or reads."""
 KEEP_DAYS = 30.0
 """A cache folder of another key not used for this many days is removed."""
+
+
+def load_blas():
+    """Load ``scipy.linalg.cython_blas`` and ``cython_lapack``, the C function pointers numba calls for
+    ``@`` and ``np.linalg``, by their files, without running ``scipy.linalg``'s ``__init__``; returns whether
+    they are loaded (False: numba imports them, and that ``__init__``, itself).
+
+    numba's first compiled call imports ``scipy.linalg.cython_blas`` to check that a BLAS is there; Python
+    imports a submodule's package first, and ``scipy.linalg``'s ``__init__`` (~0.1 s, a third of numba's start)
+    imports the whole of scipy.linalg and its array-API layer, whose copy of numpy's namespace imports
+    ``numpy.f2py`` and ``numpy.testing``. Nothing compiled here needs more than the two extension modules.
+    Once in ``sys.modules`` they are found there (by numba, and by a later ``import scipy.linalg``, which
+    then runs as usual). Never raises: where anything is not as expected (another scipy layout, the package
+    imported already), numba's own import does the job."""
+    names = ("scipy.linalg.cython_blas", "scipy.linalg.cython_lapack")
+    if "scipy.linalg" in sys.modules or all(name in sys.modules for name in names):
+        return all(name in sys.modules for name in names)
+    try:
+        import importlib.machinery
+        import importlib.util
+
+        scipy = importlib.util.find_spec("scipy")
+        folder = os.path.join(os.path.dirname(scipy.origin), "linalg")
+        finder = importlib.machinery.FileFinder(
+            folder, (importlib.machinery.ExtensionFileLoader, importlib.machinery.EXTENSION_SUFFIXES))
+        for name in names:
+            spec = finder.find_spec(name)
+            if spec is None:
+                return False
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[name] = module
+            try:
+                spec.loader.exec_module(module)
+            except BaseException:
+                del sys.modules[name]
+                raise
+    except Exception:  # noqa: BLE001 -- an optimisation: numba's own import is the fallback
+        return False
+    return True
+
+
+def __getattr__(name):
+    if name == "njit":  # the compiled modules' door to numba (see the module's docstring)
+        load_blas()
+        from numba import njit
+
+        return njit
+    raise AttributeError(f"module 'vanpos.numba_cache' has no attribute {name!r}")
 
 
 def cache_key(root=None, sources=COMPILED_SOURCES):

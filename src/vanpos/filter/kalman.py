@@ -8,7 +8,8 @@ rows; matrices are C-contiguous float64.
 import math
 
 import numpy as np
-from numba import njit
+
+from vanpos.numba_cache import njit
 
 
 @njit(cache=True)

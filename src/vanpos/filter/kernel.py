@@ -26,13 +26,13 @@ is predicted minus measured, ``z = h(x_hat) - y``, and ``H = dz / d(error)``.
 import math
 
 import numpy as np
-from numba import njit
 
 from vanpos import earth
 from vanpos.filter.kalman import chi2_gate, innovation_into, joseph_update_into, pack_symmetric, packed_index, \
     predict_into, transition_into, unpack_symmetric
 from vanpos.filter.layout import BLOCKS, MISALIGNMENT_PAIRS
 from vanpos.ins.strapdown import dcm_from_quat, gravity, radii, step
+from vanpos.numba_cache import njit
 
 KERNEL_BLOCKS = ("pos", "vel", "att", "bg", "ba", "sg", "sa", "gnss", "mg", "ma", "dt", "odo", "lever", "dtr", "mv")
 """The blocks the compiled code addresses, in the order of its identities below; their offsets come in

@@ -16,7 +16,6 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
-from numba import njit
 
 from vanpos.containers import Trajectory
 from vanpos.filter.forward import ForwardResult, ForwardSource, TrajectorySource, _vertical_sd, epoch_interpolation, \
@@ -24,6 +23,7 @@ from vanpos.filter.forward import ForwardResult, ForwardSource, TrajectorySource
 from vanpos.filter.kalman import unpack_symmetric
 from vanpos.filter.kernel import block_offsets, smoothed_states
 from vanpos.filter.layout import FIRST_ESTIMATE, N_PHYSICAL, SENSOR_BLOCKS, SIZES
+from vanpos.numba_cache import njit
 
 
 EPOCH_BLOCK = 256

@@ -20,10 +20,10 @@ the filter's compiled loop can call :func:`step` too. No allocation happens per 
 import math
 
 import numpy as np
-from numba import njit
 
 from vanpos import earth, rotation
 from vanpos.containers import ImuData, Trajectory
+from vanpos.numba_cache import njit
 
 STATE_SIZE = 10
 LAT, LON, HEIGHT, VN, VE, VD, QW, QX, QY, QZ = range(10)

@@ -13,7 +13,8 @@ import math
 import re
 
 import numpy as np
-from numba import njit
+
+from vanpos.numba_cache import njit
 
 MAX_MAGNITUDE = 1e15
 """Largest magnitude the compiled formatter handles (its integer part in an int64, exactly)."""
