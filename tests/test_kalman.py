@@ -229,7 +229,8 @@ def test_reordered_products_give_the_dot_products_numbers_bit_for_bit(rng):
     """The congruence's loops ordered to run along rows, and a measurement's mostly zero rows taken by
     their non-zero entries, give the numbers of the plain dot products in the same order (k from 0), bit for
     bit; and Phi P Phi^T to rounding."""
-    from vanpos.filter.kalman import congruence_into, sparse_transpose_into, times_transpose_into
+    from vanpos.filter.kalman import congruence_into, noise_congruence_into, sparse_transpose_into, \
+        times_transpose_into, transition_into
 
     def reference(Phi, P, m):  # each element a dot product (times_transpose_into), summed from 0 in k's order
         n = P.shape[0]
@@ -256,6 +257,30 @@ def test_reordered_products_give_the_dot_products_numbers_bit_for_bit(rng):
         times_transpose_into(P, H, dense)
         sparse_transpose_into(P, H, sparse)
         assert np.array_equal(dense.view(np.int64), sparse.view(np.int64))  # the bits, signs of zeros too
+        # the process noise's congruence, which leaves out the products of its zero blocks: the bits of the
+        # whole congruence, with zeros in Phi and negative zeros in the noise's zero blocks
+        Phi[:m][rng.random((m, n)) < 0.3] = 0.0
+        Q = np.zeros((n, n))
+        B = rng.normal(size=(m, m))
+        Q[:m, :m] = B @ B.T
+        Q[np.arange(m, n), np.arange(m, n)] = rng.uniform(0.0, 1e-3, n - m)
+        held = np.arange(m, n, 3)  # states without noise
+        Q[held, held] = 0.0
+        Q[:m, m:][rng.random((m, n - m)) < 0.5] = -0.0
+        Q[m:, :m] = Q[:m, m:].T
+        whole, noise = np.empty((n, n)), np.empty((n, n))
+        congruence_into(Phi, Q, m, np.empty((n, n)), np.empty((n, n)), np.empty((m, n)), whole)
+        noise_congruence_into(Phi, Q, m, np.empty((n, n)), np.empty((m, n)), noise)
+        assert np.array_equal(whole.view(np.int64), noise.view(np.int64)), (n, m)
+        assert np.array_equal(whole.view(np.int64), reference(Phi, Q, m).view(np.int64))  # zeros of Phi skipped
+        # the transition's rows from m on: their diagonal, zeros elsewhere, as the whole sum gives them
+        A = np.zeros((n, n))
+        A[:m] = np.where(rng.random((m, n)) < 0.3, 0.0, rng.normal(0.0, 0.05, (m, n)))
+        A[np.arange(m, n), np.arange(m, n)] = -rng.uniform(0.0, 0.01, n - m)
+        A2, A3, out = np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
+        transition_into(A, m, out, A2, A3)
+        expected = A + 0.5 * A2 + A3 / 6.0 + np.eye(n)
+        assert np.array_equal(out.view(np.int64), expected.view(np.int64)), (n, m)
 
 
 def test_the_joseph_update_in_columns_gives_the_rows_numbers_bit_for_bit(rng):

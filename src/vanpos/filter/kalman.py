@@ -89,25 +89,35 @@ def transition_from_rate_structured(A, m, out):
 
 @njit(cache=True)
 def transition_into(A, m, out, A2, A3):
-    """:func:`transition_from_rate_structured` with the workspace ``A2``, ``A3`` (n, n) given."""
+    """:func:`transition_from_rate_structured` with the workspace ``A2``, ``A3`` (n, n) given. A row from ``m``
+    on is zero but its diagonal, as the sum of its zeros is."""
     n = A.shape[0]
     _structured_product(A, A, m, A2)
     _structured_product(A, A2, m, A3)
-    for i in range(n):
+    for i in range(m):
         for j in range(n):
             out[i, j] = A[i, j] + 0.5 * A2[i, j] + A3[i, j] / 6.0
+        out[i, i] += 1.0
+    for i in range(m, n):
+        for j in range(n):
+            out[i, j] = 0.0
+        out[i, i] = A[i, i] + 0.5 * A2[i, i] + A3[i, i] / 6.0
         out[i, i] += 1.0
 
 
 @njit(cache=True)
 def _top_product(A, X, m, out):
     """``out[:m] = A[:m] X`` (X (k, j)), each element the sum of its products in the order of the inner
-    index from 0 (the dot product's order), the innermost loop along ``X``'s rows (vector instructions)."""
+    index from 0 (the dot product's order), the innermost loop along ``X``'s rows (vector instructions). A
+    zero of ``A`` is skipped: its products are zeros, which change no sum (of a finite ``X``; a sum that
+    starts at +0 is never -0, and -0 added to +0 is +0), so the numbers are those of every product."""
     for i in range(m):
         for j in range(X.shape[1]):
             out[i, j] = 0.0
         for k in range(X.shape[0]):
             a = A[i, k]
+            if a == 0.0:
+                continue
             for j in range(X.shape[1]):
                 out[i, j] += a * X[k, j]
 
@@ -135,9 +145,57 @@ def congruence_into(Phi, P, m, T, TT, outT, out):
 
 
 @njit(cache=True)
+def noise_congruence_into(Phi, Q, m, TT, outT, out):
+    """:func:`congruence_into`'s ``out = Phi Q Phi^T`` for a ``Q`` shaped like the process noise, bit for bit
+    (finite numbers), in O(m^2 n) instead of O(m n^2): ``Q``'s rows from ``m`` on hold only their diagonal
+    (each sensor state's own noise) and its top right block ``Q[:m, m:]`` is zero. Workspace ``TT`` (n, m)
+    and ``outT`` (m, n).
+
+    ``T = Phi Q`` is ``congruence_into``'s, its sums over the rows of ``Q`` from ``m`` on, whose entries in
+    its left columns are zeros, left out (a zero changes no sum that starts at +0); a right column's sum is
+    its one product. The rows of ``out`` from ``m`` on: each a sum of zeros and one product, the same way.
+    """
+    n = Q.shape[0]
+    for i in range(m):  # TT = (Phi Q)[:m]^T
+        for j in range(m):
+            TT[j, i] = 0.0
+        for k in range(m):
+            a = Phi[i, k]
+            if a == 0.0:
+                continue
+            for j in range(m):
+                TT[j, i] += a * Q[k, j]
+        for j in range(m, n):
+            TT[j, i] = 0.0 + Phi[i, j] * Q[j, j]
+    for a in range(m):  # outT[a, i] = sum_k Phi[a, k] T[i, k], k from 0, for the top rows i < m
+        for i in range(m):
+            outT[a, i] = 0.0
+        for k in range(n):
+            p = Phi[a, k]
+            if p == 0.0:
+                continue
+            for i in range(m):
+                outT[a, i] += p * TT[k, i]
+    for i in range(m):
+        for a in range(m):
+            out[i, a] = outT[a, i]
+        for j in range(m, n):
+            out[i, j] = TT[j, i] * Phi[j, j]
+    for i in range(m, n):
+        d = Phi[i, i]
+        t = d * Q[i, i]
+        for a in range(m):
+            out[i, a] = 0.0 + Phi[a, i] * t
+        for j in range(m, n):
+            out[i, j] = d * Q[i, j] * Phi[j, j]
+
+
+@njit(cache=True)
 def predict_structured(P, Phi, Qc_dt, m):
     """``P <- Phi P Phi^T + Qd`` with the trapezoidal ``Qd`` of :func:`discrete_noise`, for the
-    structured ``Phi`` of :func:`transition_from_rate_structured`; in place, symmetrised."""
+    structured ``Phi`` of :func:`transition_from_rate_structured` and a ``Qc_dt`` shaped as the process
+    noise is (:func:`noise_congruence_into`: the rows from ``m`` on only their diagonal); in place,
+    symmetrised."""
     n = P.shape[0]
     predict_into(P, Phi, Qc_dt, m, np.empty((4, n, n)), np.empty((m, n)))
 
@@ -148,7 +206,7 @@ def predict_into(P, Phi, Qc_dt, m, work, workT):
     n = P.shape[0]
     T, Q = work[2], work[3]
     congruence_into(Phi, P, m, work[0], work[1], workT, T)
-    congruence_into(Phi, Qc_dt, m, work[0], work[1], workT, Q)
+    noise_congruence_into(Phi, Qc_dt, m, work[0], workT, Q)
     for i in range(n):
         for j in range(i, n):
             value = 0.5 * (T[i, j] + T[j, i]) + 0.25 * (Q[i, j] + Q[j, i] + Qc_dt[i, j] + Qc_dt[j, i])

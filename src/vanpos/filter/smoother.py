@@ -236,6 +236,8 @@ def _recurse(P_minus, P_plus, gains, dx, att, e, diag, att_block, P_next, last, 
     n = dx.shape[1]
     P_pred = np.empty((n, n))
     P_filt = np.empty((n, n))
+    D, M, P = np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
+    step = np.empty(n)
     full = Ps_out.shape[0] == count
     for k in range(count - 1, -1, -1):
         if last and k == count - 1:
@@ -245,9 +247,24 @@ def _recurse(P_minus, P_plus, gains, dx, att, e, diag, att_block, P_next, last, 
             _predicted(P_minus, k + 1, P_pred)
             unpack_symmetric(P_plus[k], P_filt)
             C = gains[k]
-            e[k] = C @ (e[k + 1] + dx[k + 1])
-            P = P_filt + C @ (P_next - P_pred) @ C.T
-            P_next[:, :] = 0.5 * (P + P.T)
+            # e_k = C (e_k+1 + dx_k+1), P_k = P_filt + C (P_next - P_pred) C^T, symmetrised: the same products
+            # as the expressions, into the workspace (no arrays made per epoch)
+            for i in range(n):
+                step[i] = e[k + 1, i] + dx[k + 1, i]
+            np.dot(C, step, e[k])
+            for i in range(n):
+                for j in range(n):
+                    D[i, j] = P_next[i, j] - P_pred[i, j]
+            np.dot(C, D, M)
+            np.dot(M, C.T, P)
+            for i in range(n):
+                for j in range(n):
+                    P[i, j] += P_filt[i, j]
+            for i in range(n):
+                for j in range(i, n):
+                    value = 0.5 * (P[i, j] + P[j, i])
+                    P_next[i, j] = value
+                    P_next[j, i] = value
         if full:
             Ps_out[k] = P_next
         for i in range(n):
