@@ -545,3 +545,27 @@ def test_the_backward_pass_in_threads_is_the_pass_in_one(short_van_scenario, mon
     monkeypatch.setattr(smoother, "_gains", broken)
     with pytest.raises(MemoryError, match="no room"):
         smooth_epoch_parts(result)
+
+
+@pytest.mark.parametrize("name, value", [("sg_x", np.nan), ("bg_x", np.inf), ("ba_z", -1e-6), ("sa_y", -1e-3)])
+def test_a_covariance_that_is_no_covariance_stops_the_filter_naming_the_state(short_van_scenario, monkeypatch,
+                                                                               name, value):
+    """A variance that is not finite, or negative, ends the run with the state and the time named, never a
+    trajectory with nonsense sigmas: a negative prior variance of a scale factor used to run through
+    silently, a NaN one ended in numpy's LinAlgError from inside the smoother."""
+    from vanpos.errors import FilterDiverged
+    import vanpos.filter.forward as forward
+
+    ds, noise, gnss_error, antennas, windows = _setup(short_van_scenario, 4)
+    prior = forward.InitialConditions.covariance
+
+    def covariance(self, state_layout, noise, options):
+        P = prior(self, state_layout, noise, options)
+        i = state_layout.names.index(name)
+        P[i, i] = value
+        return P
+
+    monkeypatch.setattr(forward.InitialConditions, "covariance", covariance)
+    with pytest.raises(FilterDiverged, match=rf"the filter diverged at GPS [0-9.]+ s .*the variance of {name} is "
+                                             rf"{value:.6g}, not a variance"):
+        integrate(ds.imu, antennas, windows, noise, _options(gnss_error))

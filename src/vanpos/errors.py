@@ -34,5 +34,6 @@ class VanposInputError(ValueError):
 
 
 class FilterDiverged(VanposInputError):
-    """The filter's state is no longer finite: the input contradicts itself beyond what the model carries
-    (units, axes, lever arms or sigmas). A moving start's heading hypotheses catch it for the wrong one."""
+    """The filter's state is no longer finite, or its covariance no longer a covariance (a variance not finite
+    or negative): the input contradicts itself beyond what the model carries (units, axes, lever arms or
+    sigmas). A moving start's heading hypotheses catch it for the wrong one."""

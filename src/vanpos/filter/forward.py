@@ -393,9 +393,11 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
             records.append(own=True, P_minus=ep_Pm, P_plus=ep_Pp, Phi_top=ep_Phi, Phi_diag=ep_Phi_diag)
             if listened:
                 listener.chunk(ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, k_next >= n_samples)
+            diag_p = packed_diagonal(ep_Pp, n)
+            _check_covariance(diag_p, packed_diagonal(ep_Pm, n), time[ep_k], state_layout)
             var_p, att_p = physical_covariance_parts(ep_Pp, state_layout)
             var_m, att_m = physical_covariance_parts(ep_Pm, state_layout)
-            small.append([ep_k, ep_dx, ep_est, var_p, att_p, var_m, att_m, packed_diagonal(ep_Pp, n)])
+            small.append([ep_k, ep_dx, ep_est, var_p, att_p, var_m, att_m, diag_p])
             if rows <= 0 and k0 < n_samples - 1:
                 raise RuntimeError(f"the forward pass made no progress at sample {k0}")
             k0 = k_next
@@ -411,6 +413,21 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
     ep_k, ep_dx, ep_est, *parts = whole
     return ForwardResult(state_layout, noise, imu, start, ep_k, ep_dx, ep_est, meas, status, nis,
                          innovation, records, nav, tuple(parts))
+
+
+def _check_covariance(var_after, var_before, t, state_layout):
+    """Raise :class:`FilterDiverged` at the first epoch whose variances (E, n) after or before its update are
+    not finite or negative. The state can stay finite where its covariance is not: a state no measurement and
+    no other state reaches keeps a NaN or an infinity to itself (the products skip its zero couplings), and
+    the sigmas would be nonsense beside a trajectory that looks fine."""
+    good = np.isfinite(var_after) & (var_after >= 0.0) & np.isfinite(var_before) & (var_before >= 0.0)
+    if good.all():
+        return
+    e, i = np.argwhere(~good)[0]
+    value = var_after[e, i] if not (np.isfinite(var_after[e, i]) and var_after[e, i] >= 0.0) else var_before[e, i]
+    raise FilterDiverged(f"the filter diverged at GPS {t[e]:.3f} s (week second {t[e] % 604800.0:.3f}): the variance "
+                         f"of {state_layout.names[i]} is {value:.6g}, not a variance; check the IMU noise figures and "
+                         "the priors (the project's [imu.noise] and [filter] sigmas)", field="filter")
 
 
 def packed_diagonal(P, n):
