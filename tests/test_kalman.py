@@ -270,7 +270,7 @@ def test_reordered_products_give_the_dot_products_numbers_bit_for_bit(rng):
         Q[m:, :m] = Q[:m, m:].T
         whole, noise = np.empty((n, n)), np.empty((n, n))
         congruence_into(Phi, Q, m, np.empty((n, n)), np.empty((n, n)), np.empty((m, n)), whole)
-        noise_congruence_into(Phi, Q, m, np.empty((n, n)), np.empty((m, n)), noise)
+        noise_congruence_into(Phi, Q, m, np.empty((n, m)), np.empty((m, n)), noise)
         assert np.array_equal(whole.view(np.int64), noise.view(np.int64)), (n, m)
         assert np.array_equal(whole.view(np.int64), reference(Phi, Q, m).view(np.int64))  # zeros of Phi skipped
         # the transition's rows from m on: their diagonal, zeros elsewhere, as the whole sum gives them

@@ -148,34 +148,22 @@ def congruence_into(Phi, P, m, T, TT, outT, out):
 def noise_congruence_into(Phi, Q, m, TT, outT, out):
     """:func:`congruence_into`'s ``out = Phi Q Phi^T`` for a ``Q`` shaped like the process noise, bit for bit
     (finite numbers), in O(m^2 n) instead of O(m n^2): ``Q``'s rows from ``m`` on hold only their diagonal
-    (each sensor state's own noise) and its top right block ``Q[:m, m:]`` is zero. Workspace ``TT`` (n, m)
-    and ``outT`` (m, n).
+    (each sensor state's own noise) and its top right block ``Q[:m, m:]`` is zero. Workspace ``TT`` (n, m),
+    ``outT`` (m, n).
 
-    ``T = Phi Q`` is ``congruence_into``'s, its sums over the rows of ``Q`` from ``m`` on, whose entries in
-    its left columns are zeros, left out (a zero changes no sum that starts at +0); a right column's sum is
-    its one product. The rows of ``out`` from ``m`` on: each a sum of zeros and one product, the same way.
+    ``T = Phi Q`` is ``congruence_into``'s with its sums over the rows of ``Q`` from ``m`` on left out in
+    the left columns, whose entries there are zeros (a zero changes no sum that starts at +0), and a right
+    column's sum its one product; then ``Phi T^T`` by :func:`_top_product` as there. The rows of ``out`` from
+    ``m`` on: each entry a sum of zeros and one product, the same way.
     """
     n = Q.shape[0]
-    for i in range(m):  # TT = (Phi Q)[:m]^T
+    _top_product(Phi, Q[:m, :m], m, outT)  # T's top left block, into outT[:, :m]
+    for i in range(m):  # TT = T[:m]^T
         for j in range(m):
-            TT[j, i] = 0.0
-        for k in range(m):
-            a = Phi[i, k]
-            if a == 0.0:
-                continue
-            for j in range(m):
-                TT[j, i] += a * Q[k, j]
+            TT[j, i] = outT[i, j]
         for j in range(m, n):
             TT[j, i] = 0.0 + Phi[i, j] * Q[j, j]
-    for a in range(m):  # outT[a, i] = sum_k Phi[a, k] T[i, k], k from 0, for the top rows i < m
-        for i in range(m):
-            outT[a, i] = 0.0
-        for k in range(n):
-            p = Phi[a, k]
-            if p == 0.0:
-                continue
-            for i in range(m):
-                outT[a, i] += p * TT[k, i]
+    _top_product(Phi, TT, m, outT)  # outT[a, i] = sum_k Phi[a, k] T[i, k], the top rows i < m
     for i in range(m):
         for a in range(m):
             out[i, a] = outT[a, i]
@@ -206,7 +194,7 @@ def predict_into(P, Phi, Qc_dt, m, work, workT):
     n = P.shape[0]
     T, Q = work[2], work[3]
     congruence_into(Phi, P, m, work[0], work[1], workT, T)
-    noise_congruence_into(Phi, Qc_dt, m, work[0], workT, Q)
+    noise_congruence_into(Phi, Qc_dt, m, work[0].ravel()[:n * m].reshape((n, m)), workT, Q)
     for i in range(n):
         for j in range(i, n):
             value = 0.5 * (T[i, j] + T[j, i]) + 0.25 * (Q[i, j] + Q[j, i] + Qc_dt[i, j] + Qc_dt[j, i])
