@@ -97,9 +97,18 @@ report = true
 
 
 def make_dataset(work, hours, rate_hz):
+    """The mission's folder, simulated first where it is not there: in a process of its own, because the
+    simulation's memory (3 GB for 8 h) would stay this one's, and each ``vanpos process`` is forked from this
+    process before it runs (its ``ru_maxrss`` would report this process's size as its own)."""
     folder = work / f"long_{hours:g}h_{rate_hz:g}hz"
-    if (folder / "dataset.json").is_file():
-        return folder
+    if not (folder / "dataset.json").is_file():
+        subprocess.run([sys.executable, __file__, "--simulate", "--hours", f"{hours:g}", "--rate", f"{rate_hz:g}",
+                        "--work", str(work)], check=True)
+    return folder
+
+
+def simulate_dataset(work, hours, rate_hz):
+    folder = work / f"long_{hours:g}h_{rate_hz:g}hz"
     import numpy as np
 
     from vanpos.sim import parse_scenario, simulate, write_dataset
@@ -171,8 +180,13 @@ def main():
     parser.add_argument("--hours", type=float, nargs="+", default=[1, 2, 4, 8])
     parser.add_argument("--rate", type=float, default=200.0, help="IMU rate [Hz]")
     parser.add_argument("--work", type=Path, default=Path("bench-long-missions"))
+    parser.add_argument("--simulate", action="store_true", help="only simulate the missions' data sets")
     args = parser.parse_args()
     args.work.mkdir(parents=True, exist_ok=True)
+    if args.simulate:
+        for hours in args.hours:
+            simulate_dataset(args.work, hours, args.rate)
+        return
     print(f"vanpos process on simulated missions, IMU {args.rate:g} Hz, 1 Hz GNSS, full21, smoother, every output")
     print(f"{'hours':>6} {'wall s':>8} {'read':>7} {'filter':>7} {'write':>7} {'tree MiB':>9} {'max proc':>9} "
           f"{'outputs MB':>10}")
