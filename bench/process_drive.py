@@ -61,7 +61,21 @@ def main():
             print(f"  {label}: wall min {min(walls):.2f} s, median {statistics.median(walls):.2f} s; inside: read "
                   f"(beside numba's start) {med['read']:.2f} s, filter + smoother {med['filter_and_smoother']:.2f} s, "
                   f"write {med['write']:.2f} s; peak RSS {peak:.0f} MiB (largest child so far)")
-    print(f"machine: {os.cpu_count()} cores")
+    print(f"machine: {os.cpu_count()} cores; {bytecode()}")
+
+
+def bytecode():
+    """Whether the runs import vanpos from cached bytecode: an editable install under PYTHONDONTWRITEBYTECODE
+    compiles every vanpos module from source in every run (0.13 s of the drive's here: 1.97 -> 1.84 s, median of
+    8 interleaved runs), which ``pip install .`` (its .pyc written at install) does not."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("vanpos.filter.kernel")
+    where = Path(spec.origin).parents[2]
+    if spec.cached and Path(spec.cached).is_file():
+        return f"vanpos from {where}, its bytecode cached"
+    return (f"vanpos from {where} WITHOUT cached bytecode: every run compiled vanpos's sources"
+            + (" (PYTHONDONTWRITEBYTECODE is set)" if sys.flags.dont_write_bytecode else ""))
 
 
 if __name__ == "__main__":
