@@ -48,15 +48,18 @@ def main():
         text = text.replace('file = "../../shared', f'file = "{ROOT.parent}/shared')
         no_report.write_text(text)
         one(EXAMPLE, tmp / "warm")
-        print(f"vanpos process examples/drive_0708.toml, {args.runs} warm runs each (fresh process):")
-        for label, config, extra in (("every output", EXAMPLE, ()), ("no report (output.report = false)", no_report, ()),
-                                     ("every output, 11 outages", EXAMPLE, ("--outages", OUTAGES))):
-            walls, inner = [], []
-            peak = 0.0
-            for k in range(args.runs):
-                wall, peak, log = one(config, tmp / f"run{k}", extra)
-                walls.append(wall)
-                inner.append(log["wall_time_s"])
+        print(f"vanpos process examples/drive_0708.toml, {args.runs} warm runs each (fresh process, the three kinds "
+              "in turn, so that the machine's drift from minute to minute falls on each alike):")
+        kinds = (("every output", EXAMPLE, ()), ("no report (output.report = false)", no_report, ()),
+                 ("every output, 11 outages", EXAMPLE, ("--outages", OUTAGES)))
+        runs = {label: [] for label, _, _ in kinds}
+        for k in range(args.runs):
+            for label, config, extra in kinds:
+                runs[label].append(one(config, tmp / f"run{k}", extra))
+        for label, _, _ in kinds:
+            walls = [wall for wall, _, _ in runs[label]]
+            inner = [log["wall_time_s"] for _, _, log in runs[label]]
+            peak = runs[label][-1][1]
             med = {key: statistics.median(x[key] for x in inner) for key in inner[0]}
             print(f"  {label}: wall min {min(walls):.2f} s, median {statistics.median(walls):.2f} s; inside: read "
                   f"(beside numba's start) {med['read']:.2f} s, filter + smoother {med['filter_and_smoother']:.2f} s, "
