@@ -417,9 +417,9 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
 
 def _check_covariance(var_after, var_before, t, state_layout):
     """Raise :class:`FilterDiverged` at the first epoch whose variances (E, n) after or before its update are
-    not finite or negative. The state can stay finite where its covariance is not: a state no measurement and
-    no other state reaches keeps a NaN or an infinity to itself (the products skip its zero couplings), and
-    the sigmas would be nonsense beside a trajectory that looks fine."""
+    not finite or negative. The state can stay finite where its covariance is not (a negative prior variance of a
+    scale factor ran a whole simulated drive through), and the sigmas would be nonsense beside a trajectory
+    that looks fine; a NaN would end in a LinAlgError inside the smoother instead of a named error."""
     good = np.isfinite(var_after) & (var_after >= 0.0) & np.isfinite(var_before) & (var_before >= 0.0)
     if good.all():
         return
