@@ -245,6 +245,23 @@ def test_noise_model_from_datasheet_units_matches_the_grade():
                                   gyro_scale_factor_ppm=150.0, accel_scale_factor_ppm=300.0)
 
 
+def test_noise_model_from_datasheet_under_a_profiler():
+    """A profiler or debugger (sys.setprofile reading each frame's locals) adds to a function's ``locals()``
+    while it is iterated: from_datasheet raised "dictionary changed size during iteration" under pyinstrument."""
+    import sys
+
+    def profile(frame, event, arg):
+        frame.f_locals  # what a profiler's or debugger's look at the frame does
+
+    figures = dict(arw_deg_per_sqrt_h=0.125, vrw_mps_per_sqrt_h=0.03, gyro_bias_deg_per_h=1.0, accel_bias_mg=1.0)
+    sys.setprofile(profile)
+    try:
+        profiled = NoiseModel.from_datasheet(**figures)
+    finally:
+        sys.setprofile(None)
+    assert np.array_equal(profiled.continuous_psd(), NoiseModel.from_datasheet(**figures).continuous_psd())
+
+
 def test_alignment_heading_sources(short_van_scenario):
     ds, noise, gnss_error, antennas, windows = _setup(short_van_scenario, 9)
     true_heading = ds.truth.rph[0, 2]

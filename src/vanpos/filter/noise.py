@@ -66,7 +66,7 @@ class NoiseModel:
         of the instability over its correlation time, or the ``*_bias_walk_*`` figure where given.
         ``arw`` / ``vrw`` may be three figures, one per body axis (a mount that vibrates about one
         axis more than the others)."""
-        for key, value in locals().items():
+        for key, value in dict(locals()).items():  # a copy: a debugger or profiler adds to locals() meanwhile
             if key != "cls" and value is not None and not np.all(np.isfinite(value) & (np.asarray(value) >= 0)):
                 raise VanposInputError(f"expected a non-negative number, got {value}", field=key)
         arw_deg_per_sqrt_h = np.asarray(arw_deg_per_sqrt_h, dtype=float)  # scalar or per body axis
