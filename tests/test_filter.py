@@ -1,6 +1,7 @@
 """The integrated filter on simulation, scored against truth: accuracy, honesty (3 sigma, NEES), gating,
 the paper's vertical reset, the propagation interval, and the fine alignment."""
 
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -504,18 +505,30 @@ def test_gains_made_during_the_forward_pass_are_the_backward_passs_own(short_van
     monkeypatch.setattr(smoother, "EPOCH_BLOCK", 97)
     monkeypatch.setattr(forward, "LISTENED_CHUNK_EPOCHS", 61)
     n = plain.layout.n
-    made = []
+    made, by = [], {}
     real_block = GainsAhead._block
-    monkeypatch.setattr(GainsAhead, "_block", lambda self, *a: made.append(a[1]) or real_block(self, *a))
+
+    def block(self, *a):
+        made.append(a[1])
+        by[a[1]] = threading.current_thread().name
+        if by[a[1]].startswith("vanpos-gains-ahead"):
+            time.sleep(0.01)  # a thread slower than the pass: blocks are left behind when it ends
+        return real_block(self, *a)
+
+    monkeypatch.setattr(GainsAhead, "_block", block)
     blocks = -(-len(plain.epoch_k) // 97)
     for budget in (1 << 40, 8 * n * n * 98 * 3):  # room for all of them; for three blocks only
         made.clear()
+        by.clear()
         ahead = GainsAhead(n, budget)
         result = real_run(*args, **kwargs, listener=ahead)
         ahead.settle()  # what a caller does before it forks
         assert not [t for t in threading.enumerate() if t.name.startswith("vanpos-gains-ahead")]
         if budget == 1 << 40:
             assert sorted(made) == [97 * i for i in range(blocks)] and len(ahead._blocks) == blocks
+            # settle made the blocks the thread had not begun, here: the last ones, each once
+            here = sorted(start for start, name in by.items() if name == threading.current_thread().name)
+            assert here and here == [97 * i for i in range(blocks - len(here), blocks)], by
         else:  # those begun before it ran out are dropped with the rest
             assert set(made) <= {0, 97, 194} and not ahead._blocks
         for a, b in zip(smooth_epoch_parts(result, ahead), expected):

@@ -13,7 +13,7 @@ carry the full dynamics.
 """
 
 import os
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
@@ -59,6 +59,7 @@ class GainsAhead:
         self._next = 0  # the next block's first epoch
         self._room = budget // (8 * n * n)  # epochs whose gains still fit
         self._blocks = {}  # block start -> future of its gains (upper - start, n, n)
+        self._args = {}  # block start -> what its gains are made of (for settle)
         self._open = True
 
     @property
@@ -81,11 +82,15 @@ class GainsAhead:
                 return
             self._room -= upper - start
             needed = [c for c in self._chunks if c[0] < upper and c[0] + len(c[1]) > start]
-            self._blocks[start] = self._pool.submit(self._block, needed, start, upper)
+            self._args[start] = (needed, start, upper)
+            self._blocks[start] = self._pool.submit(self._made, start)
             self._next += EPOCH_BLOCK
         self._chunks = [c for c in self._chunks if c[0] + len(c[1]) > self._next]
         if last:
             self._close(wait=False)  # the thread finishes its blocks beside what follows the pass
+
+    def _made(self, start):
+        return self._block(*self._args.pop(start))
 
     def _block(self, chunks, start, upper):
         fields = []
@@ -114,13 +119,28 @@ class GainsAhead:
     def settle(self):
         """Return once every block handed over is made and the thread is done: before this process forks (a
         writer), which must not inherit a lock a running thread holds (numba's compiler lock, taken as it
-        loads a compiled loop)."""
+        loads a compiled loop). The blocks the thread has not begun are made here meanwhile, the last first
+        (the calling thread would only wait: two cores on the gains the pass left behind, not one)."""
+        self._open = False
+        self._chunks = []
+        for start in sorted(self._blocks, reverse=True):
+            future = self._blocks[start]
+            if not future.cancel():  # the thread has begun it, so it has every earlier one too
+                break
+            made = Future()
+            try:
+                made.set_result(self._made(start))
+            except Exception as error:  # noqa: BLE001 -- raised where it is taken, as the thread's would be
+                made.set_exception(error)
+            self._blocks[start] = made
         self._close(wait=True)
 
     def _close(self, wait):
         self._open = False
         self._chunks = []
         self._pool.shutdown(wait=wait)
+        if wait:
+            self._args = {}
 
 
 def smooth_epochs(result: ForwardResult):
@@ -144,6 +164,8 @@ def _smooth(result, att, Ps_out, first=False, ahead=None):
     block after block as their gains are ready (the same numbers as one pass in one thread, bit for bit).
     With ``first``, also the smoothed covariance (n, n) at the first epoch (where the recursion ends). The
     blocks whose gains ``ahead`` made (:class:`GainsAhead`) take them from it."""
+    if ahead is not None:
+        ahead.settle()  # the blocks the pass left behind, the last (the recursion's first) made here first
     dx = np.ascontiguousarray(result.dx[:, list(result.layout.active)])
     count, n = dx.shape
     records = getattr(result, "records", None)
