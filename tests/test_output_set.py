@@ -182,7 +182,8 @@ def test_a_smoother_failing_beside_the_forward_writer_leaves_the_previous_set(dr
 def test_a_long_runs_block_by_block_products_are_the_short_runs(drive, tmp_path, monkeypatch):
     """A run too long to hold its trajectories whole (:data:`vanpos.process.WHOLE_SAMPLES`, made small
     here) writes them block by block (blocks of 997 samples here), its forward CSV forked only with the
-    report: the same files, byte for byte, as the run that holds them whole."""
+    report: the same files, byte for byte, as the run that holds them whole; so does a short run without the
+    report, whose smoothed trajectory is made in blocks for its files."""
     import vanpos.filter.forward
 
     config = _config(tmp_path, drive)
@@ -193,6 +194,14 @@ def test_a_long_runs_block_by_block_products_are_the_short_runs(drive, tmp_path,
     process_file(config, tmp_path / "blocks", progress=lambda m: None)
     blocks = {o["file"]: o["sha256"] for o in assert_complete_set(tmp_path / "blocks")}
     assert blocks == whole and "forward.csv" in whole
+    # without the report a short run's smoothed trajectory is not made whole either: made for its files in
+    # blocks (write_block_samples), each formatted for the CSV while the next is made
+    monkeypatch.undo()
+    config.write_text(config.read_text().replace('dir = "out"', 'dir = "out"\nreport = false'))
+    log = process_file(config, tmp_path / "no_report", progress=lambda m: None)
+    assert process_module.write_block_samples(log.inputs["imu"]["samples"]) < log.inputs["imu"]["samples"]
+    no_report = {o["file"]: o["sha256"] for o in assert_complete_set(tmp_path / "no_report")}
+    assert no_report == {f: h for f, h in whole.items() if f in no_report} and "smoothed.csv" in no_report
 
 
 def _children_of_run(marker):

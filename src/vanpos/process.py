@@ -399,8 +399,10 @@ def _run(project: Project, outputs, outages, progress, fork_writers=True):
     # the trajectories are made from the filter's records for the samples each use asks (a long run's
     # are never whole in memory): the scores at the reference epochs, the writers block by block
     fwd_source = ForwardSource(forward)
-    whole = len(fwd_source) <= WHOLE_SAMPLES  # a short run: each trajectory made once, shared by its writers
-    if whole and (project.output.report or not fork_writers):
+    whole = len(fwd_source) <= WHOLE_SAMPLES  # a short run
+    # made whole once where processes share it (the report's forked writer; or one process writing everything)
+    shared = project.output.report or not fork_writers
+    if whole and shared:
         fwd_source = WholeSource(fwd_source)  # else its one user, the forked forward CSV, makes it there
     # the outputs are independent: the report (slowest) and the forward CSV are written in forked processes
     # beside this one's final trajectory files. A short run forks the forward CSV's writer already here, to run
@@ -415,8 +417,8 @@ def _run(project: Project, outputs, outages, progress, fork_writers=True):
     t0 = _time.perf_counter()
     smoothed_source = result.smoothing
     t_filter += _time.perf_counter() - t0
-    if whole and smoothed_source is not None:
-        smoothed_source = WholeSource(smoothed_source)
+    if whole and shared and smoothed_source is not None:  # else made block by block for the files
+        smoothed_source = WholeSource(smoothed_source)  # (write_products: the CSV formats one as the next is made)
     final = smoothed_source if smoothed_source is not None else fwd_source
     doubts = doubtful_periods(result, options.filter, project.imu.noise_model(imu.rate_hz))
     if doubts:
@@ -588,6 +590,17 @@ def _in_background(outputs, fork, job, *args):
     return written
 
 
+def write_block_samples(n):
+    """Samples per block a trajectory of ``n`` samples is made in for its files: at least
+    :data:`WRITE_BLOCKS` blocks (the CSV's thread formats one while the next is made and written), at most
+    :data:`vanpos.filter.forward.BLOCK_SAMPLES`, and not below 4096 (a block's fixed cost, ~0.3 ms, stays small)."""
+    from vanpos.filter.forward import BLOCK_SAMPLES
+
+    return min(BLOCK_SAMPLES, max(4096, -(-n // WRITE_BLOCKS)))
+
+
+WRITE_BLOCKS = 8
+"""Blocks a short run's final trajectory is made in for its files, at least (:func:`write_block_samples`)."""
 WHOLE_SAMPLES = 250_000
 """Runs of at most this many IMU samples (20 min at 200 Hz) make their trajectories whole once; longer
 ones make them block by block for each use."""
@@ -657,7 +670,7 @@ def write_products(project: Project, out: Path, imu, forward, final, is_smoothed
         pending = None
         rows = np.arange(len(final)) if index is None else index
         done = 0
-        for block in blocks(final, index=index):
+        for block in blocks(final, size=write_block_samples(len(rows)), index=index):
             at = rows[done:done + len(block)]
             done += len(block)
             if csv is not None:
