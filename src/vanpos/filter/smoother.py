@@ -93,11 +93,23 @@ class GainsAhead:
         return self._block(*self._args.pop(start))
 
     def _block(self, chunks, start, upper):
-        fields = []
-        for f in range(1, 5):
-            parts = [c[f][max(start - c[0], 0):upper - c[0]] for c in chunks]
-            fields.append(parts[0] if len(parts) == 1 else np.concatenate(parts))
-        return _block_gains(*fields)
+        """The gains of epochs ``start:upper`` (all but the last) from the chunks holding them: each chunk's
+        rows as they are (views), and for the epoch at a chunk's end, whose gain needs the next chunk's first
+        row, those two rows joined (not the whole block copied: 1-2 MB per block, made holding the GIL)."""
+        parts = [[c[f][max(start - c[0], 0):upper - c[0]] for f in range(1, 5)] for c in chunks]
+        if len(parts) == 1:
+            return _block_gains(*parts[0])
+        n = parts[0][3].shape[1]
+        gains = np.empty((upper - start, n, n))
+        at = 0
+        for i, part in enumerate(parts):
+            rows = len(part[0])
+            _gains(*part, gains[at:at + rows - 1])
+            if i + 1 < len(parts):  # the chunk's last epoch, with the next chunk's first row
+                pair = [np.concatenate([a[-1:], b[:1]]) for a, b in zip(part, parts[i + 1])]
+                _gains(*pair, gains[at + rows - 1:at + rows])
+            at += rows
+        return gains
 
     def take(self, start, upper):
         """The gains of the block of epochs ``start:upper`` (waiting for the thread), or None where it was not
