@@ -593,7 +593,7 @@ def _in_background(outputs, fork, job, *args):
 def write_block_samples(n):
     """Samples per block a trajectory of ``n`` samples is made in for its files: at least
     :data:`WRITE_BLOCKS` blocks (the CSV's thread formats one while the next is made and written), at most
-    :data:`vanpos.filter.forward.BLOCK_SAMPLES`, and not below 4096 (a block's fixed cost, ~0.3 ms, stays small)."""
+    :data:`vanpos.filter.forward.BLOCK_SAMPLES`, and not below 4096 (so that a block's fixed cost stays small)."""
     from vanpos.filter.forward import BLOCK_SAMPLES
 
     return min(BLOCK_SAMPLES, max(4096, -(-n // WRITE_BLOCKS)))
@@ -648,7 +648,7 @@ def write_products(project: Project, out: Path, imu, forward, final, is_smoothed
     from contextlib import ExitStack
 
     from vanpos.containers import sample_ticks
-    from vanpos.filter.forward import blocks
+    from vanpos.filter.forward import WholeSource, blocks
     from vanpos.io.kfgins import NavWriter
     from vanpos.io.sbet import SbetWriter, SmrmsgWriter
     from vanpos.io.track import thin_index, write_geojson, write_kml
@@ -670,7 +670,9 @@ def write_products(project: Project, out: Path, imu, forward, final, is_smoothed
         pending = None
         rows = np.arange(len(final)) if index is None else index
         done = 0
-        for block in blocks(final, size=write_block_samples(len(rows)), index=index):
+        # a trajectory already whole is one block (its samples as they are); else made in blocks
+        size = len(rows) if isinstance(final, WholeSource) else write_block_samples(len(rows))
+        for block in blocks(final, size=max(size, 1), index=index):
             at = rows[done:done + len(block)]
             done += len(block)
             if csv is not None:

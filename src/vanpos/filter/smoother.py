@@ -135,17 +135,19 @@ class GainsAhead:
         (the calling thread would only wait: two cores on the gains the pass left behind, not one)."""
         self._open = False
         self._chunks = []
-        for start in sorted(self._blocks, reverse=True):
-            future = self._blocks[start]
-            if not future.cancel():  # the thread has begun it, so it has every earlier one too
-                break
-            made = Future()
-            try:
-                made.set_result(self._made(start))
-            except Exception as error:  # noqa: BLE001 -- raised where it is taken, as the thread's would be
-                made.set_exception(error)
-            self._blocks[start] = made
-        self._close(wait=True)
+        try:
+            for start in sorted(self._blocks, reverse=True):
+                future = self._blocks[start]
+                if not future.cancel():  # the thread has begun it, so it has every earlier one too
+                    break
+                made = Future()
+                try:
+                    made.set_result(self._made(start))
+                except Exception as error:  # noqa: BLE001 -- raised where it is taken, as the thread's would be
+                    made.set_exception(error)
+                self._blocks[start] = made
+        finally:
+            self._close(wait=True)
 
     def _close(self, wait):
         self._open = False
