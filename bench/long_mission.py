@@ -8,14 +8,13 @@ report). The data sets are simulated once into ``--work`` (default ``bench-long-
 
 Peak memory is that of the whole process tree (the CLI and any writer it starts), sampled from
 ``/proc`` every 20 ms as the sum of the processes' proportional set sizes (a page a forked writer shares
-with its parent counted once, not in each); ``ru_maxrss`` (the largest single process) is printed beside it. The phase times
-are the run's own (``log.json`` -> ``wall_time_s``).
+with its parent counted once, not in each); the largest single process of the run's tree (``ru_maxrss`` from
+``wait4``) is printed beside it. The phase times are the run's own (``log.json`` -> ``wall_time_s``).
 """
 
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import threading
@@ -149,8 +148,9 @@ def _tree_rss(root):
 
 
 def run(config):
-    """(wall [s], peak tree RSS [MiB], max single RSS [MiB], log) of one ``vanpos process``."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    """(wall [s], peak tree RSS [MiB], max single RSS [MiB], log) of one ``vanpos process``. The single RSS is
+    that of the run's own process tree (``wait4``'s usage of it and the writers it waited for), not this
+    process's ``RUSAGE_CHILDREN``, which keeps the largest child ever (a mission's simulation, 3 GB for 8 h)."""
     start = time.perf_counter()
     proc = subprocess.Popen([sys.executable, "-m", "vanpos.cli", "process", str(config)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -164,13 +164,18 @@ def run(config):
 
     sampler = threading.Thread(target=sample, daemon=True)
     sampler.start()
-    _, err = proc.communicate()
+    err = []
+    reader = threading.Thread(target=lambda: err.append(proc.stderr.read()), daemon=True)
+    reader.start()
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
     wall = time.perf_counter() - start
     done.set()
     sampler.join()
+    reader.join()
     if proc.returncode:
-        sys.exit(err)
-    single = max(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, before) / 1024.0
+        sys.exit(err[0])
+    single = usage.ru_maxrss / 1024.0
     log = json.loads((Path(config).parent / "out" / "log.json").read_text())
     return wall, peak[0] / 2**20, single, log
 
