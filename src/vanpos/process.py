@@ -602,8 +602,9 @@ def write_block_samples(n):
 WRITE_BLOCKS = 8
 """Blocks a short run's final trajectory is made in for its files, at least (:func:`write_block_samples`)."""
 WHOLE_SAMPLES = 250_000
-"""Runs of at most this many IMU samples (20 min at 200 Hz) make their trajectories whole once; longer
-ones make them block by block for each use."""
+"""Runs of at most this many IMU samples (20 min at 200 Hz) make a trajectory whole once where processes share
+it (the report's writer, or a batch worker writing everything) and fork the forward CSV's writer before the final
+smoother; longer ones make their trajectories block by block for each use."""
 REPORT_SAMPLES = 60_000
 """Most samples of a trajectory the report plots (a longer one is thinned to every k-th sample)."""
 
