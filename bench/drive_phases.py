@@ -1,0 +1,141 @@
+"""Where one ``vanpos process`` of the shared real drive spends its time: stamps around its phases.
+
+Run: ``python bench/drive_phases.py [--report] [--runs 3]``. Not a test: it prints figures. Each run is
+``vanpos.process.process_file`` in a fresh interpreter (as the CLI runs it, forks included), with the
+functions below wrapped to stamp their start and end, milliseconds from the interpreter's start: the
+forked reader and numba's start beside it, the alignment and every forward pass (the compiled kernel's
+time apart from the Python between its chunks), the smoothers (with the wait for the gains made during the
+pass, ``GainsAhead.settle``), the files, and each compiled function's first call (numba loading it from
+its cache, or compiling it on a first run). The wrapping itself costs a few milliseconds; compare runs of
+this bench with each other, and whole runs with ``bench/process_drive.py``.
+"""
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "examples" / "drive_0708.toml"
+
+CHILD = r"""
+import sys, threading, time
+T0 = time.perf_counter()
+import vanpos.process as vp
+
+events = []  # (start s, duration s, label)
+
+
+def wrap(owner, name, label):
+    real = getattr(owner, name)
+
+    def stamped(*args, **kwargs):
+        start = time.perf_counter()
+        try:
+            return real(*args, **kwargs)
+        finally:
+            events.append((start - T0, time.perf_counter() - start, label))
+
+    setattr(owner, name, stamped)
+
+
+kernel_time = []
+
+
+def compiled_started():
+    import vanpos.filter.forward as ff
+    import vanpos.filter.integration as fi
+    import vanpos.filter.smoother as fs
+    from numba.core import dispatcher
+
+    real_kernel = ff.kernel.run_forward
+
+    def kernel(*args):
+        start = time.perf_counter()
+        try:
+            return real_kernel(*args)
+        finally:
+            kernel_time[-1] += time.perf_counter() - start
+
+    ff.kernel.run_forward = kernel
+    for owner in (fi, __import__("vanpos.filter.alignment", fromlist=["x"])):
+        real_pass = owner.run_forward
+
+        def one_pass(*args, _real=real_pass, **kwargs):
+            kernel_time.append(0.0)
+            start = time.perf_counter()
+            try:
+                return _real(*args, **kwargs)
+            finally:
+                events.append((start - T0, time.perf_counter() - start,
+                               f"forward pass (compiled kernel {kernel_time[-1] * 1e3:.0f} ms)"))
+
+        owner.run_forward = one_pass
+    wrap(fs, "smooth_epoch_parts", "smoother")
+    wrap(fs.GainsAhead, "settle", "  waiting for the pass's gains (settle)")
+    wrap(ff.WholeSource, "__init__", "a trajectory made whole")
+    real_first = dispatcher.Dispatcher._compile_for_args
+
+    def first_call(self, *args, **kwargs):
+        start = time.perf_counter()
+        try:
+            return real_first(self, *args, **kwargs)
+        finally:
+            where = threading.current_thread().name
+            events.append((start - T0, time.perf_counter() - start,
+                           f"  compiled {self.py_func.__name__}: first call" + ("" if where == "MainThread" else f" ({where})")))
+
+    dispatcher.Dispatcher._compile_for_args = first_call
+
+
+events.append((time.perf_counter() - T0, 0.0, "vanpos.process imported"))
+wrap(vp, "_read_beside", "reader forked")
+real_start = vp._start_compiled
+
+
+def start_compiled():
+    events.append((time.perf_counter() - T0, 0.0, "numba imported (with the filter's modules)"))
+    compiled_started()
+    start = time.perf_counter()
+    real_start()
+    events.append((start - T0, time.perf_counter() - start, "numba's first call (its registries)"))
+
+
+vp._start_compiled = start_compiled
+wrap(vp, "detect_stops", "stops found")
+wrap(vp, "doubtful_periods", "doubtful periods")
+wrap(vp, "write_products", "final trajectory's files")
+vp.process_file(sys.argv[1], sys.argv[2], progress=lambda line: events.append((time.perf_counter() - T0, 0.0, line)))
+events.append((time.perf_counter() - T0, 0.0, "done"))
+for start, length, label in sorted(events):
+    print(f"{start * 1e3:8.1f} {length * 1e3:8.1f}  {label}")
+"""
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--report", action="store_true", help="with the report (default: output.report = false)")
+    parser.add_argument("--runs", type=int, default=3)
+    args = parser.parse_args()
+    if not (ROOT.parent / "shared" / "data" / "drive_0708").is_dir():
+        sys.exit("the shared drive is not at ../shared/data/drive_0708")
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        config = tmp / "drive.toml"
+        text = EXAMPLE.read_text().replace('file = "../../shared', f'file = "{ROOT.parent}/shared')
+        config.write_text(text if args.report else text.replace("report = true", "report = false"))
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+        for k in range(args.runs + 1):  # the first run warms the caches and is not shown
+            done = subprocess.run([sys.executable, "-c", CHILD, str(config), str(tmp / f"out{k}")], env=env,
+                                  capture_output=True, text=True)
+            if done.returncode:
+                sys.exit(done.stderr)
+            if k:
+                print(f"run {k} ({'every output' if args.report else 'no report'}): start ms, length ms, what")
+                print(done.stdout)
+
+
+if __name__ == "__main__":
+    main()
