@@ -367,6 +367,8 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
     nav = RecordStore({"lla": (float, (3,)), "v_n": (float, (3,)), "q_nb": (float, (4,))})
     size = min(CHUNK_SAMPLES, n_samples)
     nav_out = (np.empty((size, 3)), np.empty((size, 3)), np.empty((size, 4)))
+    active = np.asarray(state_layout.active, np.int64)  # each state's physical index
+    att = np.asarray(state_layout.block("att"), np.int64)
     small = []
     try:
         k0 = 0
@@ -393,10 +395,11 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
             records.append(own=True, P_minus=ep_Pm, P_plus=ep_Pp, Phi_top=ep_Phi, Phi_diag=ep_Phi_diag)
             if listened:
                 listener.chunk(ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, k_next >= n_samples)
-            diag_p = packed_diagonal(ep_Pp, n)
-            _check_covariance(diag_p, packed_diagonal(ep_Pm, n), time[ep_k], state_layout)
-            var_p, att_p = physical_covariance_parts(ep_Pp, state_layout)
-            var_m, att_m = physical_covariance_parts(ep_Pm, state_layout)
+            diag_p, diag_m = np.empty((count, n)), np.empty((count, n))
+            var_p, var_m, att_p, att_m = np.empty((count, 6)), np.empty((count, 6)), np.empty((count, 3, 3)), \
+                np.empty((count, 3, 3))
+            kernel.covariance_parts(ep_Pp, ep_Pm, active, att, diag_p, diag_m, var_p, var_m, att_p, att_m)
+            _check_covariance(diag_p, diag_m, time[ep_k], state_layout)
             small.append([ep_k, ep_dx, ep_est, var_p, att_p, var_m, att_m, diag_p])
             if rows <= 0 and k0 < n_samples - 1:
                 raise RuntimeError(f"the forward pass made no progress at sample {k0}")
@@ -428,22 +431,6 @@ def _check_covariance(var_after, var_before, t, state_layout):
     raise FilterDiverged(f"the filter diverged at GPS {t[e]:.3f} s (week second {t[e] % 604800.0:.3f}): the variance "
                          f"of {state_layout.names[i]} is {value:.6g}, not a variance; check the IMU noise figures and "
                          "the priors (the project's [imu.noise] and [filter] sigmas)", field="filter")
-
-
-def packed_diagonal(P, n):
-    """The diagonals (E, n) of packed covariances (E, n (n + 1) / 2)."""
-    return P[:, [i * n - i * (i - 1) // 2 for i in range(n)]]
-
-
-def physical_covariance_parts(P, state_layout):
-    """From packed covariances (E, n (n + 1) / 2): variances (E, 6) of position and velocity (NaN where
-    absent) and the attitude block (E, 3, 3)."""
-    n = state_layout.n
-    var = np.full((P.shape[0], N_PHYSICAL), np.nan)
-    var[:, list(state_layout.active)] = packed_diagonal(P, n)
-    att = state_layout.block("att")
-    index = [[min(a, b) * n - min(a, b) * (min(a, b) - 1) // 2 + abs(a - b) for b in att] for a in att]
-    return np.ascontiguousarray(var[:, :6]), np.ascontiguousarray(P[:, np.array(index)])
 
 
 def estimate_series(result, diag, estimates, time):

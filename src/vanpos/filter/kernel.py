@@ -1003,6 +1003,32 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
 
 
 @njit(cache=True, nogil=True)
+def covariance_parts(P_plus, P_minus, active, att, diag_p, diag_m, var_p, var_m, att_p, att_m):
+    """What a chunk of epochs keeps of its packed covariances after (``P_plus``) and before (``P_minus``) each
+    update (E, n (n + 1) / 2), in one pass over them: the diagonals ``diag_*`` (E, n); the position and velocity
+    variances ``var_*`` (E, 6) in the physical order, NaN where the layout has none (``active`` (n,): each state's
+    physical index); the attitude blocks ``att_*`` (E, 3, 3) (``att``: the attitude's three state indices). The
+    values are the covariances' own, copied."""
+    n = diag_p.shape[1]
+    for e in range(P_plus.shape[0]):
+        for j in range(6):
+            var_p[e, j] = np.nan
+            var_m[e, j] = np.nan
+        for i in range(n):
+            k = packed_index(i, i, n)
+            diag_p[e, i] = P_plus[e, k]
+            diag_m[e, i] = P_minus[e, k]
+            if active[i] < 6:
+                var_p[e, active[i]] = P_plus[e, k]
+                var_m[e, active[i]] = P_minus[e, k]
+        for a in range(3):
+            for b in range(3):
+                k = packed_index(att[a], att[b], n)
+                att_p[e, a, b] = P_plus[e, k]
+                att_m[e, a, b] = P_minus[e, k]
+
+
+@njit(cache=True, nogil=True)
 def sample_sigmas(var_after, var_before, att_after, att_before, e0, e1, w, rph, sd_pos, sd_vel, sd_rph):
     """Sigmas at every sample from epoch covariances, interpolated between epochs as
     :func:`vanpos.filter.forward.epoch_interpolation` says.
