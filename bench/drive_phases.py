@@ -17,8 +17,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-EXAMPLE = ROOT / "examples" / "drive_0708.toml"
+from shared_drive import drive_project
 
 CHILD = r"""
 import sys, threading, time
@@ -119,13 +118,9 @@ def main():
     parser.add_argument("--report", action="store_true", help="with the report (default: output.report = false)")
     parser.add_argument("--runs", type=int, default=3)
     args = parser.parse_args()
-    if not (ROOT.parent / "shared" / "data" / "drive_0708").is_dir():
-        sys.exit("the shared drive is not at ../shared/data/drive_0708")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        config = tmp / "drive.toml"
-        text = EXAMPLE.read_text().replace('file = "../../shared', f'file = "{ROOT.parent}/shared')
-        config.write_text(text if args.report else text.replace("report = true", "report = false"))
+        config = drive_project(tmp / "drive.toml", report=args.report)
         env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
         for k in range(args.runs + 1):  # the first run warms the caches and is not shown
             done = subprocess.run([sys.executable, "-c", CHILD, str(config), str(tmp / f"out{k}")], env=env,

@@ -17,8 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-EXAMPLE = ROOT / "examples" / "drive_0708.toml"
+from shared_drive import EXAMPLE, drive_project
 OUTAGES = ",".join(f"{243298.499 + 45 * i:.3f}:{243313.249 + 45 * i:.3f}" for i in range(11))
 
 
@@ -39,14 +38,9 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=5)
     args = parser.parse_args()
-    if not (ROOT.parent / "shared" / "data" / "drive_0708").is_dir():
-        sys.exit("the shared drive is not at ../shared/data/drive_0708")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        no_report = tmp / "no_report.toml"
-        text = EXAMPLE.read_text().replace("report = true", "report = false")
-        text = text.replace('file = "../../shared', f'file = "{ROOT.parent}/shared')
-        no_report.write_text(text)
+        no_report = drive_project(tmp / "no_report.toml", report=False)
         one(EXAMPLE, tmp / "warm")
         print(f"vanpos process examples/drive_0708.toml, {args.runs} warm runs each (fresh process, the three kinds "
               "in turn, so that the machine's drift from minute to minute falls on each alike):")
