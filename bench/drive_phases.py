@@ -44,6 +44,7 @@ kernel_time = []
 
 
 def compiled_started():
+    import vanpos.filter.alignment as fa
     import vanpos.filter.forward as ff
     import vanpos.filter.integration as fi
     import vanpos.filter.smoother as fs
@@ -59,7 +60,7 @@ def compiled_started():
             kernel_time[-1] += time.perf_counter() - start
 
     ff.kernel.run_forward = kernel
-    for owner in (fi, __import__("vanpos.filter.alignment", fromlist=["x"])):
+    for owner in (fi, fa):
         real_pass = owner.run_forward
 
         def one_pass(*args, _real=real_pass, **kwargs):

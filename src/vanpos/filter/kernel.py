@@ -770,7 +770,8 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
                 for c in range(n):
                     Ar[r, c] = A[active[r], active[c]]
             transition_into(Ar, n_nav, Phi, W1, W2)
-            # Continuous noise in n: velocity and attitude noise rotated by the mean C_nb.
+            # Continuous noise in n: velocity and attitude noise rotated by the mean C_nb. Its shape is what
+            # predict_into's noise congruence relies on: the rows from n_nav on only their diagonal.
             Qc[:, :] = 0.0
             for r in range(n):
                 pr = active[r]

@@ -93,12 +93,10 @@ class GainsAhead:
         return self._block(*self._args.pop(start))
 
     def _block(self, chunks, start, upper):
-        """The gains of epochs ``start:upper`` (all but the last) from the chunks holding them: each chunk's
-        rows as they are (views), and for the epoch at a chunk's end, whose gain needs the next chunk's first
-        row, those two rows joined (not the whole block copied: 1-2 MB per block, made holding the GIL)."""
+        """The gains of epochs ``start:upper`` (all but the last, as :func:`_block_gains`) from the chunks holding
+        them: each chunk's rows as they are (views), and for the epoch at a chunk's end, whose gain needs the next
+        chunk's first row, those two rows joined (not the whole block copied: ~2 MB, made holding the GIL)."""
         parts = [[c[f][max(start - c[0], 0):upper - c[0]] for f in range(1, 5)] for c in chunks]
-        if len(parts) == 1:
-            return _block_gains(*parts[0])
         n = parts[0][3].shape[1]
         gains = np.empty((upper - start, n, n))
         at = 0
