@@ -3,11 +3,13 @@
 Run: ``python bench/drive_phases.py [--report] [--runs 3]``. Not a test: it prints figures. Each run is
 ``vanpos.process.process_file`` in a fresh interpreter (as the CLI runs it, forks included), with the
 functions below wrapped to stamp their start and end, milliseconds from the interpreter's start: the
-forked reader and numba's start beside it, the alignment and every forward pass (the compiled kernel's
-time apart from the Python between its chunks), the smoothers (with the wait for the gains made during the
-pass, ``GainsAhead.settle``), the files, and each compiled function's first call (numba loading it from
-its cache, or compiling it on a first run). The wrapping itself costs a few milliseconds; compare runs of
-this bench with each other, and whole runs with ``bench/process_drive.py``.
+reading (in a forked process beside numba's start where numba must start, here where the ahead-of-time
+module serves the filter), the compiled code's start, the alignment and every forward pass (the compiled
+kernel's time apart from the Python between its chunks), the smoothers (with the wait for the gains made
+during the pass, ``GainsAhead.settle``), the files, and each compiled function's first call and who served
+it (the ahead-of-time module, :mod:`vanpos.aot`, or numba: loading it from its cache, or compiling it on a
+first run). ``VANPOS_AOT=0`` in the environment runs numba only. The wrapping itself costs a few
+milliseconds; compare runs of this bench with each other, and whole runs with ``bench/process_drive.py``.
 """
 
 import argparse
@@ -48,7 +50,7 @@ def compiled_started():
     import vanpos.filter.forward as ff
     import vanpos.filter.integration as fi
     import vanpos.filter.smoother as fs
-    from numba.core import dispatcher
+    from vanpos import numba_cache
 
     real_kernel = ff.kernel.run_forward
 
@@ -76,31 +78,38 @@ def compiled_started():
     wrap(fs, "smooth_epoch_parts", "smoother")
     wrap(fs.GainsAhead, "settle", "  waiting for the pass's gains (settle)")
     wrap(ff.WholeSource, "__init__", "a trajectory made whole")
-    real_first = dispatcher.Dispatcher._compile_for_args
+    real_call = numba_cache.Compiled.__call__
+    seen = set()
 
     def first_call(self, *args, **kwargs):
+        if self.qualified in seen:
+            return real_call(self, *args, **kwargs)
+        seen.add(self.qualified)
         start = time.perf_counter()
         try:
-            return real_first(self, *args, **kwargs)
+            return real_call(self, *args, **kwargs)
         finally:
             where = threading.current_thread().name
+            served = "numba" if self._dispatcher is not None else "ahead of time"
             events.append((start - T0, time.perf_counter() - start,
-                           f"  compiled {self.py_func.__name__}: first call" + ("" if where == "MainThread" else f" ({where})")))
+                           f"  compiled {self.__name__}: first call, {served}"
+                           + ("" if where == "MainThread" else f" ({where})")))
 
-    dispatcher.Dispatcher._compile_for_args = first_call
+    numba_cache.Compiled.__call__ = first_call
 
 
 events.append((time.perf_counter() - T0, 0.0, "vanpos.process imported"))
-wrap(vp, "_read_beside", "reader forked")
+wrap(vp, "_read_beside", "inputs read here, or their reader forked")
 real_start = vp._start_compiled
 
 
 def start_compiled():
-    events.append((time.perf_counter() - T0, 0.0, "numba imported (with the filter's modules)"))
+    events.append((time.perf_counter() - T0, 0.0, "the filter's modules imported"))
     compiled_started()
     start = time.perf_counter()
     real_start()
-    events.append((start - T0, time.perf_counter() - start, "numba's first call (its registries)"))
+    events.append((start - T0, time.perf_counter() - start,
+                   "compiled code's start (numba's import and registries, or the ahead-of-time module)"))
 
 
 vp._start_compiled = start_compiled

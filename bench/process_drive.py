@@ -1,9 +1,13 @@
 """Wall time and peak memory of ``vanpos process examples/drive_0708.toml`` on the shared real drive.
 
-Run: ``python bench/process_drive.py [--runs 5]``. Not a test: it prints figures. Each run is a fresh
-``vanpos process`` in a subprocess (imports included, as a user would time it), warm (a first run
-fills numba's cache and is not counted); once with every output, once with ``output.report = false``
-(no plots), once with the 11 outage windows of the issue. Peak memory is the child's max RSS.
+Run: ``python bench/process_drive.py [--runs 5] [--numba | --both]``. Not a test: it prints figures. Each
+run is a fresh ``vanpos process`` in a subprocess (imports included, as a user would time it), warm (a first
+run fills numba's cache and asks for the ahead-of-time module, whose build is waited for, and a second loads
+it; neither is counted); once with every output, once with ``output.report = false`` (no plots), once with
+the 11 outage windows of the issue. By default the runs are served by the ahead-of-time module
+(:mod:`vanpos.aot`) as a user's runs are once it is built; ``--numba`` runs them with ``VANPOS_AOT=0`` (numba
+only, as every run was before it), ``--both`` interleaves the two. Each line says who served the run's
+compiled calls (its log's ``compiled``). Peak memory is the child's max RSS.
 """
 
 import argparse
@@ -21,11 +25,12 @@ from shared_drive import EXAMPLE, drive_project
 OUTAGES = ",".join(f"{243298.499 + 45 * i:.3f}:{243313.249 + 45 * i:.3f}" for i in range(11))
 
 
-def one(config, out, extra=()):
+def one(config, out, extra=(), numba_only=False):
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    env = {**os.environ, "VANPOS_AOT": "0" if numba_only else "1"}
     start = time.perf_counter()
     done = subprocess.run([sys.executable, "-m", "vanpos.cli", "process", str(config), "--out", str(out), *extra],
-                          capture_output=True, text=True)
+                          capture_output=True, text=True, env=env)
     wall = time.perf_counter() - start
     if done.returncode:
         sys.exit(done.stderr)
@@ -34,30 +39,56 @@ def one(config, out, extra=()):
     return wall, max(peak, before) / 1024.0, log
 
 
+def wait_for_build():
+    """Wait while a build of the ahead-of-time module runs (:func:`vanpos.aot.request_build`)."""
+    from vanpos import numba_cache
+
+    lock = numba_cache.aot_paths(numba_cache.aot_folder())["lock"]
+    while lock.exists():
+        time.sleep(0.5)
+
+
+def served(log):
+    compiled = log.get("compiled") or {}
+    aot, numba = len(compiled.get("ahead_of_time", [])), len(compiled.get("numba", []))
+    return "ahead of time" if aot and not numba else "numba" if numba and not aot else f"{aot} ahead of time, {numba} numba"
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=5)
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--numba", action="store_true", help="numba only (VANPOS_AOT=0)")
+    group.add_argument("--both", action="store_true", help="the ahead-of-time module and numba only, interleaved")
     args = parser.parse_args()
+    modes = (False, True) if args.both else (args.numba,)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         no_report = drive_project(tmp / "no_report.toml", report=False)
         one(EXAMPLE, tmp / "warm")
-        print(f"vanpos process examples/drive_0708.toml, {args.runs} warm runs each (fresh process, the three kinds "
+        wait_for_build()
+        one(EXAMPLE, tmp / "warm2")
+        print(f"vanpos process examples/drive_0708.toml, {args.runs} warm runs each (fresh process, the kinds "
               "in turn, so that the machine's drift from minute to minute falls on each alike):")
-        kinds = (("every output", EXAMPLE, ()), ("no report (output.report = false)", no_report, ()),
-                 ("every output, 11 outages", EXAMPLE, ("--outages", OUTAGES)))
-        runs = {label: [] for label, _, _ in kinds}
+        kinds = [(f"{label}{', numba only' if numba_only else ''}", config, extra, numba_only)
+                 for label, config, extra in (("every output", EXAMPLE, ()),
+                                              ("no report (output.report = false)", no_report, ()),
+                                              ("every output, 11 outages", EXAMPLE, ("--outages", OUTAGES)))
+                 for numba_only in modes]
+        runs = {label: [] for label, _, _, _ in kinds}
         for k in range(args.runs):
-            for label, config, extra in kinds:
-                runs[label].append(one(config, tmp / f"run{k}", extra))
-        for label, _, _ in kinds:
+            for label, config, extra, numba_only in kinds:
+                runs[label].append(one(config, tmp / f"run{k}", extra, numba_only))
+        for label, _, _, _ in kinds:
             walls = [wall for wall, _, _ in runs[label]]
             inner = [log["wall_time_s"] for _, _, log in runs[label]]
             peak = runs[label][-1][1]
             med = {key: statistics.median(x[key] for x in inner) for key in inner[0]}
+            by = sorted({served(log) for _, _, log in runs[label]})
             print(f"  {label}: wall min {min(walls):.2f} s, median {statistics.median(walls):.2f} s; inside: read "
-                  f"(beside numba's start) {med['read']:.2f} s, filter + smoother {med['filter_and_smoother']:.2f} s, "
-                  f"write {med['write']:.2f} s; peak RSS {peak:.0f} MiB (largest child so far)")
+                  f"{med['read']:.2f} s, filter + smoother {med['filter_and_smoother']:.2f} s, "
+                  f"write {med['write']:.2f} s; peak RSS {peak:.0f} MiB (largest child so far); compiled code: "
+                  f"{' / '.join(by)}")
     print(f"machine: {os.cpu_count()} cores; {bytecode()}")
 
 

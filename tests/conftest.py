@@ -1,3 +1,7 @@
+import os
+
+os.environ.setdefault("VANPOS_AOT", "0")  # numba only (tests/test_aot.py builds and checks the ahead-of-time module)
+
 from importlib import resources
 from pathlib import Path
 

@@ -18,13 +18,18 @@ vanpos installed beside this one and run within that time keeps its own).
 """
 
 import hashlib
+import json
 import os
+import platform
 import sys
 import tempfile
+import threading
 from pathlib import Path
 
+import numpy as np
+
 COMPILED_SOURCES = ("earth.py", "ins/strapdown.py", "filter/kalman.py", "filter/layout.py", "filter/measurements.py",
-                    "filter/kernel.py", "filter/smoother.py", "io/fixed_text.py")
+                    "filter/kernel.py", "filter/smoother.py", "io/fixed_text.py", "io/number_text.py")
 """The package's files (relative to the package folder) that compiled code is built from or reads."""
 KEEP_DAYS = 30.0
 """A cache folder of another key not used for this many days is removed."""
@@ -69,13 +74,274 @@ def load_blas():
     return True
 
 
-def __getattr__(name):
-    if name == "njit":  # the compiled modules' door to numba (see the module's docstring)
-        load_blas()
-        from numba import njit
+AOT = os.environ.get("VANPOS_AOT", "1") != "0"
+"""Whether compiled functions are taken from the ahead-of-time module where it has them (:mod:`vanpos.aot`), and
+runs that called numba for want of it ask for one to be built. ``VANPOS_AOT=0`` turns both off (numba only);
+``VANPOS_AOT_DIR`` puts the module elsewhere than numba's cache folder (:func:`aot_folder`)."""
 
-        return njit
-    raise AttributeError(f"module 'vanpos.numba_cache' has no attribute {name!r}")
+_LOCK = threading.RLock()
+_BY_MODULE = {}  # module name -> its Compiled functions, in definition order
+_JIT_GLOBALS = {}  # module name -> the globals numba compiles that module's functions with
+_AOT_TABLE = None  # None: not looked for yet; else {qualified name: {argument key: ahead-of-time function}}
+_AOT_MODULE = None
+SERVED = {}
+"""Qualified name -> who served its last call from Python in this process: ``ahead_of_time`` or ``numba``."""
+WANTED = set()
+"""(qualified name, argument key) of the calls numba served this run where :data:`AOT` is on: what the next
+ahead-of-time module should hold (:func:`vanpos.aot.request_build` writes them down at exit)."""
+
+
+def njit(**options):
+    """``numba.njit(**options)`` for the package's compiled functions, made lazily: a :class:`Compiled`, which
+    imports numba only when a call is not served by the ahead-of-time module (:mod:`vanpos.aot`)."""
+    return lambda func: Compiled(func, options)
+
+
+class Compiled:
+    """A compiled function of the package: called from Python, it runs the ahead-of-time module's machine code
+    where that module has it for the arguments' types (:func:`argument_key`), else numba's (which is imported,
+    and the module's compiled functions made its dispatchers, at the first such call). Compiled code calling it
+    calls numba's dispatcher: numba compiles each module's functions with a copy of the module's globals in
+    which every :class:`Compiled` is its dispatcher (:func:`dispatcher`), so the module's own names stay
+    Compiled for Python callers."""
+
+    def __init__(self, func, options):
+        self.py_func = func
+        self.options = options
+        self.qualified = f"{func.__module__}.{func.__qualname__}"
+        self._dispatcher = None
+        self._aot = False  # False: not looked up yet; None: the ahead-of-time module has nothing for it
+        self._nargs = func.__code__.co_argcount
+        self.__doc__, self.__name__, self.__qualname__ = func.__doc__, func.__name__, func.__qualname__
+        self.__module__, self.__wrapped__ = func.__module__, func
+        _BY_MODULE.setdefault(func.__module__, []).append(self)
+
+    def __repr__(self):
+        return f"<compiled {self.qualified}>"
+
+    def __call__(self, *args, **kwargs):
+        if kwargs or len(args) < self._nargs:
+            args = self._bound(args, kwargs)
+        table = self._aot
+        if table is False:
+            table = self._aot = aot_table().get(self.qualified)
+        if table is not None:
+            function = table.get(argument_key(args))
+            if function is not None:
+                SERVED[self.qualified] = "ahead_of_time"
+                return function(*args)
+        if AOT:
+            WANTED.add((self.qualified, argument_key(args)))
+        SERVED[self.qualified] = "numba"
+        return (self._dispatcher or dispatcher(self))(*args)
+
+    def ahead_of_time(self, args):
+        """The ahead-of-time module's function for the arguments ``args`` (a tuple, every argument given), or
+        None (and, where :data:`AOT` is on, the want of it written down for the next build): for a caller that
+        has a plain-Python way and takes the compiled one only where it is at hand without numba's start."""
+        table = self._aot
+        if table is False:
+            table = self._aot = aot_table().get(self.qualified)
+        key = argument_key(args)
+        function = None if table is None else table.get(key)
+        if function is None and AOT:
+            WANTED.add((self.qualified, key))
+        elif function is not None:
+            SERVED[self.qualified] = "ahead_of_time"
+        return function
+
+    def _bound(self, args, kwargs):
+        import inspect
+
+        bound = inspect.signature(self.py_func).bind(*args, **kwargs)
+        bound.apply_defaults()
+        return bound.args
+
+    def __getattr__(self, name):  # numba's dispatcher's own (signatures, overloads, ...)
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(dispatcher(self), name)
+
+
+DECLARED = []
+"""(compiled function, a function giving example arguments) that every ahead-of-time module holds, whether or
+not numba served them in a run: those a caller takes only from that module (a forked reader's)."""
+
+
+def declare_ahead_of_time(compiled, example):
+    """Have every ahead-of-time module hold ``compiled`` for the argument types of ``example()``'s arguments."""
+    DECLARED.append((compiled, example))
+
+
+def dispatcher(compiled):
+    """numba's dispatcher of ``compiled`` (made, with its module's others, on the first call: numba imported)."""
+    with _LOCK:
+        if compiled._dispatcher is None:
+            _jit_module(compiled.py_func.__module__)
+        return compiled._dispatcher
+
+
+def _jit_module(name):
+    """Make numba's dispatchers of module ``name``'s compiled functions, over a copy of the module's globals
+    in which every :class:`Compiled` (its own and those it imported) is numba's dispatcher."""
+    import types
+
+    load_blas()
+    import numba
+
+    namespace = _JIT_GLOBALS[name] = {}
+    for compiled in _BY_MODULE.get(name, ()):
+        f = compiled.py_func
+        copy = types.FunctionType(f.__code__, namespace, f.__name__, f.__defaults__, f.__closure__)
+        copy.__qualname__, copy.__module__, copy.__doc__ = f.__qualname__, f.__module__, f.__doc__
+        copy.__kwdefaults__ = f.__kwdefaults__
+        compiled._dispatcher = numba.njit(**compiled.options)(copy)
+    for key, value in vars(sys.modules[name]).items():
+        namespace[key] = dispatcher(value) if isinstance(value, Compiled) else value
+
+
+def argument_key(value):
+    """What numba's type of ``value`` depends on, from the value alone (without numba): for an array, its dtype,
+    rank, layout ('C', 'F' or 'A', as numba's), whether it is read-only and aligned; a tuple's members' keys;
+    a scalar's type. Values numba would type otherwise (a named tuple, a masked array) key as unknown, which no
+    ahead-of-time function is made for. :func:`vanpos.aot.numba_type` turns a key into numba's type."""
+    kind = type(value)
+    if kind is np.ndarray:
+        flags = value.flags
+        return ("a", value.dtype.str, value.ndim, "C" if flags.c_contiguous else "F" if flags.f_contiguous else "A",
+                not flags.writeable, flags.aligned)
+    if kind is tuple:
+        return ("t",) + tuple(map(argument_key, value))
+    if kind is float:
+        return "f8"
+    if kind is bool:
+        return "b1"
+    if kind is int:
+        return "i8" if -2**63 <= value < 2**63 else ("?",)
+    if value is None:
+        return "none"
+    if isinstance(value, np.generic) and value.dtype.kind in "biuf":
+        return "s" + value.dtype.str
+    return ("?",)
+
+
+def aot_folder():
+    """The folder of the ahead-of-time module: ``VANPOS_AOT_DIR`` where set, else numba's cache folder
+    (:func:`configure`)."""
+    return os.environ.get("VANPOS_AOT_DIR") or os.environ.get("NUMBA_CACHE_DIR")
+
+
+def aot_table():
+    """The ahead-of-time module's functions by qualified name and argument key (:mod:`vanpos.aot`), loaded once;
+    empty where :data:`AOT` is off or there is no module (or none for this machine, numpy and Python)."""
+    global _AOT_TABLE, _AOT_MODULE
+    if _AOT_TABLE is None:
+        with _LOCK:
+            if _AOT_TABLE is None:
+                table, module = {}, None
+                if AOT:
+                    module, table = load_aot(aot_folder())
+                _AOT_MODULE, _AOT_TABLE = module, table
+    return _AOT_TABLE
+
+
+FORMAT = 1
+"""The ahead-of-time manifest's layout (:mod:`vanpos.aot`); a manifest of another is not loaded."""
+
+
+def machine_tag():
+    """12 hex digits naming what the ahead-of-time module's machine code is built for: the CPU's architecture
+    and model and features (``/proc/cpuinfo``'s, where there is one), the Python (its ABI) and numpy (the C API
+    the module is built against)."""
+    features = ""
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
+            for line in f:
+                if line.startswith(("flags", "Features", "model name")):
+                    features += line
+                if line.strip() == "":
+                    break  # the first processor's block
+    except OSError:
+        pass
+    text = "\n".join((platform.machine(), features, sys.implementation.cache_tag, sys.version, np.__version__))
+    return hashlib.sha1(text.encode()).hexdigest()[:12]
+
+
+def aot_paths(folder, tag=None):
+    """The ahead-of-time files of this machine (:func:`machine_tag`) in the cache folder ``folder``: the
+    manifest, the wants, the last failure, the build's lock and its log."""
+    folder = Path(folder)
+    base = f"aot-{tag or machine_tag()}"
+    return {"manifest": folder / f"{base}.json", "wanted": folder / f"{base}-wanted.json",
+            "failed": folder / f"{base}-failed.json", "lock": folder / f"{base}.lock", "log": folder / f"{base}.log"}
+
+
+def key_tuples(value):
+    """An argument key read back from JSON (its lists made tuples again)."""
+    return tuple(key_tuples(v) for v in value) if isinstance(value, list) else value
+
+
+def read_json(path):
+    """The JSON in ``path``, or None where it cannot be read or parsed."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def aot_entries(manifest):
+    """The manifest's (qualified name, argument key, symbol) entries."""
+    return [(name, key_tuples(key), symbol) for name, pairs in manifest.get("functions", {}).items()
+            for key, symbol in pairs]
+
+
+def load_aot(folder):
+    """The module built for this machine in ``folder`` and its functions by qualified name and argument key:
+    ``(module, {name: {key: function}})``, or ``(None, {})`` where there is none, or its manifest or file is not
+    as expected (then numba serves every call, and the run asks for a build)."""
+    if not folder:
+        return None, {}
+    paths = aot_paths(folder)
+    manifest = read_json(paths["manifest"])
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        return None, {}
+    try:
+        import importlib.machinery
+        import importlib.util
+
+        name = manifest["module"]
+        loader = importlib.machinery.ExtensionFileLoader(name, str(Path(folder) / manifest["file"]))
+        spec = importlib.util.spec_from_file_location(name, loader.path, loader=loader)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        table = {}
+        for qualified, key, symbol in aot_entries(manifest):
+            table.setdefault(qualified, {})[key] = getattr(module, symbol)
+    except Exception:  # noqa: BLE001 -- an optimisation: numba serves every call where the module is unusable
+        return None, {}
+    load_blas()  # its np.linalg calls look for scipy's LAPACK as numba's do
+    return module, table
+
+
+def ahead_of_time(qualified):
+    """Whether the ahead-of-time module holds the compiled function named ``qualified`` (for some argument
+    types): where it does, a run's compiled code starts in milliseconds, not numba's ~0.5 s."""
+    return qualified in aot_table()
+
+
+def served():
+    """The compiled functions this process called from Python, by who served them (:data:`SERVED`): the run
+    log's ``compiled``."""
+    out = {"ahead_of_time": [], "numba": []}
+    for name, by in sorted(SERVED.items()):
+        out[by].append(name)
+    return out
+
+
+def loaded():
+    """Whether compiled code is at hand without a start of numba's (numba imported, or the ahead-of-time module
+    loaded): where it is not, a few numbers are better formatted by Python."""
+    return "numba" in sys.modules or _AOT_MODULE is not None
 
 
 def cache_key(root=None, sources=COMPILED_SOURCES):

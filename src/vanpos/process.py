@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vanpos import numba_cache
 from vanpos.containers import GnssSolution, ImuData
 from vanpos.errors import VanposInputError
 from vanpos.evaluation import horizontal_errors, in_windows, outage_score, parse_outages, seconds_of_week, \
@@ -159,11 +160,13 @@ that, and handing its arrays over (a pickle through a pipe) would hold them twic
 
 def _read_beside(outputs, project: Project, fork=True):
     """A function giving :func:`read_inputs` of ``project``, read meanwhile in a forked process (:func:`_forked`)
-    where that helps (small inputs, see :data:`READ_BESIDE_BYTES`), else read here and now. Only a complete
-    reading comes back from the fork: where it failed (a user mistake, or the process died) the inputs are read
-    again here, so each error is raised, and worded, as it always is."""
+    where that helps (small inputs, see :data:`READ_BESIDE_BYTES`, and numba to start here: not where the
+    ahead-of-time module serves the filter, :mod:`vanpos.aot`, whose start takes milliseconds), else read here
+    and now. Only a complete reading comes back from the fork: where it failed (a user mistake, or the process
+    died) the inputs are read again here, so each error is raised, and worded, as it always is."""
     size = sum(Path(f).stat().st_size for f in project_inputs(project) if Path(f).is_file())
-    wait = _forked(outputs, read_inputs, project) if fork and size <= READ_BESIDE_BYTES else None
+    fork = fork and size <= READ_BESIDE_BYTES and not numba_cache.ahead_of_time("vanpos.filter.kernel.run_forward")
+    wait = _forked(outputs, read_inputs, project) if fork else None
     if wait is None:
         inputs = read_inputs(project)
         return lambda: inputs
@@ -177,7 +180,8 @@ def _read_beside(outputs, project: Project, fork=True):
 
 def _start_compiled():
     """numba's one-time start (its registries and the BLAS it looks for, ~0.3 s) by a first call of a small
-    compiled function, so that it runs while a forked process reads the inputs (:func:`_read_beside`)."""
+    compiled function, so that it runs while a forked process reads the inputs (:func:`_read_beside`); where
+    the ahead-of-time module serves it, that module's loading (milliseconds)."""
     from vanpos.filter.kalman import pack_symmetric
 
     pack_symmetric(np.eye(1), np.empty(1))
@@ -490,6 +494,7 @@ def _run(project: Project, outputs, outages, progress, fork_writers=True):
     t_write = _time.perf_counter() - t0
     log.wall_time_s = {"read": t_read, "filter_and_smoother": t_filter, "write": t_write,
                        "total": _time.perf_counter() - wall}
+    log.compiled = numba_cache.served()
     log.write(outputs.path("log.json"))
     outputs.commit()
     progress(f"6/6 done in {_time.perf_counter() - wall:.1f} s")

@@ -123,6 +123,9 @@ class RunLog:
     reasons: list = field(default_factory=list)
     outputs: list = field(default_factory=list)
     outputs_dir: str = ""
+    compiled: dict = field(default_factory=dict)
+    """The compiled functions the run called (in this process), by who served them: ``ahead_of_time`` (the
+    module :mod:`vanpos.aot` builds) or ``numba``."""
     wall_time_s: dict = field(default_factory=dict)
     """read, filter_and_smoother, write, total [s]; ``read`` ends when the inputs are read and the compiled loops
     have started (a small run's inputs are read beside that start, :func:`vanpos.process._read_beside`)."""

@@ -194,8 +194,15 @@ def _stream_rows(path, n, delimiter, header_lines, comment):
 
 
 def _fast_rows(lines, n, delimiter, header_lines, comment):
-    """The common case, a clean table, parsed by numpy; None where any line needs the careful path."""
+    """The common case, a clean table, parsed in compiled code where that is at hand cheaply
+    (:func:`vanpos.io.number_text.clean_rows`), else by numpy; None where any line needs the careful path."""
     import io
+
+    from vanpos.io.number_text import clean_rows
+
+    clean = clean_rows(lines, n, delimiter, header_lines, comment)
+    if clean is not None:
+        return clean
 
     numbers = [k + 1 for k in range(header_lines, len(lines))
                if lines[k].strip() and not lines[k].lstrip().startswith(comment)]

@@ -15,12 +15,12 @@ import json
 import math
 import re
 import secrets
-import sys
 from importlib.util import find_spec
 from pathlib import Path
 
 import numpy as np
 
+from vanpos import numba_cache
 from vanpos.io.atomic import atomic_open
 
 STYLE = ("body{font-family:system-ui,sans-serif;max-width:1400px;margin:auto;padding:0 12px;color:#222}"
@@ -70,9 +70,9 @@ def numbers(values, significant=SIGNIFICANT):
     """``values`` as a JSON array (:class:`Series`) rounded to ``significant`` digits of its largest
     magnitude, trailing zeros dropped; NaN and inf become null (a gap in a plotted line). Printed as
     ``printf``'s ``%.Nf`` prints: by the compiled fixed-point formatter
-    (:func:`vanpos.io.fixed_text.format_rows`) in a process that has numba loaded already (a run's report),
-    else by Python, number by number (a batch's page, whose process would otherwise import numba for it:
-    0.4 s); the text is the same."""
+    (:func:`vanpos.io.fixed_text.format_rows`) in a process that has compiled code at hand already (numba or
+    the ahead-of-time module loaded: a run's report), else by Python, number by number (a batch's page, whose
+    process would otherwise import numba for it: 0.4 s); the text is the same."""
     a = np.asarray(values, dtype=float).ravel()
     finite = np.isfinite(a)
     if not np.any(finite):
@@ -82,7 +82,7 @@ def numbers(values, significant=SIGNIFICANT):
     if decimals < 0:
         a = np.round(a, decimals)
     d = max(decimals, 0)
-    if "numba" in sys.modules:
+    if numba_cache.loaded():
         from vanpos.io.fixed_text import format_rows
 
         buf = np.empty(a.size * (d + 19) + 1, np.uint8)

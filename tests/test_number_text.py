@@ -1,0 +1,135 @@
+"""The compiled reader of clean numeric tables (vanpos.io.number_text): every number it reads is the one
+``float()`` reads, bit for bit; it gives up on everything it does not read simply; and a reader's outcome
+(the arrays, or the error and its words) is the same with it as without it, on damaged files too."""
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from vanpos.errors import VanposInputError
+from vanpos.io import number_text
+from vanpos.io.number_text import _arguments, parse_rows
+
+from .test_fuzz_readers import mutations, seeds  # noqa: F401 -- seeds is a fixture
+
+
+def parse(text, n, delimiter=",", header_lines=0, comment="#"):
+    """parse_rows (by numba) of ``text``: (rows, line numbers), or None where it gives up."""
+    args = _arguments(text.splitlines(keepends=True), n, delimiter, header_lines, comment)
+    if args is None:
+        return None
+    rows = parse_rows(*args)
+    return None if rows < 0 else (args[5][:rows], args[6][:rows])
+
+
+def bits(a):
+    return np.asarray(a, np.float64).view(np.int64)
+
+
+FORMATS = ["%.4f", "%.9f", "%.3e", "%.12g", "%r", "%d"]
+
+
+@settings(max_examples=300)
+@given(st.lists(st.lists(st.floats(allow_nan=False, allow_infinity=False, min_value=-1e12, max_value=1e12),
+                         min_size=3, max_size=3), min_size=1, max_size=30),
+       st.sampled_from(FORMATS), st.sampled_from([",", None]), st.booleans(), st.booleans(),
+       st.lists(st.integers(0, 40), max_size=4))
+def test_every_number_read_is_the_one_float_reads(rows, fmt, delimiter, crlf, final_newline, breaks):
+    cells = [[(fmt % int(x)) if fmt == "%d" else (repr(x) if fmt == "%r" else fmt % x) for x in row] for row in rows]
+    sep = "," if delimiter == "," else "  \t "
+    lines = [sep.join(c) for c in cells]
+    for at in sorted(breaks, reverse=True):  # blank and comment lines between the rows
+        lines.insert(min(at, len(lines)), "# a comment, 1,2,3" if at % 2 else "   ")
+    end = "\r\n" if crlf else "\n"
+    text = end.join(lines) + (end if final_newline else "")
+    got = parse(text, 3, delimiter)
+    expected_lines = [k + 1 for k, line in enumerate(lines) if line.strip() and not line.startswith("#")]
+    if got is None:  # it may give up only on numbers beyond its exact range
+        assert fmt in ("%r", "%.12g", "%.9f") or any(abs(x) >= 1e5 for row in rows for x in row), text
+        return
+    values, numbers = got
+    assert np.array_equal(bits(values), bits([[float(c) for c in row] for row in cells])), text
+    assert numbers.tolist() == expected_lines
+
+
+def test_a_plain_imu_table_is_read_whole_not_given_up():
+    text = "".join(f"2374,{243261.854 + 0.01 * k:.4f},{1752003261.854 + 0.01 * k:.4f},0.116,-0.031,0.985,-0.359,"
+                   f"0.946,0.168,{261916 + 10 * k}\n" for k in range(500))
+    got = parse(text, 10)
+    assert got is not None and got[0].shape == (500, 10)
+    assert np.array_equal(bits(got[0]), bits(np.loadtxt(text.splitlines(), delimiter=",")))
+
+
+@pytest.mark.parametrize("text", [
+    "1,nan,3\n", "1,inf,3\n", "1,1.5x,3\n", "1,,3\n", "1,2,3 # note\n", "1,2\r3,4\n", "1,2,\u00e93\n",
+    "1,12345678901234567890,3\n", "1,1e400,3\n", "1,2\n", "0x10,2,3\n", "1_000,2,3\n", "1,2,3\n,\n",
+    "1,-,3\n", "1,.,3\n", "1,2e,3\n", "1,2,3\x0c\n", "1;2;3\n", "1,2,3\n4,5\n"])
+def test_it_gives_up_on_what_it_does_not_read_simply(text):
+    assert parse(text, 3) is None, text
+
+
+def test_extra_fields_after_the_nth_are_ignored_as_loadtxt_ignores_them():
+    values, numbers = parse("1,2,3,extra field\n4,5,6\n", 3)
+    assert values.tolist() == [[1, 2, 3], [4, 5, 6]] and numbers.tolist() == [1, 2]
+    values, numbers = parse("h1\nh2\n1 2 3 x\n\n4 5 6\n", 3, None, header_lines=2)
+    assert values.tolist() == [[1, 2, 3], [4, 5, 6]] and numbers.tolist() == [3, 5]
+
+
+def _outcome(reader, path):
+    try:
+        result = reader(path)
+    except VanposInputError as exc:
+        return ("error", str(exc))
+    return ("read", result)
+
+
+def _same(a, b):
+    if type(a) is not type(b):
+        return False
+    if isinstance(a, np.ndarray):
+        return a.shape == b.shape and a.dtype == b.dtype and np.array_equal(a, b, equal_nan=a.dtype.kind == "f")
+    if isinstance(a, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    if hasattr(a, "__dict__") and not isinstance(a, type):
+        return _same(vars(a), vars(b))
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    return a == b or (a != a and b != b)
+
+
+@pytest.mark.parametrize("name", ["imu_table.csv", "table.csv", "wheels.csv", "imu.csv", "gnss.pos", "odo.csv"])
+def test_a_damaged_table_reads_the_same_with_and_without_the_compiled_reader(seeds, name, monkeypatch):  # noqa: F811
+    if name not in seeds:
+        pytest.skip(f"the simulated data set has no {name}")
+    data, reader = seeds[name]
+    path = Path(tempfile.mkdtemp(prefix="vanpos-clean-")) / name
+    used = []
+
+    def compiled(args):
+        used.append(1)
+        return parse_rows
+
+    @settings(max_examples=int(os.environ.get("VANPOS_FUZZ_EXAMPLES", 60)), deadline=None,
+              suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+    @given(mutations(data))
+    def check(damaged):
+        path.write_bytes(damaged)
+        with monkeypatch.context() as m:
+            m.setattr(number_text.parse_rows, "ahead_of_time", compiled, raising=False)
+            with_it = _outcome(reader, path)
+        without = _outcome(reader, path)
+        assert with_it[0] == without[0], (with_it, without)
+        assert _same(with_it[1], without[1]), (with_it, without)
+
+    check()
+    path.write_bytes(data)
+    with monkeypatch.context() as m:
+        m.setattr(number_text.parse_rows, "ahead_of_time", compiled, raising=False)
+        _outcome(reader, path)
+    if name in ("imu_table.csv", "table.csv", "wheels.csv"):
+        assert used, "the undamaged table never reached the compiled reader"
