@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from vanpos import aot, numba_cache
 from vanpos.numba_cache import Compiled, argument_key
 
-from .test_process import project_text, sim_drive  # noqa: F401 -- sim_drive is a fixture
+from .test_process import make_sim_drive, project_text
 
 DTYPES = [np.float64, np.float32, np.int64, np.int32, np.uint8, np.bool_]
 
@@ -127,7 +127,12 @@ def _product_bytes(out):
     return {p.name: p.read_bytes() for p in sorted(out.iterdir()) if p.name != "log.json"}
 
 
-def test_a_run_served_by_the_built_module_writes_numbas_files_without_numba(sim_drive, tmp_path):  # noqa: F811
+@pytest.fixture(scope="module")
+def sim_drive(tmp_path_factory):
+    return make_sim_drive(tmp_path_factory.mktemp("sim"))
+
+
+def test_a_run_served_by_the_built_module_writes_numbas_files_without_numba(sim_drive, tmp_path):
     """The first run (numba) asks for the module and starts its build in the background, as a user's run does;
     the second is served by it: no numba imported, every file the same bytes, the same log but for times."""
     folder, _ = sim_drive

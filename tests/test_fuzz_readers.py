@@ -39,6 +39,11 @@ def _nmea(body):
 @pytest.fixture(scope="module")
 def seeds():
     """name -> (valid file bytes, reader of a path) for every reader."""
+    return make_seeds()
+
+
+def make_seeds():
+    """name -> (valid file bytes, reader of a path) for every reader (:func:`seeds`)."""
     from vanpos.sim import parse_scenario, simulate
 
     from .conftest import SHORT_VAN_SCENARIO

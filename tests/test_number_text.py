@@ -15,7 +15,12 @@ from vanpos.errors import VanposInputError
 from vanpos.io import number_text
 from vanpos.io.number_text import _arguments, parse_rows
 
-from .test_fuzz_readers import mutations, seeds  # noqa: F401 -- seeds is a fixture
+from .test_fuzz_readers import make_seeds, mutations
+
+
+@pytest.fixture(scope="module")
+def seeds():
+    return make_seeds()
 
 
 def parse(text, n, delimiter=",", header_lines=0, comment="#"):
@@ -103,7 +108,7 @@ def _same(a, b):
 
 
 @pytest.mark.parametrize("name", ["imu_table.csv", "table.csv", "wheels.csv", "imu.csv", "gnss.pos", "odo.csv"])
-def test_a_damaged_table_reads_the_same_with_and_without_the_compiled_reader(seeds, name, monkeypatch):  # noqa: F811
+def test_a_damaged_table_reads_the_same_with_and_without_the_compiled_reader(seeds, name, monkeypatch):
     if name not in seeds:
         pytest.skip(f"the simulated data set has no {name}")
     data, reader = seeds[name]

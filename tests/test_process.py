@@ -36,10 +36,14 @@ OUTAGE = (259200.0 + 205.0, 259200.0 + 235.0)
 
 @pytest.fixture(scope="module")
 def sim_drive(tmp_path_factory):
+    return make_sim_drive(tmp_path_factory.mktemp("sim"))
+
+
+def make_sim_drive(folder):
+    """(folder, data set) of the short van drive with an odometer, simulated (seed 7) into ``folder``."""
     scenario = parse_scenario(SHORT_VAN_SCENARIO + ODOMETER, path="short-van-odometer.toml")
     ds = simulate(scenario, np.random.default_rng(7), seed=7)
-    folder = write_dataset(ds, tmp_path_factory.mktemp("sim"))
-    return folder, ds
+    return write_dataset(ds, folder), ds
 
 
 def project_text(folder, aids="", odometer=True, out="out"):

@@ -8,9 +8,11 @@ machine code is never loaded. The folder is under the user's cache folder (``$XD
 ``~/.cache``), or a temporary one where that cannot be written (a read-only home or package).
 A ``NUMBA_CACHE_DIR`` set by the user is left alone.
 
-The compiled modules take ``njit`` from here (``from vanpos.numba_cache import njit``), not from numba:
-the first to do so loads the two BLAS/LAPACK extension modules numba's start looks for
-(:func:`load_blas`) without the 0.1 s of their package's ``__init__``, then numba.
+The compiled modules take ``njit`` from here (``from vanpos.numba_cache import njit``), not from numba: it
+makes a :class:`Compiled`, which imports numba only when a call from Python is not served by the
+ahead-of-time module (:mod:`vanpos.aot`, built beside numba's cache from the machine code runs asked for), and
+then first loads the two BLAS/LAPACK extension modules numba's start looks for (:func:`load_blas`) without
+the 0.1 s of their package's ``__init__``.
 
 Every upgrade (and every edit of a compiled source) makes a new folder of a few megabytes, so each run marks
 its folder as used and removes the sibling ``numba-*`` folders unused for :data:`KEEP_DAYS` days (another

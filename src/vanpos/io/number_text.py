@@ -72,27 +72,23 @@ def parse_rows(buf, n, delimiter, comment, first_line, out, line_numbers):
             digits = 0  # significant digits in m
             seen = 0  # digits seen at all
             scale = 0  # power of ten of m's last digit
-            while pos < size and 48 <= buf[pos] <= 57:
-                d = buf[pos] - 48
-                if digits > 0 or d != 0:
-                    if digits >= 18:
-                        return -1
-                    m = m * 10 + d
-                    digits += 1
-                seen += 1
-                pos += 1
-            if pos < size and buf[pos] == 46:
-                pos += 1
-                while pos < size and 48 <= buf[pos] <= 57:
-                    d = buf[pos] - 48
-                    if digits > 0 or d != 0:
+            point = False
+            while pos < size:
+                c = buf[pos]
+                if 48 <= c <= 57:
+                    if digits > 0 or c != 48:
                         if digits >= 18:
                             return -1
-                        m = m * 10 + d
+                        m = m * 10 + (c - 48)
                         digits += 1
-                    scale -= 1
+                    if point:
+                        scale -= 1
                     seen += 1
-                    pos += 1
+                elif c == 46 and not point:
+                    point = True
+                else:
+                    break
+                pos += 1
             if seen == 0:
                 return -1
             if pos < size and (buf[pos] == 101 or buf[pos] == 69):
