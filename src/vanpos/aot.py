@@ -296,11 +296,13 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.nice and hasattr(os, "nice"):
         os.nice(19)
-    stamp = time.strftime("%Y-%m-%d %H:%M:%S")
+    def log(text):
+        print(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {text}", flush=True)
+
     try:
-        build(args.folder, log=lambda text: print(f"{stamp} {text}", flush=True))
+        build(args.folder, log=log)
     except Exception as exc:  # noqa: BLE001 -- written to the log the run left beside the module
-        print(f"{stamp} build failed: {exc!r}", flush=True)
+        log(f"build failed: {exc!r}")
         return 1
     return 0
 
