@@ -18,8 +18,8 @@ the first runs of an install are as before (the first compiles numba's cache, a 
 finds the module. ``python -m vanpos.aot build FOLDER`` builds in the foreground what runs asked for.
 
 Everything lives in numba's cache folder for these sources (:func:`vanpos.numba_cache.configure`, whose name
-changes with any compiled source), under names carrying :func:`machine_tag` (the CPU's features, the Python
-and numpy the module is built for): another machine sharing the folder (a home on a network share) never
+changes with any compiled source), under names carrying :func:`machine_tag` (the CPU's features, the Python,
+numpy and numba the module is built for and with): another machine sharing the folder (a home on a network share) never
 loads a module built for a CPU it lacks. Where the build fails (no C compiler, no ``setuptools``), the
 failure is written in the folder's log and not retried for the same wants; runs go on with numba.
 ``VANPOS_AOT=0`` turns the whole of it off.

@@ -253,8 +253,8 @@ FORMAT = 1
 
 def machine_tag():
     """12 hex digits naming what the ahead-of-time module's machine code is built for: the CPU's architecture
-    and model and features (``/proc/cpuinfo``'s, where there is one), the Python (its ABI) and numpy (the C API
-    the module is built against)."""
+    and model and features (``/proc/cpuinfo``'s, where there is one), the Python (its ABI), numpy (the C API
+    the module is built against) and numba (whose compiler made it: after an upgrade, the new one's code)."""
     features = ""
     try:
         with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
@@ -265,8 +265,20 @@ def machine_tag():
                     break  # the first processor's block
     except OSError:
         pass
-    text = "\n".join((platform.machine(), features, sys.implementation.cache_tag, sys.version, np.__version__))
+    text = "\n".join((platform.machine(), features, sys.implementation.cache_tag, sys.version, np.__version__,
+                      _numba_version()))
     return hashlib.sha1(text.encode()).hexdigest()[:12]
+
+
+def _numba_version():
+    """numba's version file's text, read without importing numba ("" where it cannot be found)."""
+    try:
+        import importlib.util
+
+        spec = importlib.util.find_spec("numba")
+        return Path(spec.origin).with_name("_version.py").read_text(errors="replace")
+    except (ImportError, AttributeError, TypeError, OSError, ValueError):
+        return ""
 
 
 def aot_paths(folder, tag=None):
