@@ -140,14 +140,29 @@ def read_inputs(project: Project):
 def return_freed_memory():
     """glibc: arrays of 256 KiB or more in their own mappings, given back to the system when freed. By default
     glibc raises that threshold as large arrays come and go, and a long run's freed blocks then stay in the
-    process (a third more resident memory on a 2 h mission). A short run keeps the default: its arrays are then
-    reused instead of mapped afresh, each page faulted in again (0.1-0.25 s of the real drive's ~2 s)."""
+    process (a third more resident memory on a 2 h mission). A short run keeps its freed memory instead
+    (:func:`keep_freed_memory`)."""
+    _mallopt(256 * 1024, 128 * 1024)
+
+
+def keep_freed_memory():
+    """glibc: a short run's arrays below 32 MiB taken from the heap, and its freed memory kept there for the next
+    ones (never trimmed), instead of mapped afresh and each page faulted in again: a page fault cost ~4.4 us on
+    the 2-core virtual machine this was measured on, and the real drive's run made 94-131 thousand of them with
+    glibc's defaults, ~79 thousand with these. Its resident memory grows by what its heap held at its peak (the
+    drive's: ~215 -> ~270 MiB). A long run returns to :func:`return_freed_memory` once it knows its length."""
+    _mallopt(32 * 2**20, 2**30)
+
+
+def _mallopt(mmap_threshold, trim_threshold):
     import ctypes
     import sys
 
     if sys.platform.startswith("linux"):
         try:
-            ctypes.CDLL(None).mallopt(-3, 256 * 1024)  # M_MMAP_THRESHOLD, fixed
+            libc = ctypes.CDLL(None)
+            libc.mallopt(-3, mmap_threshold)  # M_MMAP_THRESHOLD, fixed
+            libc.mallopt(-1, trim_threshold)  # M_TRIM_THRESHOLD
         except (OSError, AttributeError):
             pass
 
@@ -158,14 +173,18 @@ READ_BESIDE_BYTES = 64 * 2**20
 that, and handing its arrays over (a pickle through a pipe) would hold them twice."""
 
 
+def _input_bytes(project: Project):
+    """The size of every file ``project`` reads, together."""
+    return sum(Path(f).stat().st_size for f in project_inputs(project) if Path(f).is_file())
+
+
 def _read_beside(outputs, project: Project, fork=True):
     """A function giving :func:`read_inputs` of ``project``, read meanwhile in a forked process (:func:`_forked`)
     where that helps (small inputs, see :data:`READ_BESIDE_BYTES`, and numba to start here: not where the
     ahead-of-time module serves the filter, :mod:`vanpos.aot`, whose start takes milliseconds), else read here
     and now. Only a complete reading comes back from the fork: where it failed (a user mistake, or the process
     died) the inputs are read again here, so each error is raised, and worded, as it always is."""
-    size = sum(Path(f).stat().st_size for f in project_inputs(project) if Path(f).is_file())
-    fork = fork and size <= READ_BESIDE_BYTES and not numba_cache.ahead_of_time("vanpos.filter.kernel.run_forward")
+    fork = fork and _input_bytes(project) <= READ_BESIDE_BYTES and not numba_cache.ahead_of_time("vanpos.filter.kernel.run_forward")
     wait = _forked(outputs, read_inputs, project) if fork else None
     if wait is None:
         inputs = read_inputs(project)
@@ -348,6 +367,8 @@ def _run(project: Project, outputs, outages, progress, fork_writers=True):
     from vanpos.io.outputset import input_checksums
 
     progress(f"1/6 reading {project.imu.file.name} and {len(project.gnss)} GNSS file(s)")
+    if _input_bytes(project) <= READ_BESIDE_BYTES:  # a short run, most likely (a long one says so once read)
+        keep_freed_memory()
     inputs = _read_beside(outputs, project, fork_writers)  # while numba starts here
     checksums = input_checksums(project_inputs(project))
     from vanpos.filter.integration import PARKED_START_S, Antenna, HeadingSeries, integrate
