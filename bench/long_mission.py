@@ -187,6 +187,7 @@ def main():
     parser.add_argument("--work", type=Path, default=Path("bench-long-missions"))
     parser.add_argument("--simulate", action="store_true", help="only simulate the missions' data sets")
     args = parser.parse_args()
+    args.work = args.work.resolve()  # the project file names its data absolutely
     args.work.mkdir(parents=True, exist_ok=True)
     if args.simulate:
         for hours in args.hours:
