@@ -168,3 +168,18 @@ def test_a_run_served_by_the_built_module_writes_numbas_files_without_numba(sim_
         for key in ("wall_time_s", "compiled", "outputs_dir", "outputs"):
             log.pop(key)
     assert log_a == log_b
+
+
+def test_a_manifest_or_module_that_is_not_as_expected_leaves_every_call_to_numba(tmp_path):
+    paths = numba_cache.aot_paths(tmp_path)
+    assert numba_cache.load_aot(tmp_path) == (None, {})  # none built
+    paths["manifest"].write_text("{not json")
+    assert numba_cache.load_aot(tmp_path) == (None, {})
+    manifest = {"format": numba_cache.FORMAT, "module": "vanpos_aot_x", "file": "vanpos_aot_x.so",
+                "functions": {"vanpos.filter.kalman.pack_symmetric": [[["t"], "f0"]]}}
+    aot.write_json(paths["manifest"], manifest)
+    assert numba_cache.load_aot(tmp_path) == (None, {})  # its file missing
+    (tmp_path / "vanpos_aot_x.so").write_bytes(b"\x7fELF truncated")
+    assert numba_cache.load_aot(tmp_path) == (None, {})  # not a module
+    aot.write_json(paths["manifest"], {**manifest, "format": numba_cache.FORMAT + 1})
+    assert numba_cache.load_aot(tmp_path) == (None, {})  # another layout
