@@ -183,3 +183,12 @@ def test_a_manifest_or_module_that_is_not_as_expected_leaves_every_call_to_numba
     assert numba_cache.load_aot(tmp_path) == (None, {})  # not a module
     aot.write_json(paths["manifest"], {**manifest, "format": numba_cache.FORMAT + 1})
     assert numba_cache.load_aot(tmp_path) == (None, {})  # another layout
+
+
+def test_a_run_the_module_serves_is_not_announced_as_a_first_compile(tmp_path, monkeypatch):
+    """numba's cache for another install of the same sources may be empty while the shared module serves it."""
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))  # an empty cache folder
+    monkeypatch.setattr(numba_cache, "_AOT_TABLE", {})
+    assert not numba_cache.filled()
+    monkeypatch.setattr(numba_cache, "_AOT_TABLE", {"vanpos.filter.kernel.run_forward": {("t",): print}})
+    assert numba_cache.filled() and not numba_cache.filled(tmp_path)

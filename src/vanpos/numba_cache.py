@@ -424,7 +424,10 @@ def prune(folder: Path, keep_days=KEEP_DAYS, now=None):
 def filled(folder=None):
     """Whether the cache folder (default: the one :func:`configure` chose) holds the compiled forward loop: where
     it does not (the first run after an install, an upgrade or an edit of a compiled source), the run compiles
-    the loops for this machine first, about a minute. A guess from the file names, for the progress output."""
+    the loops for this machine first, about a minute. A guess from the file names, for the progress output.
+    Where the ahead-of-time module holds the forward loop (default folder only), no compiling is needed: True."""
+    if folder is None and ahead_of_time("vanpos.filter.kernel.run_forward"):
+        return True
     folder = folder or os.environ.get("NUMBA_CACHE_DIR")
     if not folder:
         return False
