@@ -192,3 +192,56 @@ def test_a_run_the_module_serves_is_not_announced_as_a_first_compile(tmp_path, m
     assert not numba_cache.filled()
     monkeypatch.setattr(numba_cache, "_AOT_TABLE", {"vanpos.filter.kernel.run_forward": {("t",): print}})
     assert numba_cache.filled() and not numba_cache.filled(tmp_path)
+
+
+def test_a_call_from_another_thread_waits_until_the_modules_dispatchers_are_whole(tmp_path, monkeypatch):
+    """A dispatcher handed out while its module's globals were still being copied compiled over a half-filled
+    copy ("Untyped global name 'np'" in the smoother's gains, seen in a Dask worker of the batch test: a pass's
+    gains thread and the caller's settle both call them). The second thread's call now waits for the first's
+    making, then runs."""
+    import threading
+
+    import numba
+
+    (tmp_path / "vanpos_race_b.py").write_text(
+        "from vanpos.numba_cache import njit\n\n\n@njit(cache=False)\ndef g(x):\n    return x * 2.0\n")
+    (tmp_path / "vanpos_race_a.py").write_text(
+        "from vanpos.numba_cache import njit\nfrom vanpos_race_b import g\n\n\n@njit(cache=False)\ndef f(x):\n"
+        "    return h(g(x))\n\n\n@njit(cache=False)\ndef h(x):\n    return x + 1.0\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    entered, release = threading.Event(), threading.Event()
+    real = numba.njit
+
+    def slow_njit(*args, **options):  # numba's njit, held up while making module b's (inside a's making)
+        decorate = real(*args, **options)
+
+        def wrapped(func):
+            if func.__module__ == "vanpos_race_b":
+                entered.set()
+                release.wait(30)
+            return decorate(func)
+
+        return wrapped
+
+    monkeypatch.setattr(numba, "njit", slow_njit)
+    import vanpos_race_a
+
+    results, errors = {}, []
+
+    def call(label):
+        try:
+            results[label] = vanpos_race_a.f(1.0)
+        except Exception as exc:  # noqa: BLE001 -- collected for the assertion
+            errors.append(exc)
+
+    first = threading.Thread(target=call, args=("first",))
+    first.start()
+    assert entered.wait(30)
+    second = threading.Thread(target=call, args=("second",))
+    second.start()
+    second.join(0.5)
+    assert not errors and second.is_alive()  # waiting for the lock, not compiling over a half-filled copy
+    release.set()
+    first.join(60)
+    second.join(60)
+    assert not errors and results == {"first": 3.0, "second": 3.0}

@@ -84,6 +84,8 @@ runs that called numba for want of it ask for one to be built. ``VANPOS_AOT=0`` 
 _LOCK = threading.RLock()
 _BY_MODULE = {}  # module name -> its Compiled functions, in definition order
 _JIT_GLOBALS = {}  # module name -> the globals numba compiles that module's functions with
+_PENDING = {}  # Compiled -> its dispatcher, made but not handed out yet (its globals being filled)
+_MAKING = 0  # depth of _jit_module calls under way (in the thread holding _LOCK)
 _AOT_TABLE = None  # None: not looked for yet; else {qualified name: {argument key: ahead-of-time function}}
 _AOT_MODULE = None
 SERVED = {}
@@ -176,30 +178,55 @@ def declare_ahead_of_time(compiled, example):
 
 
 def dispatcher(compiled):
-    """numba's dispatcher of ``compiled`` (made, with its module's others, on the first call: numba imported)."""
+    """numba's dispatcher of ``compiled``, made with its module's others on the first call (numba imported).
+
+    A dispatcher is handed out only once the globals it compiles with are complete: another thread's call
+    meanwhile (a smoother's gains thread, a Dask worker's second task) waits for the lock instead of compiling
+    over a half-filled copy (numba then says "Untyped global name"). Modules made while filling another's
+    globals are handed out with it, at the end of the outermost making."""
+    made = compiled._dispatcher
+    if made is not None:
+        return made
     with _LOCK:
         if compiled._dispatcher is None:
+            if compiled in _PENDING:  # this thread is filling its module's globals (a cycle of imports)
+                return _PENDING[compiled]
             _jit_module(compiled.py_func.__module__)
-        return compiled._dispatcher
+        return compiled._dispatcher if compiled._dispatcher is not None else _PENDING[compiled]
 
 
 def _jit_module(name):
     """Make numba's dispatchers of module ``name``'s compiled functions, over a copy of the module's globals
-    in which every :class:`Compiled` (its own and those it imported) is numba's dispatcher."""
+    in which every :class:`Compiled` (its own and those it imported) is numba's dispatcher; called holding
+    :data:`_LOCK`."""
     import types
 
     load_blas()
     import numba
 
-    namespace = _JIT_GLOBALS[name] = {}
+    global _MAKING
+    namespace = {}
     for compiled in _BY_MODULE.get(name, ()):
         f = compiled.py_func
         copy = types.FunctionType(f.__code__, namespace, f.__name__, f.__defaults__, f.__closure__)
         copy.__qualname__, copy.__module__, copy.__doc__ = f.__qualname__, f.__module__, f.__doc__
         copy.__kwdefaults__ = f.__kwdefaults__
-        compiled._dispatcher = numba.njit(**compiled.options)(copy)
-    for key, value in vars(sys.modules[name]).items():
-        namespace[key] = dispatcher(value) if isinstance(value, Compiled) else value
+        _PENDING[compiled] = numba.njit(**compiled.options)(copy)
+    _MAKING += 1
+    try:
+        for key, value in vars(sys.modules[name]).items():
+            namespace[key] = dispatcher(value) if isinstance(value, Compiled) else value
+        _JIT_GLOBALS[name] = namespace
+    except BaseException:
+        for compiled in _BY_MODULE.get(name, ()):
+            _PENDING.pop(compiled, None)
+        raise
+    finally:
+        _MAKING -= 1
+    if _MAKING == 0:  # every module made here is whole: hand their dispatchers out
+        for compiled, made in list(_PENDING.items()):
+            compiled._dispatcher = made
+        _PENDING.clear()
 
 
 def argument_key(value):
