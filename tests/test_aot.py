@@ -245,3 +245,21 @@ def test_a_call_from_another_thread_waits_until_the_modules_dispatchers_are_whol
     first.join(60)
     second.join(60)
     assert not errors and results == {"first": 3.0, "second": 3.0}
+
+
+def test_at_hand_is_the_modules_function_else_numbas_only_where_numba_runs(monkeypatch):
+    import numba
+
+    from vanpos.io import number_text
+
+    assert sys.modules["numba"] is numba  # running in this process
+
+    f, args = number_text.parse_rows, number_text._example()
+    monkeypatch.setattr(numba_cache, "AOT", True)
+    monkeypatch.setattr(numba_cache, "WANTED", set())
+    monkeypatch.setattr(f, "_aot", {argument_key(args): print})
+    assert f.at_hand(args) is print and numba_cache.WANTED == set()
+    monkeypatch.setattr(f, "_aot", None)
+    assert f.at_hand(args) is f  # numba runs
+    monkeypatch.delitem(sys.modules, "numba")
+    assert f.at_hand(args) is None and numba_cache.WANTED == {(f.qualified, argument_key(args))}

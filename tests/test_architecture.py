@@ -18,13 +18,13 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src" / "vanpos"
 LEVELS = [
     ("base", ["vanpos", "vanpos.units", "vanpos.earth", "vanpos.geodesy", "vanpos.rotation", "vanpos.timescale",
-              "vanpos.errors", "vanpos.containers", "vanpos.grades", "vanpos.numba_cache", "vanpos.aot"]),
+              "vanpos.errors", "vanpos.containers", "vanpos.grades", "vanpos.numba_cache"]),
     ("io", ["vanpos.io"]),
     ("models", ["vanpos.ins", "vanpos.georef.camera", "vanpos.georef.angles", "vanpos.georef.crs",
                 "vanpos.georef.exterior"]),
     ("algorithms", ["vanpos.filter", "vanpos.sim", "vanpos.georef.calibrate", "vanpos.georef.intersect",
                     "vanpos.georef.products", "vanpos.georef.export", "vanpos.evaluation", "vanpos.catalogue"]),
-    ("pipelines", ["vanpos.project", "vanpos.runlog", "vanpos.process", "vanpos.init", "vanpos.simulated", "vanpos.georef.project",
+    ("pipelines", ["vanpos.aot", "vanpos.project", "vanpos.runlog", "vanpos.process", "vanpos.init", "vanpos.simulated", "vanpos.georef.project",
                    "vanpos.georef.run", "vanpos.georef", "vanpos.report", "vanpos.project_keys"]),
     ("front", ["vanpos.cli", "vanpos.demo", "vanpos.georef.demo", "vanpos.docgen", "vanpos.batch", "vanpos.montecarlo"]),
 ]

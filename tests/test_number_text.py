@@ -115,9 +115,15 @@ def test_a_damaged_table_reads_the_same_with_and_without_the_compiled_reader(see
     path = Path(tempfile.mkdtemp(prefix="vanpos-clean-")) / name
     used = []
 
-    def compiled(args):
+    def parsing(*args):  # the compiled reader, counted where it actually parses
         used.append(1)
-        return parse_rows
+        return parse_rows(*args)
+
+    def compiled(args):
+        return parsing
+
+    def none(args):
+        return None
 
     @settings(max_examples=int(os.environ.get("VANPOS_FUZZ_EXAMPLES", 60)), deadline=None,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
@@ -125,16 +131,19 @@ def test_a_damaged_table_reads_the_same_with_and_without_the_compiled_reader(see
     def check(damaged):
         path.write_bytes(damaged)
         with monkeypatch.context() as m:
-            m.setattr(number_text.parse_rows, "ahead_of_time", compiled, raising=False)
+            m.setattr(number_text.parse_rows, "at_hand", compiled, raising=False)
             with_it = _outcome(reader, path)
-        without = _outcome(reader, path)
+        with monkeypatch.context() as m:  # numba runs in this process: say the compiled reader is not at hand
+            m.setattr(number_text.parse_rows, "at_hand", none, raising=False)
+            without = _outcome(reader, path)
         assert with_it[0] == without[0], (with_it, without)
         assert _same(with_it[1], without[1]), (with_it, without)
 
     check()
     path.write_bytes(data)
+    used.clear()
     with monkeypatch.context() as m:
-        m.setattr(number_text.parse_rows, "ahead_of_time", compiled, raising=False)
+        m.setattr(number_text.parse_rows, "at_hand", compiled, raising=False)
         _outcome(reader, path)
     if name in ("imu_table.csv", "table.csv", "wheels.csv"):
-        assert used, "the undamaged table never reached the compiled reader"
+        assert used, "the undamaged table was never parsed by the compiled reader"

@@ -36,6 +36,7 @@ import time
 from pathlib import Path
 
 from vanpos import numba_cache
+from vanpos.io.atomic import atomic_open
 from vanpos.numba_cache import FORMAT, aot_entries, aot_paths, key_tuples, machine_tag, read_json
 
 STALE_LOCK_S = 3600.0
@@ -48,11 +49,22 @@ RETRY_FAILED_S = 86400.0
 
 
 def write_json(path, value):
-    """``value`` as JSON into ``path``, through a temporary file renamed (a reader never sees half of it)."""
-    path = Path(path)
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    temporary.write_text(json.dumps(value))
-    os.replace(temporary, path)
+    """``value`` as JSON into ``path``, atomically (:func:`vanpos.io.atomic.atomic_open`)."""
+    with atomic_open(path) as handle:
+        json.dump(value, handle)
+
+
+def _held(paths):
+    """The manifest in ``paths`` (``{}`` where there is none of this layout) and its (name, key) entries."""
+    manifest = read_json(paths["manifest"]) or {}
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        return {}, set()
+    return manifest, {(name, key) for name, key, _ in aot_entries(manifest)}
+
+
+def _written(paths):
+    """The (name, key) wants written down in ``paths``."""
+    return {(name, key_tuples(key)) for name, key in (read_json(paths["wanted"]) or [])}
 
 
 def numba_type(key):
@@ -74,12 +86,11 @@ def numba_type(key):
     raise ValueError(f"no numba type for the argument key {key!r}")
 
 
-def _wanted_now(folder, paths):
+def _wanted_now(paths):
     """What this run's numba calls (:data:`vanpos.numba_cache.WANTED`) add to the manifest's entries and the
     wants already written down: the set of (name, key) a build should hold, or None where there is nothing new."""
-    manifest = read_json(paths["manifest"]) or {}
-    have = {(name, key) for name, key, _ in aot_entries(manifest)} if manifest.get("format") == FORMAT else set()
-    written = {(name, key_tuples(key)) for name, key in (read_json(paths["wanted"]) or [])}
+    _, have = _held(paths)
+    written = _written(paths)
     new = {(name, key) for name, key in numba_cache.WANTED if _known(key)} - have
     if not new - written:
         return None
@@ -102,7 +113,7 @@ def request_build(folder=None):
         if not (numba_cache.AOT and folder and numba_cache.WANTED):
             return False
         paths = aot_paths(folder)
-        wanted = _wanted_now(folder, paths)
+        wanted = _wanted_now(paths)
         if wanted is None:
             return False
         write_json(paths["wanted"], sorted([list(k) for k in wanted], key=json.dumps))
@@ -172,9 +183,8 @@ def build(folder, log=print):
         log("another build is under way")
         return 0
     try:
-        manifest = read_json(paths["manifest"]) or {}
-        entries = {(n, k) for n, k, _ in aot_entries(manifest)} if manifest.get("format") == FORMAT else set()
-        wanted = {(name, key_tuples(key)) for name, key in (read_json(paths["wanted"]) or [])}
+        manifest, entries = _held(paths)
+        wanted = _written(paths)
         entries |= wanted | declared()
         if not entries:
             log("nothing asked for")
@@ -296,6 +306,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.nice and hasattr(os, "nice"):
         os.nice(19)
+
     def log(text):
         print(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {text}", flush=True)
 

@@ -415,10 +415,10 @@ def main(argv=None):
 
 def run():
     """The ``vanpos`` command: :func:`main`; where numba served compiled calls the ahead-of-time module lacks, a
-    build of it started in the background (:func:`vanpos.aot.request_build`); then an exit without the interpreter's teardown (freeing a
-    run's arrays and compiled code one by one costs ~0.3 s, and every output is already complete and
-    closed by then: the output set committed, the writers joined, the Dask client closed). An exception
-    :func:`main` did not turn into an exit code unwinds as usual, with its traceback."""
+    build of it started in the background (:func:`vanpos.aot.request_build`); then an exit without the
+    interpreter's teardown (freeing a run's arrays and compiled code one by one costs ~0.3 s, and every output
+    is already complete and closed by then: the output set committed, the writers joined, the Dask client
+    closed). An exception :func:`main` did not turn into an exit code unwinds as usual, with its traceback."""
     import os
 
     code = main()

@@ -126,32 +126,33 @@ class Compiled:
     def __call__(self, *args, **kwargs):
         if kwargs or len(args) < self._nargs:
             args = self._bound(args, kwargs)
-        table = self._aot
-        if table is False:
-            table = self._aot = aot_table().get(self.qualified)
-        if table is not None:
-            function = table.get(argument_key(args))
-            if function is not None:
-                SERVED[self.qualified] = "ahead_of_time"
-                return function(*args)
-        if AOT:
-            WANTED.add((self.qualified, argument_key(args)))
+        function = self._ahead(args)
+        if function is not None:
+            return function(*args)
         SERVED[self.qualified] = "numba"
         return (self._dispatcher or dispatcher(self))(*args)
 
-    def ahead_of_time(self, args):
-        """The ahead-of-time module's function for the arguments ``args`` (a tuple, every argument given), or
-        None (and, where :data:`AOT` is on, the want of it written down for the next build): for a caller that
-        has a plain-Python way and takes the compiled one only where it is at hand without numba's start."""
+    def _ahead(self, args):
+        """The ahead-of-time module's function for ``args`` (every argument given), or None (and, where
+        :data:`AOT` is on, the want of it written down for the next build)."""
         table = self._aot
         if table is False:
             table = self._aot = aot_table().get(self.qualified)
         key = argument_key(args)
         function = None if table is None else table.get(key)
-        if function is None and AOT:
-            WANTED.add((self.qualified, key))
-        elif function is not None:
+        if function is not None:
             SERVED[self.qualified] = "ahead_of_time"
+        elif AOT:
+            WANTED.add((self.qualified, key))
+        return function
+
+    def at_hand(self, args):
+        """What runs this function on ``args`` (a tuple, every argument given) without a start of numba's: the
+        ahead-of-time module's function, or this one where numba is running already; else None (the want of
+        the module's written down). For a caller with a plain-Python or numpy way beside it."""
+        function = self._ahead(args)
+        if function is None and "numba" in sys.modules:
+            return self
         return function
 
     def _bound(self, args, kwargs):
@@ -213,20 +214,19 @@ def _jit_module(name):
         copy.__kwdefaults__ = f.__kwdefaults__
         _PENDING[compiled] = numba.njit(**compiled.options)(copy)
     _MAKING += 1
+    whole = False
     try:
         for key, value in vars(sys.modules[name]).items():
             namespace[key] = dispatcher(value) if isinstance(value, Compiled) else value
         _JIT_GLOBALS[name] = namespace
-    except BaseException:
-        for compiled in _BY_MODULE.get(name, ()):
-            _PENDING.pop(compiled, None)
-        raise
+        whole = True
     finally:
         _MAKING -= 1
-    if _MAKING == 0:  # every module made here is whole: hand their dispatchers out
-        for compiled, made in list(_PENDING.items()):
-            compiled._dispatcher = made
-        _PENDING.clear()
+        if _MAKING == 0:  # the outermost making: every module made in it is whole (or it failed: none is)
+            if whole:
+                for compiled, made in _PENDING.items():
+                    compiled._dispatcher = made
+            _PENDING.clear()
 
 
 def argument_key(value):
@@ -377,12 +377,6 @@ def served():
     for name, by in sorted(SERVED.items()):
         out[by].append(name)
     return out
-
-
-def loaded():
-    """Whether compiled code is at hand without a start of numba's (numba imported, or the ahead-of-time module
-    loaded): where it is not, a few numbers are better formatted by Python."""
-    return "numba" in sys.modules or _AOT_MODULE is not None
 
 
 def cache_key(root=None, sources=COMPILED_SOURCES):

@@ -150,7 +150,9 @@ def keep_freed_memory():
     ones (never trimmed), instead of mapped afresh and each page faulted in again: a page fault cost ~4.4 us on
     the 2-core virtual machine this was measured on, and the real drive's run made 94-131 thousand of them with
     glibc's defaults, ~79 thousand with these. Its resident memory grows by what its heap held at its peak (the
-    drive's: ~215 -> ~270 MiB). A long run returns to :func:`return_freed_memory` once it knows its length."""
+    drive's: ~215 -> ~270 MiB). A long run returns to :func:`return_freed_memory` once it knows its length.
+    32 MiB is the largest mmap threshold glibc takes on a 64-bit machine (its DEFAULT_MMAP_THRESHOLD_MAX); the
+    trim threshold, 1 GiB, is "never" for such a run."""
     _mallopt(32 * 2**20, 2**30)
 
 
@@ -180,11 +182,11 @@ def _input_bytes(project: Project):
 
 def _read_beside(outputs, project: Project, fork=True):
     """A function giving :func:`read_inputs` of ``project``, read meanwhile in a forked process (:func:`_forked`)
-    where that helps (small inputs, see :data:`READ_BESIDE_BYTES`, and numba to start here: not where the
-    ahead-of-time module serves the filter, :mod:`vanpos.aot`, whose start takes milliseconds), else read here
-    and now. Only a complete reading comes back from the fork: where it failed (a user mistake, or the process
-    died) the inputs are read again here, so each error is raised, and worded, as it always is."""
-    fork = fork and _input_bytes(project) <= READ_BESIDE_BYTES and not numba_cache.ahead_of_time("vanpos.filter.kernel.run_forward")
+    where that helps (``fork``: small inputs, see :data:`READ_BESIDE_BYTES`; and numba to start here, not where
+    the ahead-of-time module serves the filter, :mod:`vanpos.aot`, whose start takes milliseconds), else read
+    here and now. Only a complete reading comes back from the fork: where it failed (a user mistake, or the
+    process died) the inputs are read again here, so each error is raised, and worded, as it always is."""
+    fork = fork and not numba_cache.ahead_of_time("vanpos.filter.kernel.run_forward")
     wait = _forked(outputs, read_inputs, project) if fork else None
     if wait is None:
         inputs = read_inputs(project)
@@ -367,9 +369,10 @@ def _run(project: Project, outputs, outages, progress, fork_writers=True):
     from vanpos.io.outputset import input_checksums
 
     progress(f"1/6 reading {project.imu.file.name} and {len(project.gnss)} GNSS file(s)")
-    if _input_bytes(project) <= READ_BESIDE_BYTES:  # a short run, most likely (a long one says so once read)
+    small = _input_bytes(project) <= READ_BESIDE_BYTES
+    if small:  # a short run, most likely (a long one says so once read)
         keep_freed_memory()
-    inputs = _read_beside(outputs, project, fork_writers)  # while numba starts here
+    inputs = _read_beside(outputs, project, small and fork_writers)  # while numba starts here
     checksums = input_checksums(project_inputs(project))
     from vanpos.filter.integration import PARKED_START_S, Antenna, HeadingSeries, integrate
     from vanpos.filter.forward import ForwardSource, WholeSource, bracketing

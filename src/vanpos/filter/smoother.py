@@ -129,10 +129,9 @@ class GainsAhead:
     def settle(self):
         """Return once every block handed over is made and the thread is done: before this process forks (a
         writer), which must not inherit a lock a running thread holds (numba's compiler lock, or
-        :mod:`vanpos.numba_cache`'s, taken as it loads a compiled loop). The blocks the thread has not begun are made here meanwhile, the last first
-        (the calling thread would only wait: two cores on the gains the pass left behind, not one)."""
-        self._open = False
-        self._chunks = []
+        :mod:`vanpos.numba_cache`'s, taken as it loads a compiled loop). The blocks the thread has not begun are
+        made here meanwhile, the last first (the calling thread would only wait: two cores on the gains the pass
+        left behind, not one)."""
         try:
             for start in sorted(self._blocks, reverse=True):
                 future = self._blocks[start]

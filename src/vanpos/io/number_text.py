@@ -23,7 +23,7 @@ _MAX_EXACT = 2**53
 
 @njit(cache=True, nogil=True)
 def parse_rows(buf, n, delimiter, comment, first_line, out, line_numbers):
-    """Parse the clean table text ``buf`` (uint8) into ``out`` (rows, ``n``) float64 and ``line_numbers``
+    """Parse the clean table text ``buf`` (uint8, ASCII: :func:`_arguments` checks) into ``out`` (rows, ``n``) float64 and ``line_numbers``
     (rows,) int64, the line of ``buf``'s first line being ``first_line``; ``delimiter`` a byte, or 32 for
     runs of blanks. Returns the number of rows, or -1 where the text is not clean (see the module) or holds
     more rows than ``out``."""
@@ -51,8 +51,6 @@ def parse_rows(buf, n, delimiter, comment, first_line, out, line_numbers):
         if c == comment:  # a comment line: skipped to its end, any bytes but a lone CR
             while pos < size and buf[pos] != 10:
                 if buf[pos] == 13 and not (pos + 1 < size and buf[pos + 1] == 10):
-                    return -1
-                if buf[pos] >= 128:
                     return -1
                 pos += 1
             pos += 1
@@ -132,8 +130,7 @@ def parse_rows(buf, n, delimiter, comment, first_line, out, line_numbers):
                 return -1
         while pos < size and buf[pos] != 10:  # the fields after the n-th, ignored: plain bytes only
             c = buf[pos]
-            if c == comment or c >= 128 or (c < 32 and c != 9 and not (c == 13 and pos + 1 < size
-                                                                       and buf[pos + 1] == 10)):
+            if c == comment or (c < 32 and c != 9 and not (c == 13 and pos + 1 < size and buf[pos + 1] == 10)):
                 return -1
             pos += 1
         line_numbers[row] = line
@@ -156,11 +153,14 @@ def _arguments(lines, n, delimiter, header_lines, comment):
 
 def clean_rows(lines, n, delimiter, header_lines, comment):
     """:func:`parse_rows` of ``lines`` (the file's text lines) after ``header_lines``: (rows (N, n), their
-    1-based line numbers), or None where the text is not clean or no compiled code is at hand cheaply (the
-    ahead-of-time module lacks it: :meth:`vanpos.numba_cache.Compiled.ahead_of_time`; numba's start would cost
-    more than numpy's reading of a table of a few megabytes)."""
+    1-based line numbers), or None where the text is not clean or no compiled code is at hand without numba's
+    start (:meth:`vanpos.numba_cache.Compiled.at_hand`: that start would cost more than numpy's reading of a
+    table of a few megabytes). The arguments' types are those of :func:`_example`'s, so what is at hand is
+    asked with those before the text is joined and the rows allocated."""
+    if parse_rows.at_hand(_example()) is None:
+        return None
     args = _arguments(lines, n, delimiter, header_lines, comment)
-    function = None if args is None else parse_rows.ahead_of_time(args)
+    function = None if args is None else parse_rows.at_hand(args)
     if function is None:
         return None
     rows = function(*args)
@@ -169,4 +169,9 @@ def clean_rows(lines, n, delimiter, header_lines, comment):
     return args[5][:rows], args[6][:rows]
 
 
-declare_ahead_of_time(parse_rows, lambda: _arguments(["1,2\n"], 2, ",", 0, "#"))
+def _example():
+    """Arguments of the types :func:`clean_rows` passes (a two-number line)."""
+    return _arguments(["1,2\n"], 2, ",", 0, "#")
+
+
+declare_ahead_of_time(parse_rows, _example)

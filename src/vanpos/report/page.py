@@ -20,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 
-from vanpos import numba_cache
 from vanpos.io.atomic import atomic_open
 
 STYLE = ("body{font-family:system-ui,sans-serif;max-width:1400px;margin:auto;padding:0 12px;color:#222}"
@@ -70,9 +69,9 @@ def numbers(values, significant=SIGNIFICANT):
     """``values`` as a JSON array (:class:`Series`) rounded to ``significant`` digits of its largest
     magnitude, trailing zeros dropped; NaN and inf become null (a gap in a plotted line). Printed as
     ``printf``'s ``%.Nf`` prints: by the compiled fixed-point formatter
-    (:func:`vanpos.io.fixed_text.format_rows`) in a process that has compiled code at hand already (numba or
-    the ahead-of-time module loaded: a run's report), else by Python, number by number (a batch's page, whose
-    process would otherwise import numba for it: 0.4 s); the text is the same."""
+    (:func:`vanpos.io.fixed_text.format_rows`) where it is at hand without a start of numba's
+    (:meth:`vanpos.numba_cache.Compiled.at_hand`: a run's report), else by Python, number by number (a batch's
+    page, whose process would otherwise start numba for it: 0.4 s); the text is the same."""
     a = np.asarray(values, dtype=float).ravel()
     finite = np.isfinite(a)
     if not np.any(finite):
@@ -82,11 +81,13 @@ def numbers(values, significant=SIGNIFICANT):
     if decimals < 0:
         a = np.round(a, decimals)
     d = max(decimals, 0)
-    if numba_cache.loaded():
-        from vanpos.io.fixed_text import format_rows
+    from vanpos.io.fixed_text import format_rows
 
-        buf = np.empty(a.size * (d + 19) + 1, np.uint8)
-        used = format_rows(a[None, :], np.full(a.size, d, np.int64), ord(","), buf, True)
+    args = (a[None, :], np.full(a.size, d, np.int64), ord(","), np.empty(a.size * (d + 19) + 1, np.uint8), True)
+    function = format_rows.at_hand(args)
+    if function is not None:
+        buf = args[3]
+        used = function(*args)
         if used >= 0:  # else a magnitude beyond it: Python's, below
             text = bytes(memoryview(buf)[:used])
             if not finite.all():
