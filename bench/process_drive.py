@@ -40,11 +40,11 @@ def one(config, out, extra=(), numba_only=False):
 
 
 def wait_for_build():
-    """Wait while a build of the ahead-of-time module runs (:func:`vanpos.aot.request_build`)."""
-    from vanpos import numba_cache
+    """Wait while a build of the ahead-of-time module runs (:func:`vanpos.aot.request_build`); a lock its
+    builder left behind when killed does not hold the bench up."""
+    from vanpos import aot
 
-    lock = numba_cache.aot_paths(numba_cache.aot_folder())["lock"]
-    while lock.exists():
+    while aot.build_under_way():
         time.sleep(0.5)
 
 

@@ -116,11 +116,12 @@ def test_a_build_that_cannot_compile_is_written_down_and_not_retried(tmp_path, m
 
 def test_a_held_lock_stops_a_second_build_and_a_stale_one_does_not(tmp_path):
     lock = numba_cache.aot_paths(tmp_path)["lock"]
-    assert aot._take_lock(lock) and not aot._take_lock(lock)
+    assert not aot.build_under_way(tmp_path)
+    assert aot._take_lock(lock) and not aot._take_lock(lock) and aot.build_under_way(tmp_path)
     lock.write_text(f"{os.getpid()} {time.time() - 2 * aot.STALE_LOCK_S}")
-    assert aot._take_lock(lock)
+    assert not aot.build_under_way(tmp_path) and aot._take_lock(lock)
     lock.write_text(f"{2**22 + 12345} {time.time()}")  # a process that does not exist
-    assert aot._take_lock(lock)
+    assert not aot.build_under_way(tmp_path) and aot._take_lock(lock)
 
 
 def _product_bytes(out):
@@ -151,7 +152,7 @@ def test_a_run_served_by_the_built_module_writes_numbas_files_without_numba(sim_
         if paths["failed"].exists():
             pytest.fail(paths["log"].read_text())
     assert paths["manifest"].exists(), paths["log"].read_text() if paths["log"].exists() else "no log"
-    while paths["lock"].exists() and time.time() < deadline:
+    while aot.build_under_way(tmp_path / "aot") and time.time() < deadline:
         time.sleep(0.2)
     code = ("import sys\nfrom vanpos.cli import main\ncode = main(sys.argv[1:])\n"
             "print('numba imported' if 'numba' in sys.modules else 'no numba')\nsys.exit(code)")

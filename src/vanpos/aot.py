@@ -154,6 +154,13 @@ def _locked(lock):
     return True
 
 
+def build_under_way(folder=None):
+    """Whether a build of the module in ``folder`` (default: this install's) runs now: a lock whose process is
+    alive, not merely a lock file (a build killed with its machine leaves one behind)."""
+    folder = folder or numba_cache.aot_folder()
+    return bool(folder) and _locked(aot_paths(folder)["lock"])
+
+
 def _take_lock(lock):
     """Take ``lock`` (made exclusively; a stale one replaced); False where another build holds it."""
     for _ in range(2):
