@@ -145,5 +145,5 @@ def test_a_damaged_table_reads_the_same_with_and_without_the_compiled_reader(see
     with monkeypatch.context() as m:
         m.setattr(number_text.parse_rows, "at_hand", compiled, raising=False)
         _outcome(reader, path)
-    if name in ("imu_table.csv", "table.csv", "wheels.csv"):
+    if name in ("imu_table.csv", "table.csv", "wheels.csv", "gnss.pos"):
         assert used, "the undamaged table was never parsed by the compiled reader"

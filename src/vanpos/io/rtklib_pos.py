@@ -47,6 +47,16 @@ def _neu_cov_to_ned(cov_enu):
     return flip @ cov_enu @ flip
 
 
+def _plain_numbers(rows, n_fields):
+    """The numeric fields (N, n_fields - 2) of the split data lines ``rows``, read in compiled code where they
+    are plain decimals and that code is at hand (:func:`vanpos.io.number_text.clean_rows`: the numbers
+    ``float()`` reads, ~10 times faster than numpy's conversion of strings); else None."""
+    from vanpos.io.number_text import clean_rows
+
+    got = clean_rows([" ".join(row[2:n_fields]) + "\n" for row in rows], n_fields - 2, None, 0, "%")
+    return None if got is None or len(got[0]) != len(rows) else got[0]
+
+
 def read_pos(path) -> GnssSolution:
     """Read an RTKLIB ``.pos`` file into a GnssSolution (velocity when the file has it)."""
     path = require_file(path)
@@ -76,21 +86,24 @@ def read_pos(path) -> GnssSolution:
     if short is not None:
         raise VanposInputError(f"expected {n_fields} fields, got {len(rows[short])} (truncated line?)",
                                path, lines[short])
-    cells = np.array([row[:n_fields] for row in rows])
+    values = _plain_numbers(rows, n_fields)
+    if values is None:  # not plain decimals (or no compiled reader at hand): numpy's reading, and its errors
+        try:
+            values = np.array([row[2:n_fields] for row in rows]).astype(float)
+        except ValueError:
+            row, col = next((i, j) for i, row in enumerate(rows) for j, x in enumerate(row[2:n_fields])
+                            if not is_number(x))
+            names = header[1:]
+            raise VanposInputError(f"expected a number, got {rows[row][2 + col]!r}", path, lines[row],
+                                   names[col] if col < len(names) else None) from None
+    first, second = [row[0] for row in rows], [row[1] for row in rows]
     try:
-        values = cells[:, 2:].astype(float)
-    except ValueError:
-        row, col = next((i, j) for i, row in enumerate(cells[:, 2:]) for j, x in enumerate(row) if not is_number(x))
-        names = header[1:]
-        raise VanposInputError(f"expected a number, got {cells[row, 2 + col]!r}", path, lines[row],
-                               names[col] if col < len(names) else None) from None
-    try:
-        time = (gps_seconds_from_calendar(cells[:, 0], cells[:, 1]) if calendar
-                else gps_seconds(cells[:, 0].astype(int), cells[:, 1].astype(float)))
+        time = (gps_seconds_from_calendar(first, second) if calendar
+                else gps_seconds(np.array(first).astype(int), np.array(second).astype(float)))
     except ValueError:
         expected = "yyyy/mm/dd hh:mm:ss" if calendar else "week seconds"
-        row = next(i for i, r in enumerate(cells) if not _is_time(r[0], r[1], calendar))
-        raise VanposInputError(f"expected a time as {expected}, got {' '.join(cells[row, :2])!r}", path,
+        row = next(i for i, r in enumerate(rows) if not _is_time(r[0], r[1], calendar))
+        raise VanposInputError(f"expected a time as {expected}, got {' '.join(rows[row][:2])!r}", path,
                                lines[row], "time") from None
     if time_system == "UTC":
         time = utc_to_gps(time)
