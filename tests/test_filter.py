@@ -445,6 +445,35 @@ def test_the_forward_pass_in_chunks_is_the_pass_in_one(short_van_scenario, monke
     np.testing.assert_array_equal(a.P_plus, kept.forward.P_plus)
 
 
+def test_epoch_buffers_hand_out_the_set_touched_meanwhile_and_never_one_in_use():
+    """The forward pass's buffers (:class:`vanpos.filter.forward.EpochBuffers`): each set has the kernel's
+    shapes; the next set is the one made (and written, all zeros) while the last was in use; no set shares memory
+    with another the pass still holds (the record store keeps them); a new capacity makes a new set; closing ends
+    the thread."""
+    import threading
+
+    from vanpos.filter.forward import EpochBuffers
+    from vanpos.filter.layout import N_ESTIMATES, N_PHYSICAL
+
+    buffers = EpochBuffers(10, 3, 4)
+    first = buffers.take(7)
+    assert [a.shape for a in first] == [(7,), (7, 10), (7, 10), (7, 3, 4), (7, 4), (7, N_PHYSICAL), (7, N_ESTIMATES)]
+    assert first[0].dtype == np.int64 and all(a.dtype == np.float64 for a in first[1:])
+    ahead = buffers._ahead[1]
+    for a in first:
+        a.fill(7)  # the pass writes into the set it holds
+    second = buffers.take(7)
+    assert all(x is y for x, y in zip(second, ahead)) and all(not a.any() for a in second)
+    held = [first, second, buffers.take(7), buffers.take(5)]
+    assert held[3][1].shape == (5, 10)
+    for i, a in enumerate(held):
+        for b in held[i + 1:]:
+            assert not any(np.shares_memory(x, y) for x in a for y in b)
+    assert all((a == 7).all() for a in first)  # nothing wrote into a set once handed out
+    buffers.close()
+    assert not any(t.name.startswith("vanpos-epoch-buffers") for t in threading.enumerate())
+
+
 def test_record_store_reads_across_blocks_read_only(tmp_path):
     """Rows across the ends of blocks kept in memory, and from the file, are the rows appended; what a read
     gives cannot be written to (a view of the store's own block where one holds the rows)."""

@@ -298,6 +298,49 @@ works beside the pass, not after it (each call costs some 0.3 ms besides; an 8 h
 held some 80 MB more at its peak)."""
 
 
+class EpochBuffers:
+    """The compiled pass's epoch buffers (:func:`kernel.run_forward`'s ``epoch_out``), a new set per chunk, each
+    next set's memory written once in a thread while the pass fills the current one. Memory a process touches
+    for the first time costs a page fault per 4 KiB (~3.5 us on the 2-core virtual machine this was measured on,
+    where the real drive's first pass made ~17 thousand of them in its records: ~60 ms of the pass's own thread);
+    the thread (``memset``, without the GIL) takes them on the other core. Later passes reuse the memory the
+    earlier ones freed (:func:`vanpos.process.keep_freed_memory`), which the thread then writes for nothing but a
+    fraction of a millisecond per chunk. The contents are not used: the pass writes every row it returns."""
+
+    def __init__(self, packed, n_nav, n):
+        self._shapes = ((), (packed,), (packed,), (n_nav, n), (n,), (N_PHYSICAL,), (N_ESTIMATES,))
+        self._pool = None
+        self._ahead = None  # (capacity, buffers, future of their touching)
+
+    def _new(self, capacity):
+        return tuple(np.empty((capacity,) + shape, np.int64 if i == 0 else float)
+                     for i, shape in enumerate(self._shapes))
+
+    def take(self, capacity):
+        """A set of buffers of ``capacity`` epochs; the next set is made and touched meanwhile."""
+        import ctypes
+        from concurrent.futures import ThreadPoolExecutor
+
+        if self._ahead is not None and self._ahead[0] == capacity:
+            _, buffers, touched = self._ahead
+            touched.result()
+        else:
+            buffers = self._new(capacity)
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="vanpos-epoch-buffers")
+        ahead = self._new(capacity)
+        self._ahead = (capacity, ahead, self._pool.submit(
+            lambda: [ctypes.memset(a.ctypes.data, 0, a.nbytes) for a in ahead]))
+        return buffers
+
+    def close(self):
+        """Wait for the thread and drop the set made ahead (before this process forks a writer)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+        self._ahead = None
+
+
 def new_carry(start_in, n, n_sources):
     """The state the compiled forward pass carries from one call to the next (:func:`kernel.run_forward`),
     at its start: navigation state, previous state, estimates, covariance, the increments' sums since the
@@ -370,6 +413,7 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
     active = np.asarray(state_layout.active, np.int64)  # each state's physical index
     att = np.asarray(state_layout.block("att"), np.int64)
     small = []
+    buffers = EpochBuffers(packed, n_nav, n)
     try:
         k0 = 0
         while k0 < n_samples:  # in chunks: the kernel resumes from its carry, the result is that of one pass
@@ -377,9 +421,7 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
             listened = listener is not None and listener.active
             capacity = min(LISTENED_CHUNK_EPOCHS if listened else CHUNK_EPOCHS, n_samples + 1)
             # new epoch buffers each chunk: the record store keeps them as they are, no copy
-            epoch_out = (np.empty(capacity, np.int64), np.empty((capacity, packed)), np.empty((capacity, packed)),
-                         np.empty((capacity, n_nav, n)), np.empty((capacity, n)), np.empty((capacity, N_PHYSICAL)),
-                         np.empty((capacity, N_ESTIMATES)))
+            epoch_out = buffers.take(capacity)
             count, k_next = kernel.run_forward(imu_in, start_in, model, kind_arrays(), meas_in, nav_out, epoch_out,
                                                (innovation, nis, status), carry, (k0, k1))
             rows = k_next - k0
@@ -408,6 +450,8 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
         if listener is not None:
             listener.cancel()  # its thread stops with the pass
         raise
+    finally:
+        buffers.close()
     whole = []
     for field_index in range(len(small[0])):  # one field at a time: never the chunks and the whole of all at once
         whole.append(np.concatenate([c[field_index] for c in small]))
