@@ -144,11 +144,34 @@ def _arguments(lines, n, delimiter, header_lines, comment):
     """:func:`parse_rows`'s arguments for ``lines`` after ``header_lines``, or None where the text cannot be
     clean (not ASCII, a delimiter or comment of more than one character)."""
     text = "".join(lines[header_lines:])
-    if not text.isascii() or len(comment) != 1 or (delimiter is not None and len(delimiter) != 1):
+    if not text.isascii():
         return None
-    capacity = text.count("\n") + 1
-    return (np.frombuffer(text.encode("ascii"), np.uint8), n, 32 if delimiter is None else ord(delimiter),
-            ord(comment), header_lines + 1, np.empty((capacity, n)), np.empty(capacity, np.int64))
+    return _byte_arguments(text.encode("ascii"), 0, n, delimiter, header_lines + 1, comment)
+
+
+def _byte_arguments(raw, offset, n, delimiter, first_line, comment):
+    """:func:`parse_rows`'s arguments for the ASCII bytes ``raw`` from ``offset`` on (not copied), their first
+    line being ``first_line``; None where a delimiter or comment is more than one character."""
+    if len(comment) != 1 or (delimiter is not None and len(delimiter) != 1):
+        return None
+    capacity = raw.count(b"\n", offset) + 1
+    return (np.frombuffer(raw, np.uint8, offset=offset), n, 32 if delimiter is None else ord(delimiter),
+            ord(comment), first_line, np.empty((capacity, n)), np.empty(capacity, np.int64))
+
+
+def _parsed(make):
+    """Rows and line numbers of the arguments ``make()`` gives, parsed where compiled code is at hand; None
+    where it is not, the arguments are None, or the text is not clean."""
+    if parse_rows.at_hand(_example()) is None:
+        return None
+    args = make()
+    function = None if args is None else parse_rows.at_hand(args)
+    if function is None:
+        return None
+    rows = function(*args)
+    if rows <= 0:
+        return None
+    return args[5][:rows], args[6][:rows]
 
 
 def clean_rows(lines, n, delimiter, header_lines, comment):
@@ -157,16 +180,14 @@ def clean_rows(lines, n, delimiter, header_lines, comment):
     start (:meth:`vanpos.numba_cache.Compiled.at_hand`: that start would cost more than numpy's reading of a
     table of a few megabytes). The arguments' types are those of :func:`_example`'s, so what is at hand is
     asked with those before the text is joined and the rows allocated."""
-    if parse_rows.at_hand(_example()) is None:
-        return None
-    args = _arguments(lines, n, delimiter, header_lines, comment)
-    function = None if args is None else parse_rows.at_hand(args)
-    if function is None:
-        return None
-    rows = function(*args)
-    if rows <= 0:
-        return None
-    return args[5][:rows], args[6][:rows]
+    return _parsed(lambda: _arguments(lines, n, delimiter, header_lines, comment))
+
+
+def clean_bytes(raw, offset, n, delimiter, first_line, comment):
+    """:func:`clean_rows` of a file's bytes ``raw`` from ``offset`` on (after its header lines; the first line
+    there is line ``first_line``), ASCII (the caller checks), read as they are: no text decoded, split, joined
+    and encoded again (four copies of the file, and the page faults of each)."""
+    return _parsed(lambda: _byte_arguments(raw, offset, n, delimiter, first_line, comment))
 
 
 def _example():

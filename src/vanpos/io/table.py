@@ -29,17 +29,21 @@ def require_file(path):
     return path
 
 
-def read_lines(path, newline=None):
+def read_lines(path):
     """The text lines of the file at ``path`` (UTF-8); a byte that is not text is an error naming its line."""
     path = require_file(path)
-    raw = path.read_bytes()
+    return _text_lines(path, path.read_bytes())
+
+
+def _text_lines(path, raw):
+    """:func:`read_lines` of the bytes ``raw`` read from ``path``."""
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         line = raw[:exc.start].count(b"\n") + 1
         raise VanposInputError(f"not a text (UTF-8) file: byte 0x{raw[exc.start]:02x} at line {line}", path,
                                line) from None
-    return text.splitlines(keepends=True) if newline is None else text.splitlines(keepends=True)
+    return text.splitlines(keepends=True)
 
 
 def is_number(text):
@@ -343,9 +347,14 @@ def mapped_columns(path, spec, keys, header, delimiter, repairs, what, field_pre
     missing = [k for k in keys if k not in spec]
     if missing:
         raise VanposInputError(f"no column given for '{missing[0]}'", field=f"{field_prefix}.{missing[0]}")
-    text = read_lines(path)
+    path = require_file(path)
+    raw = path.read_bytes()
+    cut = (raw.find(b"\n") + 1 or len(raw)) if header else 0
+    # an ASCII file whose header is one line (as the text's lines split it): its rows parsed from the bytes
+    fast = raw.isascii() and len(raw[:cut].decode("ascii").splitlines()) <= 1
+    text = None if fast else _text_lines(path, raw)
     if header:
-        first = text[0] if text else ""
+        first = (raw[:cut].decode("ascii") if fast else text[0] if text else "")
         names_in_file = [h.strip() for h in (first.split(delimiter) if delimiter else first.split())]
         index = {}
         for k in present:
@@ -367,8 +376,15 @@ def mapped_columns(path, spec, keys, header, delimiter, repairs, what, field_pre
     width = max(index.values()) + 1
     names = [names_in_file[i] if names_in_file and i < len(names_in_file) else f"column {i + 1}"
              for i in range(width)]
-    data, lines = read_rows(path, names, delimiter, 1 if header else 0, repairs=repairs, lines=text)
-    data, lines = drop_bad_rows(path, data, lines, repairs, names, what)
+    clean = None
+    if fast:
+        from vanpos.io.number_text import clean_bytes
+
+        clean = clean_bytes(raw, cut, width, delimiter, 2 if header else 1, "#")
+    if clean is None:
+        text = _text_lines(path, raw) if text is None else text
+        clean = read_rows(path, names, delimiter, 1 if header else 0, repairs=repairs, lines=text)
+    data, lines = drop_bad_rows(path, *clean, repairs, names, what)
     return {k: data[:, index[k]] for k in present}, lines
 
 
