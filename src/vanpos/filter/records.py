@@ -22,6 +22,8 @@ class RecordStore:
 
     def __init__(self, fields, budget=None, folder=None):
         self.fields = {name: (np.dtype(dtype), tuple(shape)) for name, (dtype, shape) in fields.items()}
+        self._sizes = {name: dtype.itemsize * int(np.prod(shape, dtype=np.int64))
+                       for name, (dtype, shape) in self.fields.items()}
         self.budget = MEMORY_BUDGET if budget is None else budget
         self.folder = folder
         self.rows = 0
@@ -34,8 +36,7 @@ class RecordStore:
         return self.rows
 
     def _row_bytes(self, name):
-        dtype, shape = self.fields[name]
-        return dtype.itemsize * int(np.prod(shape, dtype=np.int64))
+        return self._sizes[name]
 
     @property
     def on_disk(self):
