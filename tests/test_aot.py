@@ -264,3 +264,18 @@ def test_at_hand_is_the_modules_function_else_numbas_only_where_numba_runs(monke
     assert f.at_hand(args) is f  # numba runs
     monkeypatch.delitem(sys.modules, "numba")
     assert f.at_hand(args) is None and numba_cache.WANTED == {(f.qualified, argument_key(args))}
+
+
+def test_a_background_build_takes_the_lowest_priority_its_session_and_autogroup_too():
+    """``--nice`` (the build a run starts, in a session of its own): nice 19, the idle scheduling class, and the
+    session's autogroup at nice 19 where the kernel groups by session (else the group weighs like the user's)."""
+    code = ("import os\nfrom vanpos import aot\naot.lowest_priority()\n"
+            "idle = getattr(os, 'SCHED_IDLE', None)\n"
+            "print(os.nice(0), idle is None or os.sched_getscheduler(0) == idle)\n"
+            "try:\n    group = open('/proc/self/autogroup').read().split()[-1]\nexcept OSError:\n    group = '19'\n"
+            "if group != '19':  # a kernel or container that refuses it: then writing it here fails too\n"
+            "    try:\n        open('/proc/self/autogroup', 'w').write('19')\n    except OSError:\n        group = '19'\n"
+            "print(group)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, start_new_session=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["19", "True", "19"], out.stdout

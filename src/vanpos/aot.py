@@ -302,6 +302,22 @@ def _compile(folder, entries, log):
             "python": sys.version, "built": time.time(), "functions": functions}
 
 
+def lowest_priority():
+    """This process at the lowest CPU priority it can give itself: nice 19, the idle scheduling class where there
+    is one, and (Linux) its autogroup's nice 19. The build runs in a session of its own (detached from the run's
+    terminal), and where the kernel groups tasks by session (``/proc/sys/kernel/sched_autogroup_enabled``) it
+    weighs that group like the user's whole session, whatever its processes' own nice values: a nice-19 build
+    took a core from the next run of the drive (2.3 s instead of ~1.5 s on the 2-core machine it was measured
+    on). Each step is skipped where the system does not have it."""
+    for step in (lambda: os.nice(19),
+                 lambda: os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0)),
+                 lambda: Path("/proc/self/autogroup").write_text("19")):
+        try:
+            step()
+        except (AttributeError, OSError):
+            pass
+
+
 def main(argv=None):
     """``python -m vanpos.aot build FOLDER [--nice]``: what :func:`request_build` starts."""
     import argparse
@@ -311,8 +327,8 @@ def main(argv=None):
     parser.add_argument("folder")
     parser.add_argument("--nice", action="store_true", help="at the lowest priority (a background build)")
     args = parser.parse_args(argv)
-    if args.nice and hasattr(os, "nice"):
-        os.nice(19)
+    if args.nice:
+        lowest_priority()
 
     def log(text):
         print(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {text}", flush=True)
