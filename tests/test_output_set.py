@@ -153,13 +153,12 @@ def test_process_rerun_with_fewer_products_and_a_failure_while_writing(drive, tm
 def test_a_smoother_failing_beside_the_forward_writer_leaves_the_previous_set(drive, tmp_path, monkeypatch):
     """The forward CSV's writer is forked before the final smoother runs: a run that fails in the smoother
     stops that writer and keeps the previous set."""
-    import multiprocessing
-
     import vanpos.filter.integration
 
     config = _config(tmp_path, drive)
     process_file(config, progress=lambda m: None)
     before = assert_complete_set(tmp_path / "out")
+    children = _children()
     started = []
     real = process_module._in_background
 
@@ -168,7 +167,7 @@ def test_a_smoother_failing_beside_the_forward_writer_leaves_the_previous_set(dr
         return real(outputs, fork, job, *args)
 
     def broken(self):
-        assert started == ["write_forward_csv"] and multiprocessing.active_children()  # the writer runs beside
+        assert started == ["write_forward_csv"] and _children() - children  # the writer runs beside
         raise MemoryError("the backward pass ran out of memory")
 
     monkeypatch.setattr(process_module, "_in_background", watched)
@@ -176,7 +175,20 @@ def test_a_smoother_failing_beside_the_forward_writer_leaves_the_previous_set(dr
     with pytest.raises(MemoryError):
         process_file(config, progress=lambda m: None)
     assert assert_complete_set(tmp_path / "out") == before
-    assert not multiprocessing.active_children()
+    assert not _children() - children  # stopped and reaped
+
+
+def _children():
+    """The pids of this process's live children (Linux ``/proc``; zombies not counted)."""
+    me, found = str(os.getpid()), set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            state, ppid = stat.read_text().rsplit(")", 1)[1].split()[:2]
+        except (OSError, IndexError, ValueError):
+            continue
+        if ppid == me and state != "Z":
+            found.add(int(stat.parent.name))
+    return found
 
 
 def test_a_long_runs_block_by_block_products_are_the_short_runs(drive, tmp_path, monkeypatch):
@@ -278,3 +290,34 @@ def test_output_rate(drive, tmp_path):
     with pytest.raises(VanposInputError, match="at most the IMU rate") as info:
         process_file(ten, progress=lambda m: None)
     assert info.value.field == "output.rate_hz" and not (tmp_path / "out500").exists()
+
+
+def test_a_forked_job_hands_over_its_value_its_error_or_its_death_and_is_stopped_with_the_run(tmp_path):
+    """``process._forked`` (``os.fork`` and a pipe, without ``multiprocessing``): the job's value, its exception
+    as text, a value that does not pickle, a child that died (its exit code); a child still running when the run
+    is abandoned is killed and reaped."""
+    import threading
+
+    from vanpos.io.outputset import OutputSet
+
+    def dies():
+        os._exit(3)
+
+    with OutputSet(tmp_path / "a") as outputs:
+        assert process_module._forked(outputs, lambda x: x * 2, np.arange(3))()[1].tolist() == [0, 2, 4]
+        assert process_module._forked(outputs, lambda: 1 / 0)() == (False, "ZeroDivisionError: division by zero")
+        ok, why = process_module._forked(outputs, lambda: threading.Lock())()
+        assert not ok and why.startswith("the result could not be handed over")
+        assert process_module._forked(outputs, dies)() == (False, "the process ended with code 3")
+    children = _children()
+    with pytest.raises(RuntimeError):
+        with OutputSet(tmp_path / "b") as outputs:
+            process_module._forked(outputs, time.sleep, 60)
+            assert len(_children() - children) == 1
+            raise RuntimeError("the run fails")
+    assert not _children() - children
+    code = ("import sys, vanpos.process as p\nfrom vanpos.io.outputset import OutputSet\n"
+            f"with OutputSet({str(tmp_path / 'c')!r}) as o:\n    print(p._forked(o, sum, [1, 2])())\n"
+            "print('multiprocessing' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.split("\n")[:2] == ["(True, 3)", "False"], out.stdout + out.stderr

@@ -7,6 +7,7 @@ the stops -> align, filter forward, smooth (:func:`vanpos.filter.integration.int
 withheld fixes.
 """
 
+import sys
 import time as _time
 from dataclasses import replace
 from pathlib import Path
@@ -554,48 +555,110 @@ def _die_with_parent(parent):
         os._exit(1)
 
 
+class ForkedProcess:
+    """A process :func:`_forked` started (``os.fork``), with what :class:`vanpos.io.outputset.OutputSet` uses to
+    stop it (``is_alive``, ``kill``, ``join``, as a ``multiprocessing.Process`` has them) and its exit code."""
+
+    def __init__(self, pid):
+        self.pid = pid
+        self.exitcode = None
+
+    def _reap(self, block):
+        import os
+
+        if self.exitcode is None:
+            try:
+                pid, status = os.waitpid(self.pid, 0 if block else os.WNOHANG)
+            except ChildProcessError:  # reaped already (by whoever waited for every child)
+                self.exitcode = -1
+                return
+            if pid:
+                self.exitcode = os.waitstatus_to_exitcode(status)
+
+    def is_alive(self):
+        """Whether it runs still (reaped once it has ended)."""
+        self._reap(False)
+        return self.exitcode is None
+
+    def kill(self):
+        """SIGKILL it (nothing where it has ended)."""
+        import os
+        import signal
+
+        if self.is_alive():
+            try:
+                os.kill(self.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+    def join(self, timeout=None):
+        """Wait until it has ended, or ``timeout`` seconds."""
+        deadline = None if timeout is None else _time.monotonic() + timeout
+        while self.is_alive():
+            if deadline is None:
+                self._reap(True)
+            elif _time.monotonic() >= deadline:
+                return
+            else:
+                _time.sleep(0.005)
+
+
 def _forked(outputs, job, *args):
     """Start ``job(*args)`` in a forked process while the caller goes on; returns a function that waits and
     gives (True, its value) or (False, why it failed), or None where no process can be forked (the system has
-    no fork, or this process is daemonic: a Dask worker's may not have children). The process is adopted by
-    ``outputs`` (:class:`vanpos.io.outputset.OutputSet`: stopped if the run is abandoned) and dies with its
-    parent."""
-    import multiprocessing
+    no fork, or this process is a daemonic ``multiprocessing`` one: a Dask worker's may not have children). The
+    process is adopted by ``outputs`` (:class:`vanpos.io.outputset.OutputSet`: stopped if the run is abandoned)
+    and dies with its parent. ``os.fork`` and a pipe carrying the pickled value, not ``multiprocessing``, whose
+    import and start (its context, pipes, reduction and sockets: 23-27 ms here) the run would wait for."""
     import os
+    import pickle
 
-    if "fork" not in multiprocessing.get_all_start_methods() or multiprocessing.current_process().daemon:
+    mp = sys.modules.get("multiprocessing")
+    if not hasattr(os, "fork") or (mp is not None and mp.current_process().daemon):
         return None
-    ctx = multiprocessing.get_context("fork")
-    receiver, sender = ctx.Pipe(duplex=False)
+    read_end, write_end = os.pipe()
     parent = os.getpid()
-
-    def child():
-        _die_with_parent(parent)
+    sys.stdout.flush()  # what is buffered here is written once, by this process
+    sys.stderr.flush()
+    pid = os.fork()
+    if pid == 0:  # the child: runs the job, hands its value over and exits, never returning
+        code = 1
         try:
-            result = ("ok", job(*args))
-        except BaseException as exc:  # noqa: BLE001 - everything goes back to the parent
-            result = ("error", f"{type(exc).__name__}: {exc}")
-        try:
-            sender.send(result)
-        except BaseException as exc:  # noqa: BLE001 - a value that does not pickle, or the parent gone
+            os.close(read_end)
+            _die_with_parent(parent)
             try:
-                sender.send(("error", f"the result could not be handed over: {type(exc).__name__}: {exc}"))
-            except BaseException:  # noqa: BLE001 - the parent gone: nobody to tell
-                pass
-
-    proc = ctx.Process(target=child, daemon=True)
-    proc.start()
+                result = ("ok", job(*args))
+            except BaseException as exc:  # noqa: BLE001 - everything goes back to the parent
+                result = ("error", f"{type(exc).__name__}: {exc}")
+            try:
+                data = pickle.dumps(result, protocol=pickle.HIGHEST_PROTOCOL)
+            except BaseException as exc:  # noqa: BLE001 - a value that does not pickle
+                data = pickle.dumps(("error", f"the result could not be handed over: {type(exc).__name__}: {exc}"))
+            with os.fdopen(write_end, "wb") as pipe:
+                pipe.write(data)
+            code = 0
+        except BaseException:  # noqa: BLE001 - the parent gone: nobody to tell
+            pass
+        finally:
+            try:
+                sys.stdout.flush()
+                sys.stderr.flush()
+            finally:
+                os._exit(code)
+    os.close(write_end)  # the child's copy stays open: if it dies, the read sees the end of the pipe
+    proc = ForkedProcess(pid)
     outputs.adopt(proc)
-    sender.close()  # the child's copy stays open: if it dies, recv() sees the end of the pipe
 
     def wait():
         try:
-            status, value = receiver.recv()
-        except (EOFError, OSError):
-            status, value = "error", f"the process ended with code {proc.exitcode}"
-        finally:
-            receiver.close()
-            proc.join()
+            with os.fdopen(read_end, "rb") as pipe:
+                data = pipe.read()
+            status, value = pickle.loads(data)
+        except Exception:  # noqa: BLE001 - nothing, or a part, came: the process died
+            status, value = "error", None
+        proc.join()
+        if status == "error" and value is None:
+            value = f"the process ended with code {proc.exitcode}"
         return status == "ok", value
 
     return wait

@@ -177,7 +177,8 @@ class OutputSet:
         return self.staging / name
 
     def adopt(self, process):
-        """A writer process (``multiprocessing.Process``) to stop if the run is abandoned."""
+        """A writer process (:class:`vanpos.process.ForkedProcess`, or anything with ``is_alive``, ``kill`` and
+        ``join`` as a ``multiprocessing.Process`` has them) to stop if the run is abandoned."""
         self._children.append(process)
 
     def entries(self, names):
