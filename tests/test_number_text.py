@@ -130,9 +130,11 @@ def test_a_damaged_table_reads_the_same_with_and_without_the_compiled_reader(see
     @given(mutations(data))
     def check(damaged):
         path.write_bytes(damaged)
+        used.clear()
         with monkeypatch.context() as m:
             m.setattr(number_text.parse_rows, "at_hand", compiled, raising=False)
             with_it = _outcome(reader, path)
+        assert len(used) <= 1, "the compiled reader parsed the same text twice"
         with monkeypatch.context() as m:  # numba runs in this process: say the compiled reader is not at hand
             m.setattr(number_text.parse_rows, "at_hand", none, raising=False)
             without = _outcome(reader, path)

@@ -23,7 +23,7 @@ _MAX_EXACT = 2**53
 
 @njit(cache=True, nogil=True)
 def parse_rows(buf, n, delimiter, comment, first_line, out, line_numbers):
-    """Parse the clean table text ``buf`` (uint8, ASCII: :func:`_arguments` checks) into ``out`` (rows, ``n``) float64 and ``line_numbers``
+    """Parse the clean table text ``buf`` (uint8, ASCII: :func:`_byte_arguments` checks) into ``out`` (rows, ``n``) float64 and ``line_numbers``
     (rows,) int64, the line of ``buf``'s first line being ``first_line``; ``delimiter`` a byte, or 32 for
     runs of blanks. Returns the number of rows, or -1 where the text is not clean (see the module) or holds
     more rows than ``out``."""
@@ -143,16 +143,16 @@ def parse_rows(buf, n, delimiter, comment, first_line, out, line_numbers):
 def _arguments(lines, n, delimiter, header_lines, comment):
     """:func:`parse_rows`'s arguments for ``lines`` after ``header_lines``, or None where the text cannot be
     clean (not ASCII, a delimiter or comment of more than one character)."""
-    text = "".join(lines[header_lines:])
-    if not text.isascii():
-        return None
-    return _byte_arguments(text.encode("ascii"), 0, n, delimiter, header_lines + 1, comment)
+    # UTF-8 is ASCII's bytes where the text is ASCII; other text gives other bytes, which are refused there
+    text = "".join(lines[header_lines:]).encode("utf-8", "surrogatepass")
+    return _byte_arguments(text, 0, n, delimiter, header_lines + 1, comment)
 
 
 def _byte_arguments(raw, offset, n, delimiter, first_line, comment):
-    """:func:`parse_rows`'s arguments for the ASCII bytes ``raw`` from ``offset`` on (not copied), their first
-    line being ``first_line``; None where a delimiter or comment is more than one character."""
-    if len(comment) != 1 or (delimiter is not None and len(delimiter) != 1):
+    """:func:`parse_rows`'s arguments for the bytes ``raw`` from ``offset`` on (not copied), their first line
+    being ``first_line``; None where they are not ASCII (the parser reads no other) or a delimiter or comment is
+    more than one character."""
+    if len(comment) != 1 or (delimiter is not None and len(delimiter) != 1) or not raw.isascii():
         return None
     capacity = raw.count(b"\n", offset) + 1
     return (np.frombuffer(raw, np.uint8, offset=offset), n, 32 if delimiter is None else ord(delimiter),
@@ -185,8 +185,8 @@ def clean_rows(lines, n, delimiter, header_lines, comment):
 
 def clean_bytes(raw, offset, n, delimiter, first_line, comment):
     """:func:`clean_rows` of a file's bytes ``raw`` from ``offset`` on (after its header lines; the first line
-    there is line ``first_line``), ASCII (the caller checks), read as they are: no text decoded, split, joined
-    and encoded again (four copies of the file, and the page faults of each)."""
+    there is line ``first_line``), read as they are: no text decoded, split, joined and encoded again (four
+    copies of the file, and the page faults of each); None where they are not ASCII."""
     return _parsed(lambda: _byte_arguments(raw, offset, n, delimiter, first_line, comment))
 
 

@@ -84,13 +84,14 @@ class Repairs:
 
 
 def read_rows(path, names, delimiter=None, header_lines=0, comment="#", repairs: Repairs | None = None,
-              min_fields=None, lines=None):
+              min_fields=None, lines=None, compiled=True):
     """Rows of a numeric table as (N, F) floats and their 1-based line numbers (N,).
 
     ``names``: the F column names (for messages); ``delimiter``: None for whitespace, "," for CSV;
     ``header_lines`` skipped at the top; lines starting with ``comment`` skipped; ``min_fields``:
     rows may have more fields than F (extra ones ignored) but at least this many (default F); ``lines``: the
-    file's lines where the caller has read them already.
+    file's lines where the caller has read them already; ``compiled``: False where the caller's compiled reading
+    of the same text gave up already (:func:`mapped_columns`), so it is not tried again.
     """
     path = require_file(path)
     n = len(names)
@@ -101,7 +102,7 @@ def read_rows(path, names, delimiter=None, header_lines=0, comment="#", repairs:
         if fast is not None:
             return fast
     lines = read_lines(path) if lines is None else lines
-    fast = _fast_rows(lines, n, delimiter, header_lines, comment)
+    fast = _fast_rows(lines, n, delimiter, header_lines, comment, compiled)
     if fast is not None:
         return fast
     last_data = len(lines)
@@ -197,14 +198,14 @@ def _stream_rows(path, n, delimiter, header_lines, comment):
     return out, np.arange(first, first + lines)
 
 
-def _fast_rows(lines, n, delimiter, header_lines, comment):
+def _fast_rows(lines, n, delimiter, header_lines, comment, compiled=True):
     """The common case, a clean table, parsed in compiled code where that is at hand cheaply
     (:func:`vanpos.io.number_text.clean_rows`), else by numpy; None where any line needs the careful path."""
     import io
 
     from vanpos.io.number_text import clean_rows
 
-    clean = clean_rows(lines, n, delimiter, header_lines, comment)
+    clean = clean_rows(lines, n, delimiter, header_lines, comment) if compiled else None
     if clean is not None:
         return clean
 
@@ -350,11 +351,13 @@ def mapped_columns(path, spec, keys, header, delimiter, repairs, what, field_pre
     path = require_file(path)
     raw = path.read_bytes()
     cut = (raw.find(b"\n") + 1 or len(raw)) if header else 0
-    # an ASCII file whose header is one line (as the text's lines split it): its rows parsed from the bytes
-    fast = raw.isascii() and len(raw[:cut].decode("ascii").splitlines()) <= 1
+    head = raw[:cut].decode("ascii") if raw.isascii() else None
+    # an ASCII file whose header is one line (as the text's lines split it): its rows parsed from the bytes; any
+    # other decoded first (a byte that is not UTF-8 is the error then, before a column name is looked for)
+    fast = head is not None and len(head.splitlines()) <= 1
     text = None if fast else _text_lines(path, raw)
     if header:
-        first = (raw[:cut].decode("ascii") if fast else text[0] if text else "")
+        first = head if fast else text[0] if text else ""
         names_in_file = [h.strip() for h in (first.split(delimiter) if delimiter else first.split())]
         index = {}
         for k in present:
@@ -381,9 +384,9 @@ def mapped_columns(path, spec, keys, header, delimiter, repairs, what, field_pre
         from vanpos.io.number_text import clean_bytes
 
         clean = clean_bytes(raw, cut, width, delimiter, 2 if header else 1, "#")
-    if clean is None:
+    if clean is None:  # not clean, or no compiled code at hand: the text's way, without that try again
         text = _text_lines(path, raw) if text is None else text
-        clean = read_rows(path, names, delimiter, 1 if header else 0, repairs=repairs, lines=text)
+        clean = read_rows(path, names, delimiter, 1 if header else 0, repairs=repairs, lines=text, compiled=not fast)
     data, lines = drop_bad_rows(path, *clean, repairs, names, what)
     return {k: data[:, index[k]] for k in present}, lines
 
