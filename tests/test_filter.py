@@ -456,6 +456,9 @@ def test_epoch_buffers_hand_out_the_set_touched_meanwhile_and_never_one_in_use()
     from vanpos.filter.layout import N_ESTIMATES, N_PHYSICAL
 
     buffers = EpochBuffers(10, 3, 4)
+    written = []  # (address, bytes) the thread wrote
+    real = buffers._memset
+    buffers._memset = lambda address, value, size: written.append((address, size)) or real(address, value, size)
     first = buffers.take(7)
     assert [a.shape for a in first] == [(7,), (7, 10), (7, 10), (7, 3, 4), (7, 4), (7, N_PHYSICAL), (7, N_ESTIMATES)]
     assert first[0].dtype == np.int64 and all(a.dtype == np.float64 for a in first[1:])
@@ -464,6 +467,7 @@ def test_epoch_buffers_hand_out_the_set_touched_meanwhile_and_never_one_in_use()
         a.fill(7)  # the pass writes into the set it holds
     second = buffers.take(7)
     assert all(x is y for x, y in zip(second, ahead)) and all(not a.any() for a in second)
+    assert set(written) >= {(a.ctypes.data, a.nbytes) for a in second}  # every array of it written whole
     held = [first, second, buffers.take(7), buffers.take(5)]
     assert held[3][1].shape == (5, 10)
     for i, a in enumerate(held):

@@ -148,7 +148,7 @@ def return_freed_memory():
 
 def keep_freed_memory():
     """glibc: a short run's arrays below 32 MiB taken from the heap, and its freed memory kept there for the next
-    ones (never trimmed), instead of mapped afresh and each page faulted in again: a page fault cost ~4.4 us on
+    ones (never trimmed), instead of mapped afresh and each page faulted in again: a page fault cost 3-4.4 us on
     the 2-core virtual machine this was measured on, and the real drive's run made 94-131 thousand of them with
     glibc's defaults, ~79 thousand with these. Its resident memory grows by what its heap held at its peak (the
     drive's: ~215 -> ~270 MiB). A long run returns to :func:`return_freed_memory` once it knows its length.

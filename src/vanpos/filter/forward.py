@@ -301,13 +301,16 @@ held some 80 MB more at its peak)."""
 class EpochBuffers:
     """The compiled pass's epoch buffers (:func:`kernel.run_forward`'s ``epoch_out``), a new set per chunk, each
     next set's memory written once in a thread while the pass fills the current one. Memory a process touches
-    for the first time costs a page fault per 4 KiB (~3.5 us on the 2-core virtual machine this was measured on,
+    for the first time costs a page fault per 4 KiB (3-4.4 us on the 2-core virtual machine this was measured on,
     where the real drive's first pass made ~17 thousand of them in its records: ~60 ms of the pass's own thread);
     the thread (``memset``, without the GIL) takes them on the other core. Later passes reuse the memory the
     earlier ones freed (:func:`vanpos.process.keep_freed_memory`), which the thread then writes for nothing but a
     fraction of a millisecond per chunk. The contents are not used: the pass writes every row it returns."""
 
     def __init__(self, packed, n_nav, n):
+        import ctypes
+
+        self._memset = ctypes.memset
         self._shapes = ((), (packed,), (packed,), (n_nav, n), (n,), (N_PHYSICAL,), (N_ESTIMATES,))
         self._pool = None
         self._ahead = None  # (capacity, buffers, future of their touching)
@@ -318,20 +321,22 @@ class EpochBuffers:
 
     def take(self, capacity):
         """A set of buffers of ``capacity`` epochs; the next set is made and touched meanwhile."""
-        import ctypes
-        from concurrent.futures import ThreadPoolExecutor
-
         if self._ahead is not None and self._ahead[0] == capacity:
             _, buffers, touched = self._ahead
             touched.result()
         else:
             buffers = self._new(capacity)
         if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
             self._pool = ThreadPoolExecutor(1, thread_name_prefix="vanpos-epoch-buffers")
         ahead = self._new(capacity)
-        self._ahead = (capacity, ahead, self._pool.submit(
-            lambda: [ctypes.memset(a.ctypes.data, 0, a.nbytes) for a in ahead]))
+        self._ahead = (capacity, ahead, self._pool.submit(self._touch, ahead))
         return buffers
+
+    def _touch(self, arrays):
+        for a in arrays:
+            self._memset(a.ctypes.data, 0, a.nbytes)
 
     def close(self):
         """Wait for the thread and drop the set made ahead (before this process forks a writer)."""
