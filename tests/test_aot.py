@@ -135,7 +135,9 @@ def sim_drive(tmp_path_factory):
 
 def test_a_run_served_by_the_built_module_writes_numbas_files_without_numba(sim_drive, tmp_path):
     """The first run (numba) asks for the module and starts its build in the background, as a user's run does;
-    the second is served by it: no numba imported, every file the same bytes, the same log but for times."""
+    the second is served by it: no numba imported (nor ``numpy.ma``, which numba's typing imports, and numpy's
+    median, percentile and unique would: :mod:`vanpos.order_statistics`), every file the same bytes, the same
+    log but for times."""
     folder, _ = sim_drive
     config = tmp_path / "sim.toml"
     config.write_text(project_text(folder).replace('dir = "out"', 'dir = "out"\nreport = false'))
@@ -155,11 +157,11 @@ def test_a_run_served_by_the_built_module_writes_numbas_files_without_numba(sim_
     while aot.build_under_way(tmp_path / "aot") and time.time() < deadline:
         time.sleep(0.2)
     code = ("import sys\nfrom vanpos.cli import main\ncode = main(sys.argv[1:])\n"
-            "print('numba imported' if 'numba' in sys.modules else 'no numba')\nsys.exit(code)")
+            "print('imported:', *[m for m in ('numba', 'numpy.ma') if m in sys.modules])\nsys.exit(code)")
     second = subprocess.run([sys.executable, "-c", code, "process", str(config), "--out", str(tmp_path / "b")],
                             capture_output=True, text=True, env=env)
     assert second.returncode == 0, second.stderr
-    assert second.stdout.strip().endswith("no numba"), second.stdout
+    assert second.stdout.strip().endswith("imported:"), second.stdout
     assert aot.BUILD_MESSAGE not in second.stderr
     log_a, log_b = (json.loads((tmp_path / x / "log.json").read_text()) for x in "ab")
     assert log_a["compiled"]["ahead_of_time"] == [] and "vanpos.filter.kernel.run_forward" in log_a["compiled"]["numba"]

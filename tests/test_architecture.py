@@ -18,7 +18,8 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src" / "vanpos"
 LEVELS = [
     ("base", ["vanpos", "vanpos.units", "vanpos.earth", "vanpos.geodesy", "vanpos.rotation", "vanpos.timescale",
-              "vanpos.errors", "vanpos.containers", "vanpos.grades", "vanpos.numba_cache"]),
+              "vanpos.errors", "vanpos.containers", "vanpos.grades", "vanpos.numba_cache",
+              "vanpos.order_statistics"]),
     ("io", ["vanpos.io"]),
     ("models", ["vanpos.ins", "vanpos.georef.camera", "vanpos.georef.angles", "vanpos.georef.crs",
                 "vanpos.georef.exterior"]),

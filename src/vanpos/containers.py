@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vanpos.order_statistics import median
+
 
 def _as_column(name, value, n=None, width=None):
     arr = np.ascontiguousarray(value, dtype=float)
@@ -67,7 +69,7 @@ class ImuData:
     @property
     def rate_hz(self):
         """Median sample rate [Hz]."""
-        return 1.0 / float(np.median(np.diff(self.time)))
+        return 1.0 / float(median(np.diff(self.time)))
 
     @property
     def omega_ib_b(self):

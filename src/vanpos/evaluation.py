@@ -16,6 +16,7 @@ import numpy as np
 from vanpos.containers import GnssSolution, Trajectory
 from vanpos.errors import VanposInputError
 from vanpos.geodesy import lla_difference_ned, lla_offset
+from vanpos.order_statistics import distinct
 from vanpos.rotation import attitude_error, mat_from_rph
 from vanpos.timescale import SECONDS_PER_WEEK
 
@@ -122,7 +123,7 @@ def antenna_at(traj: Trajectory, time, lever_arm_m):
 
 def reference_qualities(reference: GnssSolution):
     """The quality flags a score trusts: RTK fixes where the reference has them, else every epoch."""
-    return (FIXED,) if np.any(reference.quality == FIXED) else tuple(np.unique(reference.quality).tolist())
+    return (FIXED,) if np.any(reference.quality == FIXED) else tuple(distinct(reference.quality).tolist())
 
 
 def horizontal_errors(traj: Trajectory, reference: GnssSolution, lever_arm_m, windows=None, qualities=None):

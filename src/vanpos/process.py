@@ -26,6 +26,7 @@ from vanpos.filter.noise import GnssErrorModel
 from vanpos.filter.options import FilterOptions
 from vanpos.filter.stops import detect_stops
 from vanpos.io.table import Repairs
+from vanpos.order_statistics import percentile
 from vanpos.project import Project, load_project
 from vanpos.runlog import DoubtfulPeriod, OffsetEstimate, RunLog, Score, TimeOffset
 from vanpos.timescale import week_tow
@@ -230,7 +231,7 @@ def _innovation_statistics(forward):
             continue
         out[name] = {"rms_per_row": [None if np.all(np.isnan(innov[:, r])) else float(np.sqrt(np.nanmean(innov[:, r] ** 2)))
                                      for r in range(innov.shape[1])],
-                     "nis_per_dof_percentiles_50_90_99": np.percentile(nis, [50, 90, 99]).tolist()}
+                     "nis_per_dof_percentiles_50_90_99": percentile(nis, [50, 90, 99]).tolist()}
     return out
 
 

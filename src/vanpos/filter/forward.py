@@ -26,6 +26,7 @@ from vanpos.filter.noise import NoiseModel
 from vanpos.filter.options import FilterOptions
 from vanpos.filter.records import RecordStore
 from vanpos.ins.strapdown import initial_state
+from vanpos.order_statistics import distinct
 
 __all__ = ["ForwardResult", "InitialConditions", "Measurements", "run_forward"]
 
@@ -224,7 +225,7 @@ def _epoch_count(time, m_time, max_interval):
     """The number of epochs the kernel will record: the first sample, each sample with measurements
     due, each sample where ``max_interval`` has passed since the last epoch, and the last sample."""
     inside = m_time[(m_time > time[0]) & (m_time <= time[-1])]
-    due = np.unique(np.searchsorted(time, inside))
+    due = distinct(np.searchsorted(time, inside))
     due = np.append(due, len(time) - 1)
     count, last = 1, 0
     for k in due:

@@ -25,6 +25,7 @@ from vanpos.filter.smoother import GainsAhead, SmoothedSource
 from vanpos.ins.alignment import MIN_COURSE_SPEED, baseline_angles, baseline_headings, coarse_level, course_of, \
     gnss_velocity, heading_changes, mean_heading
 from vanpos.ins.gaps import bridge_gaps
+from vanpos.order_statistics import distinct, median
 from vanpos.rotation import angle_between_rph, mat_from_rotvec, mat_from_rph, rph_from_mat, rotvec_from_mat, \
     wrap_pi
 
@@ -276,7 +277,7 @@ def parked_course(imu: ImuData, gnss: GnssSolution, window, noise: NoiseModel | 
     stop = int(np.searchsorted(imu.time, window[1], side="right"))
     t = np.asarray(gnss.time)
     after = (t > window[1]) & (t <= imu.time[-1])
-    step = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    step = float(median(np.diff(t))) if len(t) > 1 else 1.0
     best = None
     for baseline in (None,) if gnss.v_n is not None else PARKED_COURSE_BASELINES_S:
         v_n, cov_v, t_lo, t_hi = gnss_velocity(gnss, baseline_s=baseline, spans=True)
@@ -588,7 +589,7 @@ def gnss_variance_factors(forward, name, gnss):
         dof = np.maximum(m.used_rows[sel], 1)
         nis = forward.nis[sel] / dof
         epoch = np.clip(np.searchsorted(gnss.time, m.time[sel] - 1e-6), 0, len(gnss) - 1)
-        for q in np.unique(quality[epoch]):
+        for q in distinct(quality[epoch]):
             inside = quality[epoch] == q
             count = int(np.count_nonzero(inside))
             if count < MIN_ADAPT_EPOCHS:

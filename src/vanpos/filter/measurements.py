@@ -20,6 +20,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from vanpos.errors import VanposInputError
+from vanpos.order_statistics import median
 from vanpos.timescale import week_tow
 
 USED, REJECTED, NOT_REACHED, FORCED, RESET, REALIGN = 1, 0, -1, 2, 3, 4
@@ -327,7 +328,7 @@ class Measurements:
                                                  baseline_s=COURSE_BASELINE_S, spans=True)
             along = np.column_stack([v[:, 0], v[:, 1], 0.5 * (cov_v[:, 0, 0] + cov_v[:, 1, 1])])
             # none across a gap in the fixes: a chord there is off by half the turn it spans
-            usual = max(COURSE_BASELINE_S, 2.0 * float(np.median(np.diff(gnss.time))))
+            usual = max(COURSE_BASELINE_S, 2.0 * float(median(np.diff(gnss.time))))
             along[t_hi - t_lo > 1.5 * usual] = np.nan
         self.add(f"{name} position", POSITION, gnss.time, gnss.lla, cov, lever, course=along)
         if with_velocity:
@@ -463,7 +464,7 @@ class Measurements:
             span = np.add.reduceat(imu.dt[rows], first - first[0])
             rate = np.add.reduceat(imu.dtheta_b[rows], first - first[0], axis=0) / span[:, None]
             t = imu.time[edges[1:][keep]]
-            var = np.maximum(density ** 2 / np.median(span), np.var(rate, axis=0, ddof=1))
+            var = np.maximum(density ** 2 / median(span), np.var(rate, axis=0, ddof=1))
             cov = np.broadcast_to(np.diag(var), (len(t), 3, 3))
             self.add("zero rate", ZERO_RATE, t, rate, cov, np.zeros(3))
         return self

@@ -20,6 +20,7 @@ import numpy as np
 from vanpos import units
 from vanpos.errors import VanposInputError
 from vanpos.filter.layout import BLOCKS, N_PHYSICAL, block_slice
+from vanpos.order_statistics import distinct, median
 
 
 @dataclass(frozen=True)
@@ -124,9 +125,9 @@ def best_quality(gnss):
     with 10 epochs or more (any class where none has)."""
     sd = np.sqrt(np.maximum(np.diagonal(gnss.cov_ned, axis1=1, axis2=2), 0.0)).sum(axis=1)
     quality = np.zeros(len(sd), int) if gnss.quality is None else np.asarray(gnss.quality)
-    classes = np.unique(quality)
+    classes = distinct(quality)
     big = [q for q in classes if np.count_nonzero(quality == q) >= 10] or list(classes)
-    return int(min(big, key=lambda q: np.median(sd[quality == q])))
+    return int(min(big, key=lambda q: median(sd[quality == q])))
 
 
 CORRELATED_SCALE = 1.5
@@ -181,7 +182,7 @@ class GnssErrorModel:
         tau = CORRELATION_TIME_S if tau is None else tau
         sd = np.sqrt(np.maximum(np.diagonal(gnss.cov_ned, axis1=1, axis2=2), 0.0))
         quality = np.zeros(len(sd), int) if gnss.quality is None else np.asarray(gnss.quality)
-        best = np.median(sd[quality == best_quality(gnss)], axis=0)
+        best = median(sd[quality == best_quality(gnss)], axis=0)
         if getattr(gnss, "sigma_source", "stated") == "assumed":
             return cls(tuple(float(x) for x in ASSUMED_CORRELATED_SHARE * best), float(tau), 1.0)
         return cls(tuple(float(x) for x in CORRELATED_SCALE * best), float(tau), float(CORRELATED_SCALE))

@@ -15,6 +15,7 @@ import numpy as np
 from vanpos import geodesy
 from vanpos.containers import GnssSolution, ImuData
 from vanpos.ins.alignment import gnss_velocity
+from vanpos.order_statistics import median
 
 MAX_STOP_SPEED = 0.5
 """[m/s] no epoch faster than this is taken as stopped, however loose the velocity's sigma."""
@@ -44,7 +45,7 @@ def detect_stops(gnss: GnssSolution, imu: ImuData | None = None, speed_mps=0.05,
         for i, k in enumerate(idx):
             if stopped[i]:
                 lo, hi = max(0, k - window), min(len(rate), k + 1)
-                stopped[i] = hi > lo and np.median(rate[lo:hi]) < max_rate_dps
+                stopped[i] = hi > lo and median(rate[lo:hi]) < max_rate_dps
     windows = []
     edges = np.flatnonzero(np.diff(np.concatenate([[0], stopped.astype(int), [0]])))
     for a, b in zip(edges[::2], edges[1::2]):
@@ -66,7 +67,7 @@ def _fitted_velocity(gnss: GnssSolution, v_n, cov):
     that can tell a stop, or None where the neighbours' differences ``v_n``, ``cov`` already can (or no
     span can). The fit is in ECEF relative to the first fix (each epoch's window sums from cumulative
     sums), turned into each epoch's NED; its sigma treats the positions' errors as independent."""
-    if np.median(np.sqrt(cov[:, 0, 0] + cov[:, 1, 1])) * 3.0 < MAX_STOP_SPEED:
+    if median(np.sqrt(cov[:, 0, 0] + cov[:, 1, 1])) * 3.0 < MAX_STOP_SPEED:
         return None
     t = np.asarray(gnss.time, dtype=float) - gnss.time[0]
     x = geodesy.lla2ecef(gnss.lla) - geodesy.lla2ecef(gnss.lla[0])
@@ -91,6 +92,6 @@ def _fitted_velocity(gnss: GnssSolution, v_n, cov):
         for i in range(3):
             fit_cov[:, i, i] = np.where(ok, var[:, i] / np.where(ok, spread, 1.0), np.inf)
         sd = np.sqrt(fit_cov[:, 0, 0] + fit_cov[:, 1, 1])
-        if np.any(ok) and np.median(sd[ok]) * 3.0 < MAX_STOP_SPEED:
+        if np.any(ok) and median(sd[ok]) * 3.0 < MAX_STOP_SPEED:
             return np.where(ok[:, None], v, np.inf), fit_cov, span
     return None

@@ -23,6 +23,7 @@ import numpy as np
 
 from vanpos.containers import ImuData
 from vanpos.ins.alignment import COURSE_BASELINE_S, MIN_COURSE_SPEED, course_of, gnss_velocity
+from vanpos.order_statistics import median, percentile
 from vanpos.rotation import wrap_pi as wrap
 
 GAP_FACTOR = 1.5
@@ -62,7 +63,7 @@ def find_gaps(time, factor=GAP_FACTOR):
     if len(time) < 3:
         return np.zeros(0, np.int64), np.nan
     step = np.diff(time)
-    nominal = float(np.median(step))
+    nominal = float(median(step))
     return np.flatnonzero(step > factor * nominal) + 1, nominal
 
 
@@ -138,7 +139,7 @@ def _largest(x, k, width):
     """The 99th percentile of ``|x|`` beside a gap, over the axes: a vehicle turning beside the gap may have
     turned through it at any rate it turns at (the peak of a turn may be the part that is missing)."""
     parts = _beside(x, k, width)
-    return float(np.percentile(np.abs(np.concatenate(parts)), 99)) if parts else 0.0
+    return float(percentile(np.abs(np.concatenate(parts)), 99)) if parts else 0.0
 
 
 def _deviation(x, k, width):

@@ -23,6 +23,7 @@ import numpy as np
 from vanpos.containers import ImuData
 from vanpos.io.csv_table import check_increasing, read_numeric_csv, write_numeric_csv
 from vanpos.io.table import TIME_REFERENCES, TIME_UNITS
+from vanpos.order_statistics import median, percentile
 from vanpos.timescale import gps_seconds, week_tow
 
 COLUMNS = ("gps_week", "gps_tow_s", "dtheta_x_rad", "dtheta_y_rad", "dtheta_z_rad",
@@ -168,14 +169,14 @@ def _check_units(path, fmt, rate, force, spec):
     vehicle's rate, an accelerometer whose magnitude is not near 1 g."""
     from vanpos.errors import VanposInputError
 
-    peak = np.percentile(np.abs(rate), 99.9, axis=0)
+    peak = percentile(np.abs(rate), 99.9, axis=0)
     if np.any(peak > MAX_VEHICLE_RATE):
         axis = int(np.argmax(peak))
         hint = " (are they deg/s?)" if fmt.gyro_unit in ("rad/s", "rad") else ""
         raise VanposInputError(f"gyro reads up to {peak[axis]:.1f} rad/s after the declared unit "
                                f"{fmt.gyro_unit!r}, beyond any vehicle's {MAX_VEHICLE_RATE:.0f} rad/s{hint}",
                                path, field=f"imu.columns.{SENSOR_KEYS[axis]}")
-    magnitude = float(np.median(np.linalg.norm(force, axis=1)))
+    magnitude = float(median(np.linalg.norm(force, axis=1)))
     if not 0.5 * 9.8 < magnitude < 2.0 * 9.8:
         hint = {"m/s^2": " (are they in g? then accel_unit = \"g\")",
                 "g": " (are they m/s^2? then accel_unit = \"m/s^2\")"}.get(fmt.accel_unit, "")

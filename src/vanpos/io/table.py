@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from vanpos.errors import VanposInputError
+from vanpos.order_statistics import median
 
 
 def require_file(path):
@@ -316,7 +317,7 @@ def fit_device_clock(t_device, t_gps, path=None):
         A = np.column_stack([np.ones(np.count_nonzero(keep)), x[keep]])
         (a, b), *_ = np.linalg.lstsq(A, y[keep], rcond=None)
         r = y - (a + b * x)
-        mad = np.median(np.abs(r[keep] - np.median(r[keep]))) * 1.4826
+        mad = median(np.abs(r[keep] - median(r[keep]))) * 1.4826
         keep = np.abs(r) <= max(5.0 * mad, 1e-6)
     rms = float(np.sqrt(np.mean(r[keep] ** 2)))
     drift = float(b - 1.0)
