@@ -58,3 +58,30 @@ def test_stops_from_noisy_fixes_without_velocity():
             assert len(found) == 1
             (a, b), (ta, tb) = found[0], truth[0]
             assert ta <= a and b <= tb and b - a >= 5.0  # the 30 s stop less the fit's reach and its noise
+
+
+
+def test_the_body_rate_check_is_each_epochs_median_over_the_second_before_it(van_scenario):
+    """:func:`quiet_epochs` takes the whole windows' medians at once and those the IMU record's ends cut one by
+    one: the same answers as epoch by epoch, also where the IMU starts late into a stop or ends early."""
+    from vanpos.containers import ImuData
+    from vanpos.filter.stops import quiet_epochs
+
+    ds = simulate(van_scenario, np.random.default_rng(3), seed=3)
+    gnss, imu = ds.gnss["primary"], ds.imu
+
+    def epoch_by_epoch(imu, max_rate_dps):
+        rate = np.degrees(np.linalg.norm(imu.omega_ib_b, axis=1))
+        window = max(1, int(round(imu.rate_hz)))
+        ok = np.ones(len(gnss), bool)
+        for i, k in enumerate(np.searchsorted(imu.time, gnss.time)):
+            lo, hi = max(0, k - window), min(len(rate), k + 1)
+            ok[i] = hi > lo and np.median(rate[lo:hi]) < max_rate_dps
+        return ok
+
+    for a, b in ((0, len(imu)), (int(2.3 * imu.rate_hz), len(imu) - int(7.7 * imu.rate_hz))):
+        cut = ImuData(imu.time[a:b], imu.dtheta_b[a:b], imu.dv_b[a:b])
+        for limit in (0.3, 1.0, 3.0):
+            expected = epoch_by_epoch(cut, limit)
+            assert 0 < np.count_nonzero(expected) < len(expected)
+            assert np.array_equal(quiet_epochs(cut, gnss.time, limit), expected)

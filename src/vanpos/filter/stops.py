@@ -38,14 +38,8 @@ def detect_stops(gnss: GnssSolution, imu: ImuData | None = None, speed_mps=0.05,
     sd = np.sqrt(cov[:, 0, 0] + cov[:, 1, 1] + np.where(vertical, cov[:, 2, 2], 0.0))
     stopped = speed < np.minimum(np.maximum(speed_mps, 3.0 * sd), MAX_STOP_SPEED)
     if imu is not None:
-        rate = np.degrees(np.linalg.norm(imu.omega_ib_b, axis=1))
-        # the median body rate over the second before each epoch (vibration spikes pass)
-        idx = np.searchsorted(imu.time, gnss.time)
-        window = max(1, int(round(imu.rate_hz)))
-        for i, k in enumerate(idx):
-            if stopped[i]:
-                lo, hi = max(0, k - window), min(len(rate), k + 1)
-                stopped[i] = hi > lo and median(rate[lo:hi]) < max_rate_dps
+        check = np.flatnonzero(stopped)
+        stopped[check] = quiet_epochs(imu, gnss.time[check], max_rate_dps)
     windows = []
     edges = np.flatnonzero(np.diff(np.concatenate([[0], stopped.astype(int), [0]])))
     for a, b in zip(edges[::2], edges[1::2]):
@@ -53,6 +47,24 @@ def detect_stops(gnss: GnssSolution, imu: ImuData | None = None, speed_mps=0.05,
         if end - start >= min_duration_s:
             windows.append((float(start), float(end)))
     return windows
+
+
+def quiet_epochs(imu: ImuData, time, max_rate_dps):
+    """(N,) bool: whether the median body rate over the second before each of ``time`` (N,) [GPS s] (the IMU
+    samples from a second before the first sample after it to that sample; vibration spikes pass) is under
+    ``max_rate_dps`` [deg/s]. Windows the record's ends cut are shorter."""
+    rate = np.degrees(np.linalg.norm(imu.omega_ib_b, axis=1))
+    window = max(1, int(round(imu.rate_hz)))
+    k = np.searchsorted(imu.time, time)
+    lo, hi = np.maximum(0, k - window), np.minimum(len(rate), k + 1)
+    quiet = np.zeros(len(k), bool)
+    whole = hi - lo == window + 1  # the medians of the whole windows at once, the cut ones one by one
+    if np.any(whole):
+        quiet[whole] = median(np.lib.stride_tricks.sliding_window_view(rate, window + 1)[lo[whole]], axis=1) \
+            < max_rate_dps
+    for i in np.flatnonzero(~whole):
+        quiet[i] = hi[i] > lo[i] and median(rate[lo[i]:hi[i]]) < max_rate_dps
+    return quiet
 
 
 FIT_SPANS_S = (2.0, 5.0, 10.0, 20.0)
