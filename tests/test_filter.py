@@ -428,6 +428,9 @@ def test_the_forward_pass_in_chunks_is_the_pass_in_one(short_van_scenario, monke
     assert len(a.epoch_k) > 10 * 61 and len(a.imu) > 10 * 997  # many chunks, both ways
     for name in ("epoch_k", "P_minus", "P_plus", "Phi_top", "Phi_diag", "dx", "estimates", "status", "nis", "innovation"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    # the bound by which a chunk knows a next one is certain (and its buffers are made meanwhile) is one
+    assert len(a.measurements.time) / 2 < forward.epochs_at_least(a.imu.time[a.start:], a.measurements.time) <= \
+        len(a.epoch_k)
     for x, y in zip(a.states, b.states):
         np.testing.assert_array_equal(x, y)
     for name in ("time", "lla", "v_n", "rph", "sd_ned", "sd_rph"):
@@ -474,6 +477,12 @@ def test_epoch_buffers_hand_out_the_set_touched_meanwhile_and_never_one_in_use()
         for b in held[i + 1:]:
             assert not any(np.shares_memory(x, y) for x in a for y in b)
     assert all((a == 7).all() for a in first)  # nothing wrote into a set once handed out
+    # a chunk that may end the pass gets no next set made meanwhile (closing would wait for its writing)
+    buffers._ahead[2].result()  # the set made beside the last one is written
+    written.clear()
+    last = buffers.take(5, more=False)
+    assert buffers._ahead is None and not written
+    assert not any(np.shares_memory(x, y) for x in last for y in held[3])
     buffers.close()
     assert not any(t.name.startswith("vanpos-epoch-buffers") for t in threading.enumerate())
 

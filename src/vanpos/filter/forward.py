@@ -221,24 +221,11 @@ class ForwardResult:
         return m.time[sel], np.where(use, innov, np.nan), self.nis[sel] / dof
 
 
-def _epoch_count(time, m_time, max_interval):
-    """The number of epochs the kernel will record: the first sample, each sample with measurements
-    due, each sample where ``max_interval`` has passed since the last epoch, and the last sample."""
-    inside = m_time[(m_time > time[0]) & (m_time <= time[-1])]
-    due = distinct(np.searchsorted(time, inside))
-    due = np.append(due, len(time) - 1)
-    count, last = 1, 0
-    for k in due:
-        while True:  # triggers by max_interval before the next due sample
-            nxt = int(np.searchsorted(time, time[last] + max_interval - 1e-9))
-            if nxt >= k:
-                break
-            count += 1
-            last = nxt
-        if k > last:
-            count += 1
-            last = k
-    return count + 1
+def epochs_at_least(time, m_time):
+    """A lower bound of the epochs the kernel records over the samples ``time``: the first and the last sample and
+    each sample with measurements (times ``m_time``) due; those ``max_interval`` adds come on top."""
+    inside = m_time[(m_time > time[0]) & (m_time < time[-1])]
+    return len(distinct(np.searchsorted(time, inside))) + 2 if len(time) > 1 else 1
 
 
 def gate_thresholds(dof, probability):
@@ -320,19 +307,23 @@ class EpochBuffers:
         return tuple(np.empty((capacity,) + shape, np.int64 if i == 0 else float)
                      for i, shape in enumerate(self._shapes))
 
-    def take(self, capacity):
-        """A set of buffers of ``capacity`` epochs; the next set is made and touched meanwhile."""
+    def take(self, capacity, more=True):
+        """A set of buffers of ``capacity`` epochs; the next set is made and touched meanwhile where ``more`` (the
+        pass will certainly need another chunk): a set made for nothing would cost the other core its writing,
+        and the pass its wait at :meth:`close` (a short pass's 4096-epoch set: ~30 ms)."""
         if self._ahead is not None and self._ahead[0] == capacity:
             _, buffers, touched = self._ahead
             touched.result()
         else:
             buffers = self._new(capacity)
-        if self._pool is None:
-            from concurrent.futures import ThreadPoolExecutor
+        self._ahead = None
+        if more:
+            if self._pool is None:
+                from concurrent.futures import ThreadPoolExecutor
 
-            self._pool = ThreadPoolExecutor(1, thread_name_prefix="vanpos-epoch-buffers")
-        ahead = self._new(capacity)
-        self._ahead = (capacity, ahead, self._pool.submit(self._touch, ahead))
+                self._pool = ThreadPoolExecutor(1, thread_name_prefix="vanpos-epoch-buffers")
+            ahead = self._new(capacity)
+            self._ahead = (capacity, ahead, self._pool.submit(self._touch, ahead))
         return buffers
 
     def _touch(self, arrays):
@@ -420,14 +411,17 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
     att = np.asarray(state_layout.block("att"), np.int64)
     small = []
     buffers = EpochBuffers(packed, n_nav, n)
+    epochs = epochs_at_least(time, meas.time)
+    recorded = 0
     try:
         k0 = 0
         while k0 < n_samples:  # in chunks: the kernel resumes from its carry, the result is that of one pass
             k1 = min(n_samples, k0 + size)
             listened = listener is not None and listener.active
             capacity = min(LISTENED_CHUNK_EPOCHS if listened else CHUNK_EPOCHS, n_samples + 1)
-            # new epoch buffers each chunk: the record store keeps them as they are, no copy
-            epoch_out = buffers.take(capacity)
+            # new epoch buffers each chunk: the record store keeps them as they are, no copy; the next chunk's
+            # made meanwhile where this one cannot end the pass (too few samples, or epochs)
+            epoch_out = buffers.take(capacity, more=k1 < n_samples or recorded + capacity < epochs)
             count, k_next = kernel.run_forward(imu_in, start_in, model, kind_arrays(), meas_in, nav_out, epoch_out,
                                                (innovation, nis, status), carry, (k0, k1))
             rows = k_next - k0
@@ -440,6 +434,7 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
                                      "the GNSS sigmas", field="filter")
             nav.append(lla=block[0], v_n=block[1], q_nb=block[2])
             ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_est = (x[:count] for x in epoch_out)
+            recorded += count
             records.append(own=True, P_minus=ep_Pm, P_plus=ep_Pp, Phi_top=ep_Phi, Phi_diag=ep_Phi_diag)
             if listened:
                 listener.chunk(ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, k_next >= n_samples)
