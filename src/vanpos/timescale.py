@@ -60,9 +60,15 @@ def gps_seconds_from_calendar(date, clock):
 
     Raises ValueError on a malformed date or clock.
     """
-    date = np.char.replace(np.asarray(date, dtype=str), "/", "-")
-    days = (np.asarray(date, dtype="datetime64[D]") - np.datetime64("1980-01-06", "D")).astype(float)
-    parts = np.char.split(np.asarray(clock, dtype=str), ":").tolist()
+    epoch = np.datetime64("1980-01-06", "D")
+    day_of = {}  # a file's dates are a few: each parsed once
+    days = np.empty(len(date))
+    for i, text in enumerate(date):
+        day = day_of.get(text)
+        if day is None:
+            day = day_of[text] = float((np.datetime64(str(text).replace("/", "-"), "D") - epoch).astype(float))
+        days[i] = day
+    parts = [str(text).split(":") for text in clock]
     if any(len(p) != 3 for p in parts):
         raise ValueError("expected hh:mm:ss")
     hms = np.array(parts, dtype=float).reshape(-1, 3)
