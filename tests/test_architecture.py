@@ -248,3 +248,31 @@ def test_old_numba_cache_folders_are_removed_and_the_used_one_kept(tmp_path):
     assert used.is_dir() and recent.is_dir() and other.is_dir() and not stale.exists()
     assert abs(used.stat().st_mtime - now) < 1.0  # marked as used: kept by the next run of another key
     numba_cache.prune(tmp_path / "absent" / "numba-x", now=now)  # nothing there: no error
+
+
+def test_loading_blas_runs_no_scipy_init_and_leaves_scipy_whole_for_a_later_import():
+    """:func:`vanpos.numba_cache.load_blas` loads the two extension modules (and ``scipy._cyutility``, which they
+    import through the package) with the package standing in as its bare module, then removes it: ``scipy``'s
+    ``__init__`` (18-33 ms) has not run, and a later ``import scipy`` runs it and gives the whole package. Where
+    scipy is imported already, it is kept as it is."""
+    code = """if True:
+        import sys
+        first = sys.argv[1] == "scipy-first"
+        if first:
+            import scipy
+        import numpy as np
+        from vanpos import numba_cache
+        assert numba_cache.load_blas()
+        assert {"scipy.linalg.cython_blas", "scipy.linalg.cython_lapack"} <= set(sys.modules)
+        assert ("scipy" in sys.modules) == first and ("scipy._lib" in sys.modules) == first
+        import scipy
+        import scipy.linalg
+        assert scipy.__version__ and scipy.LowLevelCallable and "scipy._lib" in sys.modules
+        assert np.allclose(scipy.linalg.solve(np.eye(2) * 2.0, np.ones(2)), 0.5)
+        from scipy.linalg import cython_lapack
+        assert cython_lapack is sys.modules["scipy.linalg.cython_lapack"] and cython_lapack.__pyx_capi__
+        print("ok")
+    """
+    for how in ("scipy-first", "vanpos-first"):
+        out = subprocess.run([sys.executable, "-c", code, how], capture_output=True, text=True)
+        assert out.returncode == 0 and out.stdout.strip() == "ok", (how, out.stderr[-3000:])

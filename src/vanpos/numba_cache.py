@@ -39,31 +39,35 @@ KEEP_DAYS = 30.0
 
 def load_blas():
     """Load ``scipy.linalg.cython_blas`` and ``cython_lapack``, the C function pointers numba calls for
-    ``@`` and ``np.linalg``, by their files, without running ``scipy.linalg``'s ``__init__``; returns whether
-    they are loaded (False: numba imports them, and that ``__init__``, itself).
+    ``@`` and ``np.linalg``, by their files, without running ``scipy.linalg``'s ``__init__`` (nor, where scipy is
+    not imported yet, ``scipy``'s); returns whether they are loaded (False: numba imports them, and those
+    ``__init__``, itself).
 
     numba's first compiled call imports ``scipy.linalg.cython_blas`` to check that a BLAS is there; Python
     imports a submodule's package first, and ``scipy.linalg``'s ``__init__`` (~0.1 s, a third of numba's start)
     imports the whole of scipy.linalg and its array-API layer, whose copy of numpy's namespace imports
-    ``numpy.f2py`` and ``numpy.testing``. Nothing compiled here needs more than the two extension modules.
-    Once in ``sys.modules`` they are found there (by numba, and by a later ``import scipy.linalg``, which
-    then runs as usual). Never raises: where anything is not as expected (another scipy layout, the package
-    imported already), numba's own import does the job."""
+    ``numpy.f2py`` and ``numpy.testing``. ``scipy``'s own (18-33 ms: its test utilities import ``subprocess`` and
+    ``sysconfig``) runs because the modules' Cython code imports their shared utility module
+    ``scipy._cyutility`` through the package: that module is loaded by its file too, and the package is there
+    meanwhile as its module object alone (``__init__`` not run), removed again once they are loaded. Nothing
+    compiled here needs more than the two extension modules. Once in ``sys.modules`` they are found there (by
+    numba, and by a later ``import scipy.linalg``, which then runs as usual, as does a later ``import scipy``).
+    Never raises: where anything is not as expected (another scipy layout, the package imported already),
+    numba's own import does the job."""
     names = ("scipy.linalg.cython_blas", "scipy.linalg.cython_lapack")
     if "scipy.linalg" in sys.modules or all(name in sys.modules for name in names):
         return all(name in sys.modules for name in names)
+    bare = None  # the package's module without its __init__, while it stands in for scipy
     try:
         import importlib.machinery
         import importlib.util
 
-        scipy = importlib.util.find_spec("scipy")
-        folder = os.path.join(os.path.dirname(scipy.origin), "linalg")
-        finder = importlib.machinery.FileFinder(
-            folder, (importlib.machinery.ExtensionFileLoader, importlib.machinery.EXTENSION_SUFFIXES))
-        for name in names:
+        def load(folder, name):
+            finder = importlib.machinery.FileFinder(
+                folder, (importlib.machinery.ExtensionFileLoader, importlib.machinery.EXTENSION_SUFFIXES))
             spec = finder.find_spec(name)
             if spec is None:
-                return False
+                raise ImportError(name)
             module = importlib.util.module_from_spec(spec)
             sys.modules[name] = module
             try:
@@ -71,8 +75,22 @@ def load_blas():
             except BaseException:
                 del sys.modules[name]
                 raise
+            return module
+
+        scipy = importlib.util.find_spec("scipy")
+        root = os.path.dirname(scipy.origin)
+        if "scipy" not in sys.modules and "scipy._cyutility" not in sys.modules \
+                and os.path.isfile(os.path.join(root, "_cyutility" + importlib.machinery.EXTENSION_SUFFIXES[0])):
+            bare = importlib.util.module_from_spec(scipy)
+            sys.modules["scipy"] = bare
+            bare._cyutility = load(root, "scipy._cyutility")
+        for name in names:
+            load(os.path.join(root, "linalg"), name)
     except Exception:  # noqa: BLE001 -- an optimisation: numba's own import is the fallback
         return False
+    finally:
+        if bare is not None and sys.modules.get("scipy") is bare:
+            del sys.modules["scipy"]  # a later import runs scipy's __init__
     return True
 
 
