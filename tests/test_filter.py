@@ -448,6 +448,35 @@ def test_the_forward_pass_in_chunks_is_the_pass_in_one(short_van_scenario, monke
     np.testing.assert_array_equal(a.P_plus, kept.forward.P_plus)
 
 
+
+def test_the_backward_passs_own_gains_are_in_every_ahead_of_time_module(short_van_scenario, monkeypatch):
+    """A run whose gains outgrow :data:`vanpos.filter.smoother.GAINS_AHEAD_BYTES` (a long one) has the backward
+    pass make them from the records (read-only rows, in memory or read from their file): the argument types of those
+    calls are declared for every module (:func:`vanpos.numba_cache.declare_ahead_of_time`), so no such run
+    starts numba for them."""
+    import vanpos.filter.records as records
+    import vanpos.filter.smoother as smoother
+    from vanpos import aot, numba_cache
+
+    seen = set()
+    real = numba_cache.Compiled._ahead
+
+    def ahead(compiled, args):
+        if compiled.qualified.startswith("vanpos.filter.smoother."):
+            seen.add((compiled.qualified, numba_cache.argument_key(args)))
+        return real(compiled, args)
+
+    monkeypatch.setattr(numba_cache.Compiled, "_ahead", ahead)
+    monkeypatch.setattr(smoother.GainsAhead.__init__, "__defaults__", (0,))  # no room: none made during the pass
+    ds, noise, gnss_error, antennas, windows = _setup(short_van_scenario, 4)
+    for budget in (records.MEMORY_BUDGET, 10000):  # the records in memory, and in their files
+        monkeypatch.setattr(records, "MEMORY_BUDGET", budget)
+        result = integrate(ds.imu, antennas, windows, noise, _options(gnss_error))
+        assert result.forward.records.on_disk == (budget == 10000)
+    assert {name for name, _ in seen} == {"vanpos.filter.smoother._gains", "vanpos.filter.smoother._recurse"}
+    assert seen <= aot.declared()
+
+
 def test_epoch_buffers_hand_out_the_set_touched_meanwhile_and_never_one_in_use():
     """The forward pass's buffers (:class:`vanpos.filter.forward.EpochBuffers`): each set has the kernel's
     shapes; the next set is the one made (and written, all zeros) while the last was in use; no set shares memory

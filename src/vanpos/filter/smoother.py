@@ -23,7 +23,7 @@ from vanpos.filter.forward import ForwardResult, ForwardSource, TrajectorySource
 from vanpos.filter.kalman import unpack_symmetric
 from vanpos.filter.kernel import block_offsets, smoothed_states
 from vanpos.filter.layout import FIRST_ESTIMATE, N_PHYSICAL, SENSOR_BLOCKS, SIZES
-from vanpos.numba_cache import njit
+from vanpos.numba_cache import declare_ahead_of_time, njit
 
 
 EPOCH_BLOCK = 256
@@ -306,6 +306,26 @@ def _recurse(P_minus, P_plus, gains, dx, att, e, diag, att_block, P_next, last, 
             for i in range(3):
                 for j in range(3):
                     att_block[k, i, j] = P_next[att[i], att[j]]
+
+
+def _example(function):
+    """Arguments of the types the backward pass gives ``function`` (:func:`_gains` or :func:`_recurse`) where it
+    makes the gains itself, from the records' read-only rows: a run longer than :data:`GAINS_AHEAD_BYTES` allows
+    takes that way, and would otherwise start numba for it (~1 s) until a build had them (n = 2)."""
+    def rows(*shape):
+        out = np.zeros(shape)
+        out.flags.writeable = False
+        return out
+
+    P_minus, P_plus = rows(3, 3), rows(3, 3)
+    if function is _gains:
+        return P_minus, P_plus, rows(3, 1, 2), rows(3, 2), np.empty((2, 2, 2))
+    return (P_minus, P_plus, np.empty((3, 2, 2)), np.zeros((3, 2)), np.zeros(3, np.int64), np.zeros((3, 2)),
+            np.empty((2, 2)), np.empty((2, 3, 3)), np.empty((2, 2)), True, np.empty((0, 2, 2)))
+
+
+declare_ahead_of_time(_gains, lambda: _example(_gains))
+declare_ahead_of_time(_recurse, lambda: _example(_recurse))
 
 
 class SmoothedSource(TrajectorySource):
