@@ -285,6 +285,22 @@ def test_alignment_heading_sources(short_van_scenario):
     assert np.degrees(np.sqrt(np.mean(att[late, 2] ** 2))) < 0.5
 
 
+def _parts_are_the_records(forward):
+    """The parts of the covariances a pass kept per epoch (made by the kernel as it recorded each epoch) are those
+    :func:`vanpos.filter.kernel.covariance_parts` reads from its records: after every change the epoch made to
+    its record (a re-alignment's turn, a forced measurement's inflation)."""
+    from vanpos.filter.kernel import covariance_parts
+
+    n, E = forward.layout.n, len(forward.epoch_k)
+    active = np.asarray(forward.layout.active, np.int64)
+    att = np.asarray(forward.layout.block("att"), np.int64)
+    diag_p, diag_m, var_p, var_m = np.empty((E, n)), np.empty((E, n)), np.empty((E, 6)), np.empty((E, 6))
+    att_p, att_m = np.empty((E, 3, 3)), np.empty((E, 3, 3))
+    covariance_parts(forward.P_plus, forward.P_minus, active, att, diag_p, diag_m, var_p, var_m, att_p, att_m)
+    for kept, read in zip(forward.parts, (var_p, att_p, var_m, att_m, diag_p)):
+        np.testing.assert_array_equal(kept, read)
+
+
 def test_a_lost_filter_is_brought_back_by_forced_measurements(short_van_scenario):
     """Started 20 deg off in heading with a 0.5 deg sigma, the filter rejects every GNSS fix once the
     van moves; after five in a row of one source the next re-aligns the heading to the course (a
@@ -301,6 +317,7 @@ def test_a_lost_filter_is_brought_back_by_forced_measurements(short_van_scenario
         runs[label] = (result, np.sqrt(np.mean(pos[late, :2] ** 2)))
     recovering, error = runs["recovering"]
     assert len(recovering.forward.rejected(FORCED)) + len(recovering.forward.rejected(REALIGN)) > 0
+    _parts_are_the_records(recovering.forward)
     assert error < 1.0, error
     assert runs["never"][1] > 10 * error
 
@@ -428,6 +445,7 @@ def test_the_forward_pass_in_chunks_is_the_pass_in_one(short_van_scenario, monke
     assert len(a.epoch_k) > 10 * 61 and len(a.imu) > 10 * 997  # many chunks, both ways
     for name in ("epoch_k", "P_minus", "P_plus", "Phi_top", "Phi_diag", "dx", "estimates", "status", "nis", "innovation"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    _parts_are_the_records(b)
     # the bound by which a chunk knows a next one is certain (and its buffers are made meanwhile) is one
     assert len(a.measurements.time) / 2 < forward.epochs_at_least(a.imu.time[a.start:], a.measurements.time) <= \
         len(a.epoch_k)
@@ -492,7 +510,8 @@ def test_epoch_buffers_hand_out_the_set_touched_meanwhile_and_never_one_in_use()
     real = buffers._memset
     buffers._memset = lambda address, value, size: written.append((address, size)) or real(address, value, size)
     first = buffers.take(7)
-    assert [a.shape for a in first] == [(7,), (7, 10), (7, 10), (7, 3, 4), (7, 4), (7, N_PHYSICAL), (7, N_ESTIMATES)]
+    assert [a.shape for a in first] == [(7,), (7, 10), (7, 10), (7, 3, 4), (7, 4), (7, N_PHYSICAL), (7, N_ESTIMATES),
+                                        (7, 4), (7, 4), (7, 6), (7, 6), (7, 3, 3), (7, 3, 3)]
     assert first[0].dtype == np.int64 and all(a.dtype == np.float64 for a in first[1:])
     ahead = buffers._ahead[1]
     for a in first:

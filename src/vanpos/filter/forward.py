@@ -299,7 +299,8 @@ class EpochBuffers:
         import ctypes
 
         self._memset = ctypes.memset
-        self._shapes = ((), (packed,), (packed,), (n_nav, n), (n,), (N_PHYSICAL,), (N_ESTIMATES,))
+        self._shapes = ((), (packed,), (packed,), (n_nav, n), (n,), (N_PHYSICAL,), (N_ESTIMATES,), (n,), (n,), (6,),
+                        (6,), (3, 3), (3, 3))
         self._pool = None
         self._ahead = None  # (capacity, buffers, future of their touching)
 
@@ -407,8 +408,6 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
     nav = RecordStore({"lla": (float, (3,)), "v_n": (float, (3,)), "q_nb": (float, (4,))})
     size = min(CHUNK_SAMPLES, n_samples)
     nav_out = (np.empty((size, 3)), np.empty((size, 3)), np.empty((size, 4)))
-    active = np.asarray(state_layout.active, np.int64)  # each state's physical index
-    att = np.asarray(state_layout.block("att"), np.int64)
     small = []
     buffers = EpochBuffers(packed, n_nav, n)
     epochs = epochs_at_least(time, meas.time)
@@ -433,15 +432,12 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
                                      "the state is no longer finite; check the IMU's units and axes, the lever arms and "
                                      "the GNSS sigmas", field="filter")
             nav.append(lla=block[0], v_n=block[1], q_nb=block[2])
-            ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_est = (x[:count] for x in epoch_out)
+            ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_est, diag_p, diag_m, var_p, var_m, att_p, att_m = \
+                (x[:count] for x in epoch_out)
             recorded += count
             records.append(own=True, P_minus=ep_Pm, P_plus=ep_Pp, Phi_top=ep_Phi, Phi_diag=ep_Phi_diag)
             if listened:
                 listener.chunk(ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, k_next >= n_samples)
-            diag_p, diag_m = np.empty((count, n)), np.empty((count, n))
-            var_p, var_m, att_p, att_m = np.empty((count, 6)), np.empty((count, 6)), np.empty((count, 3, 3)), \
-                np.empty((count, 3, 3))
-            kernel.covariance_parts(ep_Pp, ep_Pm, active, att, diag_p, diag_m, var_p, var_m, att_p, att_m)
             _check_covariance(diag_p, diag_m, time[ep_k], state_layout)
             small.append([ep_k, ep_dx, ep_est, var_p, att_p, var_m, att_m, diag_p])
             if rows <= 0 and k0 < n_samples - 1:

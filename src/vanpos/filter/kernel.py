@@ -605,8 +605,10 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
 
     Outputs: ``nav_out`` = (lla, v_n (N, 3), q_nb (N, 4)); ``epoch_out`` = per epoch (E,) the sample index,
     P before / after the update (packed upper triangles, :func:`vanpos.filter.kalman.pack_symmetric`), Phi from the previous epoch (its navigation rows (E, n_nav, n) and
-    its diagonal (E, n): the other rows are diagonal), the physical correction (E, N_PHYSICAL) and the
-    estimates after the update; ``meas_out`` = (innovation (R,), NIS (M,), status (M,): USED, REJECTED,
+    its diagonal (E, n): the other rows are diagonal), the physical correction (E, N_PHYSICAL), the
+    estimates after the update, and what the run keeps of the two covariances (:func:`covariance_parts`: their
+    diagonals (E, n), position and velocity variances (E, 6), attitude blocks (E, 3, 3), after and before);
+    ``meas_out`` = (innovation (R,), NIS (M,), status (M,): USED, REJECTED,
     FORCED, NOT_REACHED).
     """
     time, dtheta, dv, parked, bridge_psd = imu
@@ -615,7 +617,8 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
     reset_state, reset_row, reset_sign, reinit_block, realigns = kinds
     m_time, m_kind, m_source, m_lever, m_row_start, m_value, m_use, m_cov_start, m_cov, m_gate, m_course = meas
     out_lla, out_v, out_q = nav_out
-    ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_sensor = epoch_out
+    ep_k, ep_Pm, ep_Pp, ep_Phi, ep_Phi_diag, ep_dx, ep_sensor, ep_diag_p, ep_diag_m, ep_var_p, ep_var_m, ep_att_p, \
+        ep_att_m = epoch_out
     m_innov, m_nis, m_status = meas_out
     n_physical = q_psd.shape[0]
     first = off[BG]
@@ -677,7 +680,10 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
     realigned = -1  # the measurement re-aligned to its course, taken again against the re-aligned state
     h_row = -1  # the heading's row in P
     turn_rows = np.full(4, -1, np.int64)  # the attitude's and the velocity's north and east rows in P
+    att_rows = np.zeros(3, np.int64)  # the attitude's three rows in P
     for r in range(n):
+        if att <= active[r] < att + 3:
+            att_rows[active[r] - att] = r
         if active[r] == att + 2:
             h_row = r
         for i in range(2):
@@ -693,6 +699,7 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
         ep_k[0] = 0
         pack_symmetric(P, ep_Pm[0])
         pack_symmetric(P, ep_Pp[0])
+        _epoch_parts(ep_Pp, ep_Pm, 0, active, att_rows, ep_diag_p, ep_diag_m, ep_var_p, ep_var_m, ep_att_p, ep_att_m)
         ep_Phi[0] = eye[:n_nav]
         ep_Phi_diag[0, :] = 1.0
         ep_dx[0, :] = 0.0
@@ -983,6 +990,8 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
                 j += 1
             ep_k[e] = k
             pack_symmetric(P, ep_Pp[e])
+            _epoch_parts(ep_Pp, ep_Pm, e, active, att_rows, ep_diag_p, ep_diag_m, ep_var_p, ep_var_m, ep_att_p,
+                         ep_att_m)
             ep_Phi[e] = Phi[:n_nav]
             for i in range(n):
                 ep_Phi_diag[e, i] = Phi[i, i]
@@ -1009,24 +1018,31 @@ def covariance_parts(P_plus, P_minus, active, att, diag_p, diag_m, var_p, var_m,
     update (E, n (n + 1) / 2), in one pass over them: the diagonals ``diag_*`` (E, n); the position and velocity
     variances ``var_*`` (E, 6) in the physical order, NaN where the layout has none (``active`` (n,): each state's
     physical index); the attitude blocks ``att_*`` (E, 3, 3) (``att``: the attitude's three state indices). The
-    values are the covariances' own, copied."""
-    n = diag_p.shape[1]
+    values are the covariances' own, copied. :func:`run_forward` makes them itself as it records each epoch
+    (:func:`_epoch_parts`), while the rows are in the cache."""
     for e in range(P_plus.shape[0]):
-        for j in range(6):
-            var_p[e, j] = np.nan
-            var_m[e, j] = np.nan
-        for i in range(n):
-            k = packed_index(i, i, n)
-            diag_p[e, i] = P_plus[e, k]
-            diag_m[e, i] = P_minus[e, k]
-            if active[i] < 6:
-                var_p[e, active[i]] = P_plus[e, k]
-                var_m[e, active[i]] = P_minus[e, k]
-        for a in range(3):
-            for b in range(3):
-                k = packed_index(att[a], att[b], n)
-                att_p[e, a, b] = P_plus[e, k]
-                att_m[e, a, b] = P_minus[e, k]
+        _epoch_parts(P_plus, P_minus, e, active, att, diag_p, diag_m, var_p, var_m, att_p, att_m)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _epoch_parts(P_plus, P_minus, e, active, att, diag_p, diag_m, var_p, var_m, att_p, att_m):
+    """:func:`covariance_parts` of epoch row ``e``."""
+    n = diag_p.shape[1]
+    for j in range(6):
+        var_p[e, j] = np.nan
+        var_m[e, j] = np.nan
+    for i in range(n):
+        k = packed_index(i, i, n)
+        diag_p[e, i] = P_plus[e, k]
+        diag_m[e, i] = P_minus[e, k]
+        if active[i] < 6:
+            var_p[e, active[i]] = P_plus[e, k]
+            var_m[e, active[i]] = P_minus[e, k]
+    for a in range(3):
+        for b in range(3):
+            k = packed_index(att[a], att[b], n)
+            att_p[e, a, b] = P_plus[e, k]
+            att_m[e, a, b] = P_minus[e, k]
 
 
 @njit(cache=True, nogil=True)
