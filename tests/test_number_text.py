@@ -62,6 +62,37 @@ def test_every_number_read_is_the_one_float_reads(rows, fmt, delimiter, crlf, fi
     assert numbers.tolist() == expected_lines
 
 
+
+@settings(max_examples=200, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.lists(st.integers(-10**6, 10**6), min_size=2, max_size=2), min_size=0, max_size=60),
+       st.lists(st.integers(0, 60), max_size=6), st.booleans(), st.booleans(), st.sampled_from([",", None]),
+       st.integers(0, 2))
+def test_a_long_text_parsed_in_two_parts_at_once_reads_as_in_one(monkeypatch, rows, breaks, crlf, final_newline,
+                                                                  delimiter, damage):
+    """A text beyond SPLIT_BYTES is parsed as two runs of whole lines at once (the second in a thread): the same
+    rows and line numbers as one parse, blank and comment lines in either part, and the same giving up where a
+    line of either part is not clean."""
+    sep = "," if delimiter == "," else " "
+    lines = [sep.join(f"{x / 100:.2f}" for x in row) for row in rows]
+    for at in sorted(breaks, reverse=True):
+        lines.insert(min(at, len(lines)), "# note" if at % 2 else "")
+    if damage and lines:
+        lines[(len(lines) - 1) * (damage - 1)] += sep + "x" if delimiter == "," else "x"  # first or last line
+    end = "\r\n" if crlf else "\n"
+    text = end.join(lines) + (end if final_newline else "")
+    raw = text.encode()
+    assert parse("1,2\n", 2) is not None  # numba running: the compiled parser is at hand to clean_bytes
+    monkeypatch.setattr(number_text, "SPLIT_BYTES", 1 << 60)  # (the fixture is the same for every example)
+    whole = number_text.clean_bytes(raw, 0, 2, delimiter, 1, "#")
+    if not damage and rows:
+        assert whole is not None, text
+    monkeypatch.setattr(number_text, "SPLIT_BYTES", 8)
+    split = number_text.clean_bytes(raw, 0, 2, delimiter, 1, "#")
+    assert (whole is None) == (split is None), text
+    if whole is not None:
+        assert np.array_equal(bits(whole[0]), bits(split[0])) and whole[1].tolist() == split[1].tolist(), text
+
+
 def test_a_plain_imu_table_is_read_whole_not_given_up():
     text = "".join(f"2374,{243261.854 + 0.01 * k:.4f},{1752003261.854 + 0.01 * k:.4f},0.116,-0.031,0.985,-0.359,"
                    f"0.946,0.168,{261916 + 10 * k}\n" for k in range(500))

@@ -14,6 +14,9 @@ multiplication ``m * 10**e`` or division ``m / 10**-e`` rounds their exact produ
 path). A number outside that (more than 15-16 significant digits, a large exponent) gives up.
 """
 
+import os
+import threading
+
 import numpy as np
 
 from vanpos.numba_cache import declare_ahead_of_time, njit
@@ -159,19 +162,51 @@ def _byte_arguments(raw, offset, n, delimiter, first_line, comment):
             ord(comment), first_line, np.empty((capacity, n)), np.empty(capacity, np.int64))
 
 
+SPLIT_BYTES = 1 << 20
+"""A text longer than this is parsed in two parts at once, the second in a thread (the compiled parser releases the
+GIL): the drive's 6 MB IMU table takes ~20-27 ms in one."""
+
+
 def _parsed(make):
     """Rows and line numbers of the arguments ``make()`` gives, parsed where compiled code is at hand; None
-    where it is not, the arguments are None, or the text is not clean."""
+    where it is not, the arguments are None, or the text is not clean. A long text (:data:`SPLIT_BYTES`) is
+    parsed as two runs of whole lines at once, each into its own rows of the output; the result is the same."""
     if parse_rows.at_hand(_example()) is None:
         return None
     args = make()
     function = None if args is None else parse_rows.at_hand(args)
     if function is None:
         return None
-    rows = function(*args)
-    if rows <= 0:
+    buf, n, delimiter, comment, first_line, out, line_numbers = args
+    split = _split_point(buf) if len(buf) > SPLIT_BYTES and (os.cpu_count() or 1) > 1 else None
+    if split is None:
+        rows = function(*args)
+        return None if rows <= 0 else (out[:rows], line_numbers[:rows])
+    lines = int(np.count_nonzero(buf[:split] == 10))  # the first part's lines (it ends with its last newline)
+    second = [0]
+
+    def parse_second():
+        second[0] = function(buf[split:], n, delimiter, comment, first_line + lines, out[lines:], line_numbers[lines:])
+
+    thread = threading.Thread(target=parse_second, name="vanpos-parse")
+    thread.start()
+    try:
+        first = function(buf[:split], n, delimiter, comment, first_line, out[:lines], line_numbers[:lines])
+    finally:
+        thread.join()
+    if first < 0 or second[0] < 0 or first + second[0] <= 0:
         return None
-    return args[5][:rows], args[6][:rows]
+    if first == lines:  # no blank or comment line in the first part: its rows run on into the second's
+        return out[:lines + second[0]], line_numbers[:lines + second[0]]
+    keep = np.r_[0:first, lines:lines + second[0]]
+    return out[keep], line_numbers[keep]
+
+
+def _split_point(buf):
+    """The index just after the first newline at or after the middle of ``buf`` (uint8), or None."""
+    half = len(buf) // 2
+    at = np.flatnonzero(buf[half:half + 65536] == 10)
+    return None if len(at) == 0 or half + int(at[0]) + 1 >= len(buf) else half + int(at[0]) + 1
 
 
 def clean_rows(lines, n, delimiter, header_lines, comment):
