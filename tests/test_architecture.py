@@ -276,3 +276,17 @@ def test_loading_blas_runs_no_scipy_init_and_leaves_scipy_whole_for_a_later_impo
     for how in ("scipy-first", "vanpos-first"):
         out = subprocess.run([sys.executable, "-c", code, how], capture_output=True, text=True)
         assert out.returncode == 0 and out.stdout.strip() == "ok", (how, out.stderr[-3000:])
+
+
+def test_the_package_gives_every_name_it_lists():
+    """``from vanpos import *`` gives the containers and the error its ``__all__`` names (three of them were
+    missing since the numba cache's set-up moved the containers' import)."""
+    code = """if True:
+        import vanpos
+        from vanpos import *  # noqa: F401,F403
+        missing = [name for name in vanpos.__all__ if not hasattr(vanpos, name)]
+        assert not missing, missing
+        print("ok")
+    """
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]

@@ -57,7 +57,8 @@ from vanpos import numba_cache
 
 numba_cache.configure()  # before any compiled function is defined
 
-from vanpos.containers import GnssSolution  # noqa: E402 - after the cache folder is set, ImuData, OdometerData, Trajectory
+# after the cache folder is set
+from vanpos.containers import GnssSolution, ImuData, OdometerData, Trajectory  # noqa: E402
 from vanpos.errors import VanposInputError  # noqa: E402
 
 __all__ = ["GnssSolution", "ImuData", "OdometerData", "Trajectory", "VanposInputError", "__version__"]
