@@ -22,6 +22,7 @@ from vanpos.filter.measurements import FORCED, REALIGN
 from vanpos.filter.noise import GnssErrorModel
 from vanpos.filter.smoother import smooth_epochs
 from vanpos.geodesy import lla_difference_ned
+from vanpos import rotation
 from vanpos.rotation import attitude_error, mat_from_rph, rph_from_mat, wrap_pi
 from vanpos.sim import simulate
 from vanpos.grades import grade
@@ -689,3 +690,30 @@ def test_a_covariance_that_is_no_covariance_stops_the_filter_naming_the_state(sh
     with pytest.raises(FilterDiverged, match=rf"the filter diverged at GPS [0-9.]+ s .*the variance of {name} is "
                                              rf"{value:.6g}, not a variance"):
         integrate(ds.imu, antennas, windows, noise, _options(gnss_error))
+
+
+def test_the_compiled_sample_assembly_gives_numpys_numbers_bit_for_bit():
+    """The trajectory's samples are made in compiled code where it is at hand (the held states' resampling,
+    :func:`vanpos.filter.kernel.resample_states`; the angles, :func:`vanpos.filter.kernel.rph_of_quats`): the
+    numbers of numpy's :func:`vanpos.filter.forward.resample_pairs` and :func:`vanpos.rotation.rph_from_quat`,
+    bit for bit, over random states, quaternions of either sign and unnormalised, held pairs of no span, times
+    outside their pair, and gimbal lock."""
+    from vanpos.filter import kernel
+    from vanpos.filter.forward import resample_pairs, resampled
+
+    rng = np.random.default_rng(8)
+    n = 20000
+    held0 = np.sort(rng.uniform(0, 100, n))
+    held1 = held0 + np.where(rng.random(n) < 0.05, 0.0, rng.uniform(0, 0.02, n))  # some of no span
+    time = held0 + rng.uniform(-0.005, 0.025, n)  # some before or after their pair
+    lla = (rng.normal(size=(n, 3)), rng.normal(size=(n, 3)))
+    v_n = (rng.normal(size=(n, 3)), rng.normal(size=(n, 3)))
+    q = (rng.normal(size=(n, 4)), rng.normal(size=(n, 4)))  # either sign of the pair's dot, not normalised
+    for got, expected in zip(resampled(held0, held1, time, lla, v_n, q), resample_pairs(held0, held1, time, lla, v_n, q)):
+        np.testing.assert_array_equal(got, expected)
+    quats = rng.normal(size=(n, 4)) * rng.uniform(0.5, 2.0, (n, 1))
+    locked = rotation.quat_from_mat(rotation.mat_from_rph(np.array([[0.3, np.pi / 2, 1.0], [-0.2, -np.pi / 2, 4.0]])))
+    quats = np.concatenate([quats, locked, -locked])
+    rph = np.empty((len(quats), 3))
+    kernel.rph_of_quats(quats, rotation.GIMBAL_COS, rph)
+    np.testing.assert_array_equal(rph, rotation.rph_from_quat(quats))

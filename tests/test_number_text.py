@@ -54,8 +54,10 @@ def test_every_number_read_is_the_one_float_reads(rows, fmt, delimiter, crlf, fi
     text = end.join(lines) + (end if final_newline else "")
     got = parse(text, 3, delimiter)
     expected_lines = [k + 1 for k, line in enumerate(lines) if line.strip() and not line.startswith("#")]
-    if got is None:  # it may give up only on numbers beyond its exact range
-        assert fmt in ("%r", "%.12g", "%.9f") or any(abs(x) >= 1e5 for row in rows for x in row), text
+    if got is None:  # it may give up only on numbers beyond its exact range (a power of ten beyond 1e+-22:
+        # a %.3e field's is its exponent less 3)
+        assert fmt in ("%r", "%.12g", "%.9f") or any(abs(x) >= 1e5 for row in rows for x in row) \
+            or (fmt == "%.3e" and any(0 < abs(x) < 1e-19 for row in rows for x in row)), text
         return
     values, numbers = got
     assert np.array_equal(bits(values), bits([[float(c) for c in row] for row in cells])), text

@@ -10,7 +10,7 @@ Rotation matrices given are taken as orthonormal (they are products of rotations
 
 import numpy as np
 
-_GIMBAL = 1e-9
+GIMBAL_COS = 1e-9
 """cos(pitch) below this is gimbal lock (pitch within 1e-9 rad of +-90 deg): roll is set to 0 and the heading
 takes the whole rotation about the vertical (scipy's choice too)."""
 
@@ -49,7 +49,7 @@ def rph_from_mat(mat):
     """C_nb -> (roll, pitch, heading) [rad]; heading wrapped to [0, 2 pi)."""
     mat = np.asarray(mat, dtype=float)
     cos_p = np.hypot(mat[..., 0, 0], mat[..., 1, 0])
-    locked = cos_p < _GIMBAL
+    locked = cos_p < GIMBAL_COS
     with np.errstate(all="ignore"):
         roll = np.where(locked, 0.0, np.arctan2(mat[..., 2, 1], mat[..., 2, 2]))
         heading = np.where(locked, np.arctan2(-mat[..., 0, 1], mat[..., 1, 1]),

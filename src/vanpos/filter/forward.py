@@ -499,8 +499,14 @@ def build_trajectory(time, lla, v_n, q_nb, var_after, var_before, att_after, att
                      vertical_sd=None):
     """Trajectory from navigation states (N, 3), (N, 3), (N, 4) and the epochs' position / velocity variances (E, 6)
     and attitude covariances (E, 3, 3) after and before each update, interpolated to the samples."""
-    rph = rotation.rph_from_quat(q_nb)
     n = len(time)
+    rph = np.empty((n, 3))
+    args = (np.ascontiguousarray(q_nb, dtype=float), float(rotation.GIMBAL_COS), rph)
+    compiled = kernel.rph_of_quats.at_hand(args)  # rotation.rph_from_quat's numbers, in compiled code
+    if compiled is not None:
+        compiled(*args)
+    else:
+        rph = rotation.rph_from_quat(q_nb)
     sd_ned, sd_v, sd_rph = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
     kernel.sample_sigmas(var_after, var_before, att_after, att_before, e0, e1, w, rph, sd_ned, sd_v, sd_rph)
     if state_layout.vertical_reset and vertical_sd is not None:
@@ -542,7 +548,7 @@ class TrajectorySource:
 
     On GPS time: the IMU stamps run late by the delay, and the state at stamp t_k is that of GPS time
     t_k - tau_k; the trajectory is those states (held at ``held``) read at its ``times`` (one shift, times
-    stay increasing), linearly between the two held states around each (:func:`resample_pairs`).
+    stay increasing), linearly between the two held states around each (:func:`resample_pairs`, :func:`resampled`).
     """
 
     def __init__(self, result: ForwardResult):
@@ -575,7 +581,7 @@ class TrajectorySource:
             rows = sorted_union(idx, idx + 1, index)  # the held pairs, and the stamps' own rows
             lla, v_n, q_nb, extra = self.states(rows)
             at0, at1 = np.searchsorted(rows, idx), np.searchsorted(rows, idx + 1)
-            lla, v_n, q_nb = resample_pairs(self.held[idx], self.held[idx + 1], time, (lla[at0], lla[at1]),
+            lla, v_n, q_nb = resampled(self.held[idx], self.held[idx + 1], time, (lla[at0], lla[at1]),
                                             (v_n[at0], v_n[at1]), (q_nb[at0], q_nb[at1]))
             extra = {k: v[np.searchsorted(rows, index)] for k, v in extra.items()}  # at the stamps' own rows
         else:
@@ -603,6 +609,20 @@ def epoch_interpolation(epoch_k, index):
     e1[exact] = e0[exact]
     span = np.maximum(epoch_k[e1] - epoch_k[e0], 1)
     return e0, e1, np.where(exact, 0.0, (k - epoch_k[e0]) / span)
+
+
+def resampled(held0, held1, time, lla, v_n, q_nb):
+    """:func:`resample_pairs`, in compiled code (:func:`vanpos.filter.kernel.resample_states`, the same numbers)
+    where it is at hand."""
+    args = tuple(np.ascontiguousarray(a, dtype=float) for a in (held0, held1, time) + tuple(lla) + tuple(v_n)
+                 + tuple(q_nb))
+    n = len(time)
+    out = (np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 4)))
+    compiled = kernel.resample_states.at_hand(args + out)
+    if compiled is None:
+        return resample_pairs(held0, held1, time, lla, v_n, q_nb)
+    compiled(*args, *out)
+    return out
 
 
 def resample_pairs(held0, held1, time, lla, v_n, q_nb):

@@ -1046,6 +1046,63 @@ def _epoch_parts(P_plus, P_minus, e, active, att, diag_p, diag_m, var_p, var_m, 
 
 
 @njit(cache=True, nogil=True)
+def resample_states(held0, held1, time, lla0, lla1, v0, v1, q0, q1, out_lla, out_v, out_q):
+    """:func:`vanpos.filter.forward.resample_pairs` into ``out_*``, the same numbers: states (N, 3), (N, 3), (N, 4)
+    held at ``held0`` and ``held1`` (N,) read at ``time`` (N,), position and velocity linearly, the attitude by
+    normalised linear quaternion interpolation of the sign-aligned pair (numpy's operations in numpy's order)."""
+    for i in range(time.shape[0]):
+        span = held1[i] - held0[i]
+        w = (time[i] - held0[i]) / span if span > 0.0 else 0.0
+        w = min(max(w, 0.0), 1.0)
+        u = 1.0 - w
+        for j in range(3):
+            out_lla[i, j] = lla0[i, j] * u + lla1[i, j] * w
+            out_v[i, j] = v0[i, j] * u + v1[i, j] * w
+        dot = q0[i, 0] * q1[i, 0]
+        for j in range(1, 4):
+            dot += q0[i, j] * q1[i, j]
+        norm2 = 0.0
+        for j in range(4):
+            b = -q1[i, j] if dot < 0.0 else q1[i, j]
+            out_q[i, j] = q0[i, j] * u + b * w
+            norm2 = out_q[i, j] * out_q[i, j] if j == 0 else norm2 + out_q[i, j] * out_q[i, j]
+        norm = math.sqrt(norm2)
+        for j in range(4):
+            out_q[i, j] /= norm
+
+
+@njit(cache=True, nogil=True)
+def rph_of_quats(q_nb, gimbal_cos, out):
+    """:func:`vanpos.rotation.rph_from_quat` of ``q_nb`` (N, 4) into ``out`` (N, 3), the same numbers: the
+    quaternion normalised, its rotation matrix's seven elements the angles need, the same gimbal-lock rule
+    (``gimbal_cos``: :data:`vanpos.rotation.GIMBAL_COS`), the heading wrapped to [0, 2 pi) (numpy's operations in numpy's order; its arctan2 and hypot are libm's, as
+    these)."""
+    two_pi = 2.0 * np.pi
+    for i in range(q_nb.shape[0]):
+        norm2 = q_nb[i, 0] * q_nb[i, 0]
+        for j in range(1, 4):
+            norm2 += q_nb[i, j] * q_nb[i, j]
+        norm = math.sqrt(norm2)
+        w, x, y, z = q_nb[i, 0] / norm, q_nb[i, 1] / norm, q_nb[i, 2] / norm, q_nb[i, 3] / norm
+        m00 = 1.0 - 2.0 * (y * y + z * z)
+        m01 = 2.0 * (x * y - z * w)
+        m10 = 2.0 * (x * y + z * w)
+        m11 = 1.0 - 2.0 * (x * x + z * z)
+        m20 = 2.0 * (x * z - y * w)
+        m21 = 2.0 * (y * z + x * w)
+        m22 = 1.0 - 2.0 * (x * x + y * y)
+        cos_p = math.hypot(m00, m10)
+        if cos_p < gimbal_cos:
+            out[i, 0] = 0.0
+            heading = math.atan2(-m01, m11)
+        else:
+            out[i, 0] = math.atan2(m21, m22)
+            heading = math.atan2(m10, m00)
+        out[i, 1] = math.atan2(-m20, cos_p)
+        out[i, 2] = heading % two_pi
+
+
+@njit(cache=True, nogil=True)
 def sample_sigmas(var_after, var_before, att_after, att_before, e0, e1, w, rph, sd_pos, sd_vel, sd_rph):
     """Sigmas at every sample from epoch covariances, interpolated between epochs as
     :func:`vanpos.filter.forward.epoch_interpolation` says.
