@@ -1,6 +1,7 @@
 """The integrated filter on simulation, scored against truth: accuracy, honesty (3 sigma, NEES), gating,
 the paper's vertical reset, the propagation interval, and the fine alignment."""
 
+import math
 import time
 from dataclasses import replace
 
@@ -709,11 +710,16 @@ def test_the_compiled_sample_assembly_gives_numpys_numbers_bit_for_bit():
     lla = (rng.normal(size=(n, 3)), rng.normal(size=(n, 3)))
     v_n = (rng.normal(size=(n, 3)), rng.normal(size=(n, 3)))
     q = (rng.normal(size=(n, 4)), rng.normal(size=(n, 4)))  # either sign of the pair's dot, not normalised
-    for got, expected in zip(resampled(held0, held1, time, lla, v_n, q), resample_pairs(held0, held1, time, lla, v_n, q)):
+    compiled, numpy = resampled(held0, held1, time, lla, v_n, q), resample_pairs(held0, held1, time, lla, v_n, q)
+    for got, expected in zip(compiled, numpy):
         np.testing.assert_array_equal(got, expected)
     quats = rng.normal(size=(n, 4)) * rng.uniform(0.5, 2.0, (n, 1))
     locked = rotation.quat_from_mat(rotation.mat_from_rph(np.array([[0.3, np.pi / 2, 1.0], [-0.2, -np.pi / 2, 4.0]])))
     quats = np.concatenate([quats, locked, -locked])
     rph = np.empty((len(quats), 3))
     kernel.rph_of_quats(quats, rotation.GIMBAL_COS, rph)
-    np.testing.assert_array_equal(rph, rotation.rph_from_quat(quats))
+    y, x = rng.normal(size=(2, 1000))
+    if np.array_equal(np.arctan2(y, x), [math.atan2(a, b) for a, b in zip(y, x)]):  # numpy's arctan2 is libm's
+        np.testing.assert_array_equal(rph, rotation.rph_from_quat(quats))
+    else:  # numpy's own (SVML's, on AVX-512), within an ulp or two of libm's
+        np.testing.assert_allclose(rph, rotation.rph_from_quat(quats), rtol=0, atol=1e-15)

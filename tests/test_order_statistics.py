@@ -56,7 +56,8 @@ def test_median_of_no_values_is_nan_and_the_input_is_left_alone():
 def test_none_of_them_imports_numpy_ma():
     code = ("import sys, numpy as np\nfrom vanpos.order_statistics import distinct, median, percentile\n"
             "x = np.random.default_rng(0).normal(size=(101, 3))\n"
-            "median(x); median(x, axis=0); percentile(x, 99.9, axis=0); percentile(x[:, 0], [50, 90]); distinct([3, 1, 3])\n"
+            "median(x); median(x, axis=0); percentile(x, 99.9, axis=0); percentile(x[:, 0], [50, 90])\n"
+            "distinct([3, 1, 3])\n"
             "print('numpy.ma' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0 and out.stdout.strip() == "False", out.stdout + out.stderr

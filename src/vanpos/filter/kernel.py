@@ -1073,10 +1073,11 @@ def resample_states(held0, held1, time, lla0, lla1, v0, v1, q0, q1, out_lla, out
 
 @njit(cache=True, nogil=True)
 def rph_of_quats(q_nb, gimbal_cos, out):
-    """:func:`vanpos.rotation.rph_from_quat` of ``q_nb`` (N, 4) into ``out`` (N, 3), the same numbers: the
-    quaternion normalised, its rotation matrix's seven elements the angles need, the same gimbal-lock rule
-    (``gimbal_cos``: :data:`vanpos.rotation.GIMBAL_COS`), the heading wrapped to [0, 2 pi) (numpy's operations in numpy's order; its arctan2 and hypot are libm's, as
-    these)."""
+    """:func:`vanpos.rotation.rph_from_quat` of ``q_nb`` (N, 4) into ``out`` (N, 3): the quaternion normalised,
+    its rotation matrix's seven elements the angles need, the same gimbal-lock rule (``gimbal_cos``:
+    :data:`vanpos.rotation.GIMBAL_COS`), the heading wrapped to [0, 2 pi); numpy's operations in numpy's order.
+    The same numbers where numpy's arctan2 is libm's, as numba's is (x86-64 without AVX-512); within an ulp of
+    them where numpy has its own (SVML's)."""
     two_pi = 2.0 * np.pi
     for i in range(q_nb.shape[0]):
         norm2 = q_nb[i, 0] * q_nb[i, 0]
