@@ -14,11 +14,7 @@ def median(values, axis=None):
     """``np.median(values, axis=axis)``, bit for bit: the middle value, or the mean of the middle two
     (``(a + b) / 2``, as ``np.mean`` of two); NaN for a slice holding a NaN and for no values; a float for
     ``axis`` None, else an array without ``axis``."""
-    a = np.array(values, dtype=float)
-    if axis is None:
-        a, axis = a.ravel(), 0
-    a = np.moveaxis(a, axis, 0)
-    n = a.shape[0]
+    a, n = _along_first(values, axis)
     if n == 0:
         return np.full(a.shape[1:], np.nan)[()]
     half = n // 2
@@ -34,11 +30,7 @@ def percentile(values, q, axis=None):
     """``np.percentile(values, q, axis=axis)`` (method "linear"), bit for bit: ``q`` [%] a scalar or 1-D; the
     result has ``q``'s shape prepended to that of ``values`` without ``axis`` (a float for a scalar ``q`` and
     ``axis`` None). A slice holding a NaN gives NaN. ``values`` must not be empty along ``axis``."""
-    a = np.array(values, dtype=float)
-    if axis is None:
-        a, axis = a.ravel(), 0
-    a = np.moveaxis(a, axis, 0)
-    n = a.shape[0]
+    a, n = _along_first(values, axis)
     if n == 0:
         raise ValueError("percentile of no values")
     virtual = np.asarray((n - 1) * np.true_divide(q, 100), dtype=float)
@@ -58,6 +50,14 @@ def percentile(values, q, axis=None):
     if np.any(nan):
         result[..., nan] = np.nan
     return result[()] if result.ndim == 0 else result
+
+
+def _along_first(values, axis):
+    """A float copy of ``values`` with ``axis`` first (flattened where None; the caller partitions it in place),
+    and its length along it."""
+    a = np.array(values, dtype=float)
+    a = a.ravel() if axis is None else np.moveaxis(a, axis, 0)
+    return a, a.shape[0]
 
 
 def distinct(values):
