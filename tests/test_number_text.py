@@ -182,3 +182,19 @@ def test_a_damaged_table_reads_the_same_with_and_without_the_compiled_reader(see
         _outcome(reader, path)
     if name in ("imu_table.csv", "table.csv", "wheels.csv", "gnss.pos"):
         assert used, "the undamaged table was never parsed by the compiled reader"
+
+
+def test_a_second_part_that_fails_gives_the_whole_table_up_not_half_of_it(monkeypatch):
+    """Where the thread's parse of the second part raises, the text is given up (the careful path reads it), never
+    returned as its first part's rows alone."""
+    text = "".join(f"{k}.5,{k}.25\n" for k in range(40)).encode()
+    assert parse("1,2\n", 2) is not None  # numba running: the compiled parser is at hand
+    monkeypatch.setattr(number_text, "SPLIT_BYTES", 8)
+    real = number_text.parse_rows.at_hand(number_text._example())
+
+    class Failing:
+        def at_hand(self, args):
+            return lambda *a: real(*a) if a[4] == 1 else 1 / 0  # the second part starts at a later line
+
+    monkeypatch.setattr(number_text, "parse_rows", Failing())
+    assert number_text.clean_bytes(text, 0, 2, ",", 1, "#") is None

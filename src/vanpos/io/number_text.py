@@ -183,10 +183,14 @@ def _parsed(make):
         rows = function(*args)
         return None if rows <= 0 else (out[:rows], line_numbers[:rows])
     lines = int(np.count_nonzero(buf[:split] == 10))  # the first part's lines (it ends with its last newline)
-    second = [0]
+    second = [-1]  # given up, unless the thread's parse returns: its failure reads the table the careful way
 
     def parse_second():
-        second[0] = function(buf[split:], n, delimiter, comment, first_line + lines, out[lines:], line_numbers[lines:])
+        try:
+            second[0] = function(buf[split:], n, delimiter, comment, first_line + lines, out[lines:],
+                                 line_numbers[lines:])
+        except Exception:  # noqa: BLE001 -- the careful path reads it and names any mistake
+            pass
 
     thread = threading.Thread(target=parse_second, name="vanpos-parse")
     thread.start()
