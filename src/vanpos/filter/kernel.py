@@ -31,7 +31,7 @@ from vanpos import earth
 from vanpos.filter.kalman import chi2_gate, innovation_into, joseph_update_into, pack_symmetric, packed_index, \
     predict_into, transition_into, unpack_symmetric
 from vanpos.filter.layout import BLOCKS, MISALIGNMENT_PAIRS
-from vanpos.ins.strapdown import dcm_from_quat, gravity, radii, step
+from vanpos.ins.strapdown import _dcm_scalars, dcm_from_quat, gravity, radii, step
 from vanpos.numba_cache import njit
 
 KERNEL_BLOCKS = ("pos", "vel", "att", "bg", "ba", "sg", "sa", "gnss", "mg", "ma", "dt", "odo", "lever", "dtr", "mv")
@@ -1074,8 +1074,9 @@ def resample_states(held0, held1, time, lla0, lla1, v0, v1, q0, q1, out_lla, out
 @njit(cache=True, nogil=True)
 def rph_of_quats(q_nb, gimbal_cos, out):
     """:func:`vanpos.rotation.rph_from_quat` of ``q_nb`` (N, 4) into ``out`` (N, 3): the quaternion normalised,
-    its rotation matrix's seven elements the angles need, the same gimbal-lock rule (``gimbal_cos``:
-    :data:`vanpos.rotation.GIMBAL_COS`), the heading wrapped to [0, 2 pi); numpy's operations in numpy's order.
+    its rotation matrix (the strapdown's, :func:`vanpos.ins.strapdown._dcm_scalars`), the same gimbal-lock rule
+    (``gimbal_cos``: :data:`vanpos.rotation.GIMBAL_COS`), the heading wrapped to [0, 2 pi); numpy's operations in
+    numpy's order.
     The same numbers where numpy's arctan2 is libm's, as numba's is (x86-64 without AVX-512); within an ulp of
     them where numpy has its own (SVML's)."""
     two_pi = 2.0 * np.pi
@@ -1084,14 +1085,8 @@ def rph_of_quats(q_nb, gimbal_cos, out):
         for j in range(1, 4):
             norm2 += q_nb[i, j] * q_nb[i, j]
         norm = math.sqrt(norm2)
-        w, x, y, z = q_nb[i, 0] / norm, q_nb[i, 1] / norm, q_nb[i, 2] / norm, q_nb[i, 3] / norm
-        m00 = 1.0 - 2.0 * (y * y + z * z)
-        m01 = 2.0 * (x * y - z * w)
-        m10 = 2.0 * (x * y + z * w)
-        m11 = 1.0 - 2.0 * (x * x + z * z)
-        m20 = 2.0 * (x * z - y * w)
-        m21 = 2.0 * (y * z + x * w)
-        m22 = 1.0 - 2.0 * (x * x + y * y)
+        m00, m01, _, m10, m11, _, m20, m21, m22 = _dcm_scalars(q_nb[i, 0] / norm, q_nb[i, 1] / norm,
+                                                               q_nb[i, 2] / norm, q_nb[i, 3] / norm)
         cos_p = math.hypot(m00, m10)
         if cos_p < gimbal_cos:
             out[i, 0] = 0.0
