@@ -289,16 +289,21 @@ def test_alignment_heading_sources(short_van_scenario):
 
 def _parts_are_the_records(forward):
     """The parts of the covariances a pass kept per epoch (made by the kernel as it recorded each epoch) are those
-    :func:`vanpos.filter.kernel.covariance_parts` reads from its records: after every change the epoch made to
-    its record (a re-alignment's turn, a forced measurement's inflation)."""
-    from vanpos.filter.kernel import covariance_parts
+    of its records: after every change the epoch made to its record (a re-alignment's turn, a forced measurement's
+    inflation)."""
+    from vanpos.filter.kalman import unpack_stack
 
-    n, E = forward.layout.n, len(forward.epoch_k)
+    n = forward.layout.n
     active = np.asarray(forward.layout.active, np.int64)
     att = np.asarray(forward.layout.block("att"), np.int64)
-    diag_p, diag_m, var_p, var_m = np.empty((E, n)), np.empty((E, n)), np.empty((E, 6)), np.empty((E, 6))
-    att_p, att_m = np.empty((E, 3, 3)), np.empty((E, 3, 3))
-    covariance_parts(forward.P_plus, forward.P_minus, active, att, diag_p, diag_m, var_p, var_m, att_p, att_m)
+    expected = []
+    for packed in (forward.P_plus, forward.P_minus):
+        full = unpack_stack(packed, n)
+        diag = np.diagonal(full, axis1=1, axis2=2)
+        var = np.full((len(full), 6), np.nan)
+        var[:, active[active < 6]] = diag[:, active < 6]
+        expected.append((var, full[:, att][:, :, att], diag))
+    (var_p, att_p, diag_p), (var_m, att_m, _) = expected
     for kept, read in zip(forward.parts, (var_p, att_p, var_m, att_m, diag_p)):
         np.testing.assert_array_equal(kept, read)
 

@@ -341,10 +341,10 @@ def test_the_joseph_update_in_columns_gives_the_rows_numbers_bit_for_bit(rng):
 
 
 def test_the_epochs_covariance_parts_are_the_covariances_own_values(rng):
-    """What a pass keeps per epoch of its packed covariances (one compiled pass over them): the diagonal, the
+    """What a pass keeps per epoch of its packed covariances (the kernel's ``_epoch_parts``): the diagonal, the
     position and velocity variances in the physical order (NaN where the layout has none: here the vertical
     position) and the attitude block, read against the matrices before they were packed."""
-    from vanpos.filter.kernel import covariance_parts
+    from vanpos.filter.kernel import _epoch_parts
 
     n, E = 9, 5
     active = np.array([0, 1, 3, 4, 5, 6, 7, 8, 12], np.int64)  # physical 2 (down position) absent
@@ -353,7 +353,8 @@ def test_the_epochs_covariance_parts_are_the_covariances_own_values(rng):
     P_plus, P_minus = pack_stack(full_p), pack_stack(full_m)
     diag_p, diag_m, var_p, var_m = np.empty((E, n)), np.empty((E, n)), np.empty((E, 6)), np.empty((E, 6))
     att_p, att_m = np.empty((E, 3, 3)), np.empty((E, 3, 3))
-    covariance_parts(P_plus, P_minus, active, att, diag_p, diag_m, var_p, var_m, att_p, att_m)
+    for e in range(E):
+        _epoch_parts(P_plus, P_minus, e, active, att, diag_p, diag_m, var_p, var_m, att_p, att_m)
     for fulls, diag, var, block in ((full_p, diag_p, var_p, att_p), (full_m, diag_m, var_m, att_m)):
         for e in range(E):
             full = fulls[e]

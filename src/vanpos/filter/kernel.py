@@ -606,7 +606,7 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
     Outputs: ``nav_out`` = (lla, v_n (N, 3), q_nb (N, 4)); ``epoch_out`` = per epoch (E,) the sample index,
     P before / after the update (packed upper triangles, :func:`vanpos.filter.kalman.pack_symmetric`), Phi from the previous epoch (its navigation rows (E, n_nav, n) and
     its diagonal (E, n): the other rows are diagonal), the physical correction (E, N_PHYSICAL), the
-    estimates after the update, and what the run keeps of the two covariances (:func:`covariance_parts`: their
+    estimates after the update, and what the run keeps of the two covariances (:func:`_epoch_parts`: their
     diagonals (E, n), position and velocity variances (E, 6), attitude blocks (E, 3, 3), after and before);
     ``meas_out`` = (innovation (R,), NIS (M,), status (M,): USED, REJECTED,
     FORCED, NOT_REACHED).
@@ -1012,21 +1012,14 @@ def run_forward(imu, start, model, kinds, meas, nav_out, epoch_out, meas_out, ca
     return e, k
 
 
-@njit(cache=True, nogil=True)
-def covariance_parts(P_plus, P_minus, active, att, diag_p, diag_m, var_p, var_m, att_p, att_m):
-    """What a chunk of epochs keeps of its packed covariances after (``P_plus``) and before (``P_minus``) each
-    update (E, n (n + 1) / 2), in one pass over them: the diagonals ``diag_*`` (E, n); the position and velocity
-    variances ``var_*`` (E, 6) in the physical order, NaN where the layout has none (``active`` (n,): each state's
-    physical index); the attitude blocks ``att_*`` (E, 3, 3) (``att``: the attitude's three state indices). The
-    values are the covariances' own, copied. :func:`run_forward` makes them itself as it records each epoch
-    (:func:`_epoch_parts`), while the rows are in the cache."""
-    for e in range(P_plus.shape[0]):
-        _epoch_parts(P_plus, P_minus, e, active, att, diag_p, diag_m, var_p, var_m, att_p, att_m)
-
-
 @njit(cache=True, nogil=True, inline="always")
 def _epoch_parts(P_plus, P_minus, e, active, att, diag_p, diag_m, var_p, var_m, att_p, att_m):
-    """:func:`covariance_parts` of epoch row ``e``."""
+    """What the run keeps of epoch row ``e``'s packed covariances after (``P_plus``) and before (``P_minus``) its
+    update (E, n (n + 1) / 2): the diagonals ``diag_*`` (E, n); the position and velocity variances ``var_*`` (E, 6)
+    in the physical order, NaN where the layout has none (``active`` (n,): each state's physical index); the
+    attitude blocks ``att_*`` (E, 3, 3) (``att``: the attitude's three state indices). The values are the
+    covariances' own, copied; :func:`run_forward` takes them as it records each epoch, after the epoch's last
+    change to its record, while the rows are in the cache."""
     n = diag_p.shape[1]
     for j in range(6):
         var_p[e, j] = np.nan
