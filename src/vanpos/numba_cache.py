@@ -62,12 +62,13 @@ def load_blas():
         import importlib.machinery
         import importlib.util
 
-        def load(folder, name):
+        def found(folder, name):
             finder = importlib.machinery.FileFinder(
                 folder, (importlib.machinery.ExtensionFileLoader, importlib.machinery.EXTENSION_SUFFIXES))
-            spec = finder.find_spec(name)
-            if spec is None:
-                raise ImportError(name)
+            return finder.find_spec(name)
+
+        def load(spec):
+            name = spec.name
             module = importlib.util.module_from_spec(spec)
             sys.modules[name] = module
             try:
@@ -79,13 +80,17 @@ def load_blas():
 
         scipy = importlib.util.find_spec("scipy")
         root = os.path.dirname(scipy.origin)
-        if "scipy" not in sys.modules and "scipy._cyutility" not in sys.modules \
-                and os.path.isfile(os.path.join(root, "_cyutility" + importlib.machinery.EXTENSION_SUFFIXES[0])):
+        specs = [found(os.path.join(root, "linalg"), name) for name in names]
+        if None in specs:
+            return False
+        utility = None if "scipy" in sys.modules or "scipy._cyutility" in sys.modules \
+            else found(root, "scipy._cyutility")  # none where the modules carry their own: __init__ runs, as before
+        if utility is not None:
             bare = importlib.util.module_from_spec(scipy)
             sys.modules["scipy"] = bare
-            bare._cyutility = load(root, "scipy._cyutility")
-        for name in names:
-            load(os.path.join(root, "linalg"), name)
+            bare._cyutility = load(utility)
+        for spec in specs:
+            load(spec)
     except Exception:  # noqa: BLE001 -- an optimisation: numba's own import is the fallback
         return False
     finally:
