@@ -14,7 +14,9 @@ LEAP_SECONDS = (("1981-07-01", 1), ("1982-07-01", 2), ("1983-07-01", 3), ("1985-
                 ("2012-07-01", 16), ("2015-07-01", 17), ("2017-01-01", 18))
 """GPST - UTC [s] from 00:00:00 UTC of each date on (IERS Bulletin C; none announced after 2017-01-01 as
 of this writing: extend the table when one is). Before 1981-07-01 it is 0."""
-_LEAP_STEPS_UTC = np.array([(np.datetime64(d, "D") - np.datetime64("1980-01-06", "D")).astype(float) * 86400.0
+GPS_EPOCH_DAY = np.datetime64("1980-01-06", "D")
+"""The GPS epoch's day (its 00:00:00 GPST), the origin of the package's time scale."""
+_LEAP_STEPS_UTC = np.array([(np.datetime64(d, "D") - GPS_EPOCH_DAY).astype(float) * 86400.0
                             for d, _ in LEAP_SECONDS])
 _LEAP_COUNTS = np.array([0] + [n for _, n in LEAP_SECONDS], dtype=float)
 
@@ -60,13 +62,13 @@ def gps_seconds_from_calendar(date, clock):
 
     Raises ValueError on a malformed date or clock.
     """
-    epoch = np.datetime64("1980-01-06", "D")
     day_of = {}  # a file's dates are a few: each parsed once
     days = np.empty(len(date))
     for i, text in enumerate(date):
         day = day_of.get(text)
         if day is None:
-            day = day_of[text] = float((np.datetime64(str(text).replace("/", "-"), "D") - epoch).astype(float))
+            day = np.datetime64(str(text).replace("/", "-"), "D") - GPS_EPOCH_DAY
+            day = day_of[text] = float(day.astype(float))
         days[i] = day
     parts = [str(text).split(":") for text in clock]
     if any(len(p) != 3 for p in parts):
@@ -80,6 +82,6 @@ def calendar_strings(gps_time, decimals=3):
     t = np.atleast_1d(np.asarray(gps_time, dtype=float))
     ticks = np.round(t * 10**decimals).astype(np.int64)
     unit = {0: "s", 3: "ms", 6: "us"}[decimals]
-    stamps = np.datetime64("1980-01-06T00:00:00", unit) + ticks.astype(f"timedelta64[{unit}]")
+    stamps = GPS_EPOCH_DAY.astype(f"datetime64[{unit}]") + ticks.astype(f"timedelta64[{unit}]")
     text = np.datetime_as_string(stamps, unit=unit)
     return np.char.replace(np.char.replace(text, "-", "/"), "T", " ").tolist()
