@@ -34,3 +34,13 @@ def test_every_step_of_the_table_is_one_second():
 @given(st.floats(0.0, 1.5e9))
 def test_round_trip(utc):
     assert gps_to_utc(utc_to_gps(utc)) == pytest.approx(utc, abs=1e-6)
+
+
+def test_a_calendar_stamp_without_a_date_is_an_error_not_a_time():
+    """numpy reads "" and "NaT" as no date (a time of -9.2e18 s, had it been subtracted on); the reader refuses it,
+    as it refuses a malformed date."""
+    import pytest
+
+    for date in ("", "NaT", "2015/13/01"):
+        with pytest.raises(ValueError):
+            gps_seconds_from_calendar(np.array([date]), np.array(["00:00:00"]))

@@ -67,8 +67,10 @@ def gps_seconds_from_calendar(date, clock):
     for i, text in enumerate(date):
         day = day_of.get(text)
         if day is None:
-            day = np.datetime64(str(text).replace("/", "-"), "D") - GPS_EPOCH_DAY
-            day = day_of[text] = float(day.astype(float))
+            date64 = np.datetime64(str(text).replace("/", "-"), "D")
+            if np.isnat(date64):  # numpy reads an empty or "NaT" date as no date, not as an error
+                raise ValueError(f"not a date: {text!r}")
+            day = day_of[text] = float((date64 - GPS_EPOCH_DAY).astype(float))
         days[i] = day
     parts = [str(text).split(":") for text in clock]
     if any(len(p) != 3 for p in parts):
