@@ -7,7 +7,9 @@ it; neither is counted); once with every output, once with ``output.report = fal
 the 11 outage windows of the issue. By default the runs are served by the ahead-of-time module
 (:mod:`vanpos.aot`) as a user's runs are once it is built; ``--numba`` runs them with ``VANPOS_AOT=0`` (numba
 only, as every run was before it), ``--both`` interleaves the two. Each line says who served the run's
-compiled calls (its log's ``compiled``). Peak memory is the child's max RSS.
+compiled calls (its log's ``compiled``). Peak memory is the child's max RSS. ``--kfgins PATH``: a KF-GINS binary
+run on the same drive in the same rotation (:mod:`kfgins_reference`), the reference program the target was set
+against; its median and the per-round ratio tell how fast the machine was while vanpos was timed.
 """
 
 import argparse
@@ -57,6 +59,7 @@ def served(log):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--kfgins", type=Path, help="a KF-GINS binary, timed in the same rotation (see kfgins_reference)")
     group = parser.add_mutually_exclusive_group()
     group.add_argument("--numba", action="store_true", help="numba only (VANPOS_AOT=0)")
     group.add_argument("--both", action="store_true", help="the ahead-of-time module and numba only, interleaved")
@@ -68,6 +71,13 @@ def main():
         one(EXAMPLE, tmp / "warm")
         wait_for_build()
         one(EXAMPLE, tmp / "warm2")
+        kfgins = None
+        if args.kfgins:
+            import kfgins_reference
+
+            kfgins = kfgins_reference.write_inputs(EXAMPLE, tmp / "warm2", tmp / "kfgins")
+            kfgins_reference.run(args.kfgins, kfgins)  # warm: its inputs in the page cache
+        reference = []
         print(f"vanpos process examples/drive_0708.toml, {args.runs} warm runs each (fresh process, the kinds "
               "in turn, so that the machine's drift from minute to minute falls on each alike):")
         kinds = [(f"{label}{', numba only' if numba_only else ''}", config, extra, numba_only)
@@ -79,6 +89,10 @@ def main():
         for k in range(args.runs):
             for label, config, extra, numba_only in kinds:
                 runs[label].append(one(config, tmp / f"run{k}", extra, numba_only))
+            if kfgins:
+                start = time.perf_counter()
+                kfgins_reference.run(args.kfgins, kfgins)
+                reference.append(time.perf_counter() - start)
         for label, _, _, _ in kinds:
             walls = [wall for wall, _, _ in runs[label]]
             inner = [log["wall_time_s"] for _, _, log in runs[label]]
@@ -89,6 +103,13 @@ def main():
                   f"{med['read']:.2f} s, filter + smoother {med['filter_and_smoother']:.2f} s, "
                   f"write {med['write']:.2f} s; peak RSS {peak:.0f} MiB (largest child so far); compiled code: "
                   f"{' / '.join(by)}")
+        if reference:
+            label = next(label for label, config, _, _ in kinds if config == no_report)  # with --both: served ahead of time
+            ratio = [wall / ref for (wall, _, _), ref in zip(runs[label], reference)]
+            print(f"  KF-GINS ({args.kfgins.name}, forward only, its three output files), in the same rotation: wall "
+                  f"min {min(reference):.2f} s, median {statistics.median(reference):.2f} s; vanpos with no report "
+                  f"against it, round by round: median {statistics.median(ratio):.2f}x "
+                  f"({min(ratio):.2f}-{max(ratio):.2f})")
     print(f"machine: {os.cpu_count()} cores; {bytecode()}")
 
 
