@@ -253,8 +253,9 @@ def test_old_numba_cache_folders_are_removed_and_the_used_one_kept(tmp_path):
 def test_loading_blas_runs_no_scipy_init_and_leaves_scipy_whole_for_a_later_import():
     """:func:`vanpos.numba_cache.load_blas` loads the two extension modules (and ``scipy._cyutility``, which they
     import through the package) with the package standing in as its bare module, then removes it: ``scipy``'s
-    ``__init__`` (18-33 ms) has not run, and a later ``import scipy`` runs it and gives the whole package. Where
-    scipy is imported already, it is kept as it is."""
+    ``__init__`` (18-33 ms) has not run, and a later ``import scipy`` runs it and gives the whole package, whose
+    ``scipy.linalg.cython_blas`` is there as after an import through it. Where scipy is imported already, it is
+    kept as it is."""
     code = """if True:
         import sys
         first = sys.argv[1] == "scipy-first"
@@ -271,6 +272,10 @@ def test_loading_blas_runs_no_scipy_init_and_leaves_scipy_whole_for_a_later_impo
         assert np.allclose(scipy.linalg.solve(np.eye(2) * 2.0, np.ones(2)), 0.5)
         from scipy.linalg import cython_lapack
         assert cython_lapack is sys.modules["scipy.linalg.cython_lapack"] and cython_lapack.__pyx_capi__
+        # the package's attributes, as an import through it makes them
+        assert scipy.linalg.cython_blas is sys.modules["scipy.linalg.cython_blas"]
+        assert scipy.linalg.cython_lapack.__pyx_capi__
+        assert not [f for f in sys.meta_path if type(f).__name__ == "_AttachToPackage"]
         print("ok")
     """
     for how in ("scipy-first", "vanpos-first"):

@@ -51,9 +51,11 @@ def load_blas():
     ``scipy._cyutility`` through the package: that module is loaded by its file too, and the package is there
     meanwhile as its module object alone (``__init__`` not run), removed again once they are loaded. Nothing
     compiled here needs more than the two extension modules. Once in ``sys.modules`` they are found there (by
-    numba, and by a later ``import scipy.linalg``, which then runs as usual, as does a later ``import scipy``).
-    Never raises: where anything is not as expected (another scipy layout, the package imported already),
-    numba's own import does the job."""
+    numba, and by a later ``import scipy.linalg``, which then runs as usual, as does a later ``import scipy``). A
+    module found there is not made an attribute of its package by a later import, as one loaded through the
+    package is: :class:`_AttachToPackage` does that when ``scipy.linalg`` is imported, so that
+    ``scipy.linalg.cython_blas`` works as it would have. Never raises: where anything is not as expected (another
+    scipy layout, the package imported already), numba's own import does the job."""
     names = ("scipy.linalg.cython_blas", "scipy.linalg.cython_lapack")
     if "scipy.linalg" in sys.modules or all(name in sys.modules for name in names):
         return all(name in sys.modules for name in names)
@@ -91,12 +93,48 @@ def load_blas():
             bare._cyutility = load(utility)
         for spec in specs:
             load(spec)
+        sys.meta_path.insert(0, _AttachToPackage("scipy.linalg", names))
     except Exception:  # noqa: BLE001 -- an optimisation: numba's own import is the fallback
         return False
     finally:
         if bare is not None and sys.modules.get("scipy") is bare:
             del sys.modules["scipy"]  # a later import runs scipy's __init__
     return True
+
+
+class _AttachToPackage:
+    """A finder (first in ``sys.meta_path``, once) that lets the others find the package ``package`` and makes the
+    submodules ``names`` that are in ``sys.modules`` by then its attributes after its ``__init__`` has run, as an
+    import through the package would have (:func:`load_blas`). It finds nothing itself, and leaves
+    ``sys.meta_path`` at the package's import."""
+
+    def __init__(self, package, names):
+        self.package, self.names = package, names
+
+    def find_spec(self, fullname, path=None, target=None):
+        """The other finders' spec of ``fullname``, its loader's ``exec_module`` wrapped, where it is the package;
+        else None (the next finder's turn)."""
+        if fullname != self.package:
+            return None
+        import importlib.util
+
+        if self in sys.meta_path:
+            sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(fullname)
+        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
+            return spec
+        run, names = spec.loader.exec_module, self.names
+
+        def exec_module(module):
+            run(module)
+            for name in names:
+                sub = sys.modules.get(name)
+                short = name.rpartition(".")[2]
+                if sub is not None and not hasattr(module, short):
+                    setattr(module, short, sub)
+
+        spec.loader.exec_module = exec_module
+        return spec
 
 
 AOT = os.environ.get("VANPOS_AOT", "1") != "0"
