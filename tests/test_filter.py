@@ -698,6 +698,41 @@ def test_a_covariance_that_is_no_covariance_stops_the_filter_naming_the_state(sh
         integrate(ds.imu, antennas, windows, noise, _options(gnss_error))
 
 
+@pytest.mark.parametrize("where, value", [("after", np.inf), ("before", np.inf), ("after", -np.inf),
+                                          ("before", np.nan), ("after", -1e-300)])
+def test_the_covariance_check_finds_each_kind_of_bad_variance_alone(where, value):
+    """:func:`vanpos.filter.forward._check_covariance` on its own: one bad variance among good ones, after or
+    before the update, is found and named with its epoch's time (an infinite one too, which in a real pass
+    soon turns into NaNs); good ones pass."""
+    from types import SimpleNamespace
+
+    from vanpos.errors import FilterDiverged
+    from vanpos.filter.forward import _check_covariance
+
+    layout = SimpleNamespace(names=["a", "b", "c"])
+    after, before, t = np.full((4, 3), 0.5), np.full((4, 3), 0.25), 100.0 + np.arange(4)
+    _check_covariance(after, before, t, layout)
+    _check_covariance(after[:0], before[:0], t[:0], layout)
+    (after if where == "after" else before)[2, 1] = value
+    with pytest.raises(FilterDiverged, match=rf"at GPS 102.000 s .*the variance of b is {value:.6g}, not a variance"):
+        _check_covariance(after, before, t, layout)
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf])
+def test_a_state_that_is_no_longer_finite_stops_the_filter_at_its_sample(short_van_scenario, value):
+    """An increment that makes the navigation state non-finite (past the readers' checks: a value no reader
+    would pass, put in after them) ends the pass with the first such sample's time named, never a trajectory
+    of NaNs."""
+    from vanpos.errors import FilterDiverged
+
+    ds, noise, gnss_error, antennas, windows = _setup(short_van_scenario, 4)
+    k = int(0.6 * len(ds.imu))
+    ds.imu.dv_b = ds.imu.dv_b.copy()
+    ds.imu.dv_b[k, 1] = value
+    with pytest.raises(FilterDiverged, match=rf"the filter diverged at GPS {ds.imu.time[k]:.3f} s .*no longer finite"):
+        integrate(ds.imu, antennas, windows, noise, _options(gnss_error))
+
+
 def test_the_compiled_sample_assembly_gives_numpys_numbers_bit_for_bit():
     """The trajectory's samples are made in compiled code where it is at hand (the held states' resampling,
     :func:`vanpos.filter.kernel.resample_states`; the angles, :func:`vanpos.filter.kernel.rph_of_quats`): the

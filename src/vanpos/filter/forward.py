@@ -425,8 +425,9 @@ def run_forward(imu: ImuData, init: InitialConditions, measurements: Measurement
                                                (innovation, nis, status), carry, (k0, k1))
             rows = k_next - k0
             block = [x[:rows] for x in nav_out]
-            finite = np.isfinite(block[0]).all(axis=1) & np.isfinite(block[1]).all(axis=1) & np.isfinite(block[2]).all(axis=1)
-            if not finite.all():
+            if not all(np.isfinite(b).all() for b in block):  # (the rows' own test only to name the first bad one)
+                finite = np.isfinite(block[0]).all(axis=1) & np.isfinite(block[1]).all(axis=1) & \
+                    np.isfinite(block[2]).all(axis=1)
                 k = k0 + int(np.argmin(finite))
                 raise FilterDiverged(f"the filter diverged at GPS {time[k]:.3f} s (week second {time[k] % 604800.0:.3f}): "
                                      "the state is no longer finite; check the IMU's units and axes, the lever arms and "
@@ -464,9 +465,9 @@ def _check_covariance(var_after, var_before, t, state_layout):
     not finite or negative. The state can stay finite where its covariance is not (a negative prior variance of a
     scale factor ran a whole simulated drive through), and the sigmas would be nonsense beside a trajectory
     that looks fine; a NaN would end in a LinAlgError inside the smoother instead of a named error."""
+    if not var_after.size or all(v.min() >= 0.0 and v.max() < np.inf for v in (var_after, var_before)):
+        return  # (a NaN makes its array's min NaN, and the test false)
     good = np.isfinite(var_after) & (var_after >= 0.0) & np.isfinite(var_before) & (var_before >= 0.0)
-    if good.all():
-        return
     e, i = np.argwhere(~good)[0]
     value = var_after[e, i] if not (np.isfinite(var_after[e, i]) and var_after[e, i] >= 0.0) else var_before[e, i]
     raise FilterDiverged(f"the filter diverged at GPS {t[e]:.3f} s (week second {t[e] % 604800.0:.3f}): the variance "

@@ -60,12 +60,13 @@ def write_geojson(path, traj: Trajectory, name="vanpos trajectory", every_s=1.0)
     from vanpos.timescale import SECONDS_PER_WEEK, week_tow
 
     idx = thin_index(traj.time, every_s)
-    coords = [[round(float(np.degrees(traj.lla[k, 1])), 9), round(float(np.degrees(traj.lla[k, 0])), 9),
-               round(float(traj.lla[k, 2]), 3)] for k in idx]
+    lon, lat = np.degrees(traj.lla[idx, 1]).tolist(), np.degrees(traj.lla[idx, 0]).tolist()
+    coords = [[round(x, 9), round(y, 9), round(h, 3)] for x, y, h in zip(lon, lat, traj.lla[idx, 2].tolist())]
     week = int(week_tow(traj.time[0])[0])
     props = {"name": name, "gps_week": week, "start_tow_s": float(traj.time[0] - week * SECONDS_PER_WEEK),
              "end_tow_s": float(traj.time[-1] - week * SECONDS_PER_WEEK)}
     doc = {"type": "FeatureCollection", "features": [
         {"type": "Feature", "properties": props, "geometry": {"type": "LineString", "coordinates": coords}}]}
+    text = json.dumps(doc)  # json's C encoder: json.dump streams through its Python one (10x slower), same text
     with atomic_open(path) as handle:
-        json.dump(doc, handle)
+        handle.write(text)
