@@ -150,6 +150,26 @@ def test_process_rerun_with_fewer_products_and_a_failure_while_writing(drive, tm
     assert assert_complete_set(tmp_path / "out") == second
 
 
+def test_a_forked_writer_on_a_full_disk_is_the_runs_oserror_naming_its_file(drive, tmp_path, monkeypatch):
+    """The forward CSV is written in a forked process: its OSError (a full disk) comes back as itself, naming
+    the file, so that the command line says 'cannot use <file>: No space left on device' (it was a RuntimeError,
+    a traceback); the previous set stays."""
+    import errno
+
+    config = _config(tmp_path, drive)
+    process_file(config, progress=lambda m: None)
+    before = assert_complete_set(tmp_path / "out")
+
+    def full(out, source, rate_hz=None):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(out / "forward.csv"))
+
+    monkeypatch.setattr(process_module, "write_forward_csv", full)
+    with pytest.raises(OSError) as raised:
+        process_file(config, progress=lambda m: None)
+    assert raised.value.errno == errno.ENOSPC and raised.value.filename.endswith("forward.csv")
+    assert assert_complete_set(tmp_path / "out") == before
+
+
 def test_a_smoother_failing_beside_the_forward_writer_leaves_the_previous_set(drive, tmp_path, monkeypatch):
     """The forward CSV's writer is forked before the final smoother runs: a run that fails in the smoother
     stops that writer and keeps the previous set."""

@@ -606,7 +606,8 @@ class ForkedProcess:
 
 def _forked(outputs, job, *args):
     """Start ``job(*args)`` in a forked process while the caller goes on; returns a function that waits and
-    gives (True, its value) or (False, why it failed), or None where no process can be forked (the system has
+    gives (True, its value) or (False, why it failed: the ``OSError`` it raised, else words), or None where no
+    process can be forked (the system has
     no fork, or this process is a daemonic ``multiprocessing`` one: a Dask worker's may not have children). The
     process is adopted by ``outputs`` (:class:`vanpos.io.outputset.OutputSet`: stopped if the run is abandoned)
     and dies with its parent. ``os.fork`` and a pipe carrying the pickled value, not ``multiprocessing``, whose
@@ -629,6 +630,8 @@ def _forked(outputs, job, *args):
             _die_with_parent(parent)
             try:
                 result = ("ok", job(*args))
+            except OSError as exc:  # itself (a full disk, an unwritable file): the parent raises it, naming the file
+                result = ("error", exc)
             except BaseException as exc:  # noqa: BLE001 - everything goes back to the parent
                 result = ("error", f"{type(exc).__name__}: {exc}")
             try:
@@ -677,6 +680,8 @@ def _in_background(outputs, fork, job, *args):
     def written():
         ok, value = wait()
         if not ok:
+            if isinstance(value, OSError):  # as the job here would have raised it: the CLI names the file
+                raise value
             raise RuntimeError(f"writing {job.__name__} failed: {value}")
         return value
 

@@ -53,6 +53,27 @@ class RecordStore:
         count = counts.pop()
         if count == 0:
             return
+        try:
+            self._append(count, own, blocks)
+        except OSError as exc:
+            raise self._named(exc) from exc
+
+    def _named(self, exc):
+        """``exc``, an error of the temporary files, naming their folder where it names no file (a full disk)."""
+        if exc.filename is not None or exc.errno is None:
+            return exc
+        from vanpos.io.atomic import named_os_error
+
+        return named_os_error(exc, self.folder or tempfile.gettempdir(),
+                              "the filter's records of a long run, which TMPDIR puts elsewhere")
+
+    def _flush(self, handle):
+        try:
+            handle.flush()
+        except OSError as exc:
+            raise self._named(exc) from exc
+
+    def _append(self, count, own, blocks):
         for name, value in blocks.items():
             dtype, shape = self.fields[name]
             value = np.ascontiguousarray(value, dtype=dtype).reshape((count,) + shape)
@@ -73,7 +94,7 @@ class RecordStore:
             handle = tempfile.TemporaryFile(prefix=f"vanpos-{name}-", dir=self.folder)
             for block in self._blocks[name]:
                 handle.write(memoryview(block).cast("B"))
-            handle.flush()
+            self._flush(handle)
             self._files[name] = handle
             self._blocks[name] = []
         self._starts = []
@@ -104,7 +125,7 @@ class RecordStore:
             out.flags.writeable = False
             return out
         handle = self._files[name]
-        handle.flush()
+        self._flush(handle)
         size = self._row_bytes(name)
         out = np.empty((stop - start,) + shape, dtype)
         view = memoryview(out).cast("B")
@@ -144,7 +165,7 @@ class RecordStore:
                 self._starts = [0]
             return self.read(name, 0, self.rows)
         dtype, shape = self.fields[name]
-        self._files[name].flush()
+        self._flush(self._files[name])
         if self.rows == 0:
             return np.empty((0,) + shape, dtype)
         return np.memmap(self._files[name], dtype, "r", shape=(self.rows,) + shape)

@@ -15,7 +15,9 @@ def _umask():
 @contextlib.contextmanager
 def atomic_open(path, mode="w", **kwargs):
     """Open a temporary file beside ``path``; on success it replaces ``path``, on error it vanishes. The file
-    gets the mode a plain ``open`` would give it (0666 less the umask), not the temporary file's 0600."""
+    gets the mode a plain ``open`` would give it (0666 less the umask), not the temporary file's 0600. An
+    ``OSError`` that names no file (a write to a full disk: ``ENOSPC``) is raised again naming ``path``, so
+    that the message says where."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
@@ -24,10 +26,19 @@ def atomic_open(path, mode="w", **kwargs):
             yield handle
             os.fchmod(handle.fileno(), 0o666 & ~_umask())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and exc.filename is None and exc.errno is not None:
+            raise named_os_error(exc, path) from exc
         raise
+
+
+def named_os_error(exc, path, what=None):
+    """``exc`` (an ``OSError`` that names no file) as the same error naming ``path``, ``what`` it is written
+    for after its reason (``No space left on device (the filter's records)``)."""
+    reason = exc.strerror or str(exc)
+    return type(exc)(exc.errno, f"{reason} ({what})" if what else reason, str(path))
 
 
 class BlockWriter:
