@@ -119,6 +119,32 @@ def simulate_dataset(work, hours, rate_hz):
     return folder
 
 
+PER_HOUR_BYTES = {"data set": 250e6, "outputs": 460e6, "records": 420e6}
+"""[bytes per hour at 200 Hz] a mission's simulated data set and its outputs (their sizes at 8 h here; the outputs
+held twice while the new set replaces a previous one), and the filter's records of a long run in temporary files
+(``TMPDIR``; from their row sizes: ~10 KB per 10 Hz epoch and 80 B per sample)."""
+
+
+def disk_shortfall(work, hours, rate_hz):
+    """Why a mission of ``hours`` cannot run for want of disk (the folders' free space against
+    :data:`PER_HOUR_BYTES`), or None: a full disk would end it part-way (8 h: ~4 GB of outputs)."""
+    import shutil
+    import tempfile
+
+    scale = hours * rate_hz / 200.0
+    folder = work / f"long_{hours:g}h_{rate_hz:g}hz"
+    need = {work: (0.0 if (folder / "dataset.json").is_file() else PER_HOUR_BYTES["data set"])
+            + 2 * PER_HOUR_BYTES["outputs"]}
+    tmp = Path(tempfile.gettempdir())
+    same = os.stat(tmp).st_dev == os.stat(work).st_dev
+    need[work if same else tmp] = need.get(work if same else tmp, 0.0) + PER_HOUR_BYTES["records"]
+    for where, per_hour in need.items():
+        free = shutil.disk_usage(where).free
+        if free < per_hour * scale:
+            return f"needs about {per_hour * scale / 1e9:.1f} GB free in {where}, has {free / 1e9:.1f} GB"
+    return None
+
+
 def _tree_rss(root):
     """Resident memory [bytes] of ``root`` and all its descendants, from /proc."""
     parents = {}
@@ -197,6 +223,10 @@ def main():
     print(f"{'hours':>6} {'wall s':>8} {'read':>7} {'filter':>7} {'write':>7} {'tree MiB':>9} {'max proc':>9} "
           f"{'outputs MB':>10}")
     for hours in args.hours:
+        short = disk_shortfall(args.work, hours, args.rate)
+        if short:
+            print(f"{hours:6g}  skipped: {short}", flush=True)
+            continue
         folder = make_dataset(args.work, hours, args.rate)
         config = folder / "project.toml"
         config.write_text(project_text(folder))
