@@ -137,6 +137,30 @@ def test_a_bad_catalogue_is_a_clear_error(tmp_path, capsys):
     assert not (tmp_path / "missing.gpkg").exists()
 
 
+def test_a_file_sqlite_cannot_read_or_a_full_catalogue_is_a_clear_error(tmp_path, capsys):
+    """A catalogue path that holds something other than SQLite, or a GeoPackage that can take no more (a full
+    disk: here SQLite's page limit), is a one-line error naming the file and SQLite's reason (they were
+    tracebacks); the full one keeps what it held."""
+    text = tmp_path / "notes.gpkg"
+    text.write_text("not a database\n")
+    with pytest.raises(VanposInputError, match=r"notes.gpkg: expected a GeoPackage \(an SQLite file\).*not a database"):
+        open_catalogue(text)
+    assert main(["query", str(text), "--drives"]) == 2
+    err = capsys.readouterr().err
+    assert "notes.gpkg: expected a GeoPackage" in err and "Traceback" not in err
+    path = tmp_path / "fleet.gpkg"
+    with open_catalogue(path) as cat:
+        record, images = drive("a", n=50)
+        cat.replace_drive(record, [images])
+        before = cat.drives()
+        pages = cat.db.execute("PRAGMA page_count").fetchone()[0]
+        cat.db.execute(f"PRAGMA max_page_count = {pages}")
+        with pytest.raises(VanposInputError, match="fleet.gpkg: cannot use the catalogue: database or disk is full"):
+            record, images = drive("b", north_m=300.0, n=5000)
+            cat.replace_drive(record, [images])
+        assert cat.drives() == before and not cat.db.in_transaction
+
+
 def test_vanpos_query_prints_the_images_as_csv(tmp_path):
     record, images = drive("a")
     path = tmp_path / "fleet.gpkg"

@@ -26,6 +26,7 @@ The SQL a GIS user runs on PostGIS for the same question (``:lon :lat :r :t0 :t1
       AND gps_week * 604800.0 + gps_tow_s BETWEEN :t0 AND :t1;
 """
 
+import functools
 import math
 import re
 import sqlite3
@@ -239,12 +240,39 @@ def _sql_type(name):
     return "TEXT" if name in _TEXT else "INTEGER" if name in _INT else "DOUBLE"
 
 
+def _sqlite_named(method):
+    """A :class:`GeoPackageCatalogue` method whose SQLite error (a file that is no database, a full disk, a lock
+    held beyond the timeout, a folder that cannot be written) is a :class:`VanposInputError` naming the catalogue
+    and SQLite's reason, not a traceback."""
+    @functools.wraps(method)
+    def named(self, *args, **kwargs):
+        try:
+            return method(self, *args, **kwargs)
+        except sqlite3.DatabaseError as exc:
+            reason = str(exc)
+            if "not a database" in reason:
+                reason = f"expected a GeoPackage (an SQLite file) for the catalogue, got a file SQLite cannot read ({exc})"
+            else:
+                reason = f"cannot use the catalogue: {exc}"
+            raise VanposInputError(reason, self.path) from None
+
+    return named
+
+
+def _rollback(db):
+    """Roll the open transaction back, where SQLite has not already (it may, after a full disk or an I/O error:
+    a second ROLLBACK would then raise and hide the first error)."""
+    if db.in_transaction:
+        db.execute("ROLLBACK")
+
+
 class GeoPackageCatalogue(Catalogue):
     """The catalogue as a GeoPackage (sqlite3; no GDAL needed to write it)."""
 
     APPLICATION_ID = 0x47504B47  # "GPKG"
     USER_VERSION = 10400  # 1.4.0
 
+    @_sqlite_named
     def __init__(self, path, timeout_s=300.0):
         self.path = Path(path)
         if self.path.is_dir():
@@ -259,7 +287,7 @@ class GeoPackageCatalogue(Catalogue):
             self._create()
             self.db.execute("COMMIT")
         except BaseException:
-            self.db.execute("ROLLBACK")
+            _rollback(self.db)
             raise
         row = self.db.execute("SELECT srs_id FROM gpkg_geometry_columns WHERE table_name = 'images'").fetchone()
         self.epsg = None if row is None or row[0] <= 0 else int(row[0])
@@ -351,6 +379,7 @@ CREATE TRIGGER {r}_delete AFTER DELETE ON {t} WHEN old.{c} NOT NULL BEGIN DELETE
             self.db.execute("UPDATE gpkg_contents SET srs_id = ? WHERE table_name = ?", (epsg, table))
         self.epsg = epsg
 
+    @_sqlite_named
     def replace_drive(self, drive: DriveRecord, images=(), epsg=None):
         """:meth:`Catalogue.replace_drive` in the GeoPackage."""
         db = self.db
@@ -374,7 +403,7 @@ CREATE TRIGGER {r}_delete AFTER DELETE ON {t} WHEN old.{c} NOT NULL BEGIN DELETE
             self._extents()
             db.execute("COMMIT")
         except BaseException:
-            db.execute("ROLLBACK")
+            _rollback(db)
             raise
 
     def _extents(self):
@@ -383,6 +412,7 @@ CREATE TRIGGER {r}_delete AFTER DELETE ON {t} WHEN old.{c} NOT NULL BEGIN DELETE
             self.db.execute("UPDATE gpkg_contents SET min_x = ?, min_y = ?, max_x = ?, max_y = ?, last_change = "
                             "strftime('%Y-%m-%dT%H:%M:%fZ','now') WHERE table_name = ?", (*e, table))
 
+    @_sqlite_named
     def images_near(self, lat_deg, lon_deg, radius_m, start=None, end=None):
         """:meth:`Catalogue.images_near` in the GeoPackage."""
         if self.epsg is None:
@@ -400,6 +430,7 @@ CREATE TRIGGER {r}_delete AFTER DELETE ON {t} WHEN old.{c} NOT NULL BEGIN DELETE
         hits = [Hit(d, c, n, w, t, math.hypot(px - x, py - y)) for d, c, n, w, t, px, py in rows]
         return sorted((h for h in hits if h.distance_m <= radius_m), key=lambda h: h.distance_m)
 
+    @_sqlite_named
     def drives(self):
         """:meth:`Catalogue.drives` in the GeoPackage."""
         cur = self.db.execute(f"SELECT {', '.join(DRIVE_FIELDS)} FROM drives ORDER BY drive")
