@@ -161,6 +161,25 @@ def test_a_file_sqlite_cannot_read_or_a_full_catalogue_is_a_clear_error(tmp_path
         assert cat.drives() == before and not cat.db.in_transaction
 
 
+def test_a_postgis_catalogue_that_refuses_a_write_is_a_clear_error(postgis_url):
+    """A database error after the connection (here a read-only session; a full disk, a missing right or a
+    lost connection alike) is a one-line error with the server's reason, not a traceback; the catalogue keeps
+    what it held."""
+    import psycopg
+
+    with psycopg.connect(postgis_url, autocommit=True) as db:
+        db.execute("DROP TABLE IF EXISTS vanpos_images, vanpos_drives, vanpos_meta")
+    with open_catalogue(postgis_url) as cat:
+        record, images = drive("a", n=20)
+        cat.replace_drive(record, [images])
+        before = cat.drives()
+        cat.db.execute("SET default_transaction_read_only = on")
+        record, images = drive("b", north_m=300.0, n=20)
+        with pytest.raises(VanposInputError, match="'catalogue': cannot use the catalogue: .*read-only transaction"):
+            cat.replace_drive(record, [images])
+        assert cat.drives() == before
+
+
 def test_vanpos_query_prints_the_images_as_csv(tmp_path):
     record, images = drive("a")
     path = tmp_path / "fleet.gpkg"

@@ -259,6 +259,22 @@ def _sqlite_named(method):
     return named
 
 
+def _postgis_named(method):
+    """A :class:`PostgisCatalogue` method whose database error (no right to a table, a read-only or full
+    database, the connection lost) is a :class:`VanposInputError` with the server's reason, not a traceback (the
+    URL is not repeated: it may hold a password)."""
+    @functools.wraps(method)
+    def named(self, *args, **kwargs):
+        import psycopg
+
+        try:
+            return method(self, *args, **kwargs)
+        except psycopg.Error as exc:
+            raise VanposInputError(f"cannot use the catalogue: {str(exc).strip()}", field="catalogue") from None
+
+    return named
+
+
 def _rollback(db):
     """Roll the open transaction back, where SQLite has not already (it may, after a full disk or an I/O error:
     a second ROLLBACK would then raise and hide the first error)."""
@@ -457,6 +473,17 @@ class PostgisCatalogue(Catalogue):
         except psycopg.OperationalError as exc:
             raise VanposInputError(f"cannot connect to the catalogue: {str(exc).strip()}",
                                    field="catalogue") from None
+        try:
+            self._create()
+        except BaseException:
+            self.db.close()
+            raise
+
+    @_postgis_named
+    def _create(self):
+        """The extension and the meta table, where the database has them not yet; the catalogue's CRS."""
+        import psycopg
+
         with self.db.transaction():
             self.db.execute("SELECT pg_advisory_xact_lock(%s)", (self.SCHEMA_LOCK,))
             try:
@@ -485,6 +512,7 @@ class PostgisCatalogue(Catalogue):
         db.execute("CREATE INDEX vanpos_drives_track ON vanpos_drives USING GIST (track)")
         self.epsg = epsg
 
+    @_postgis_named
     def replace_drive(self, drive: DriveRecord, images=(), epsg=None):
         """:meth:`Catalogue.replace_drive` in PostGIS."""
         db = self.db
@@ -508,6 +536,7 @@ class PostgisCatalogue(Catalogue):
             db.execute("UPDATE vanpos_images SET geom = ST_SetSRID(ST_MakePoint(x_m, y_m, z_m), %s) "
                        "WHERE drive = %s AND geom IS NULL", (self.epsg, drive.drive))
 
+    @_postgis_named
     def images_near(self, lat_deg, lon_deg, radius_m, start=None, end=None):
         """:meth:`Catalogue.images_near` in PostGIS."""
         if self.epsg is None:
@@ -522,6 +551,7 @@ class PostgisCatalogue(Catalogue):
                 "ORDER BY 6", (lon_deg, lat_deg, self.epsg, radius_m, t0, t1)).fetchall()
         return [Hit(*r) for r in rows]
 
+    @_postgis_named
     def drives(self):
         """:meth:`Catalogue.drives` in PostGIS."""
         if self.epsg is None:
