@@ -157,3 +157,24 @@ def test_counts_and_radii_that_cannot_be_are_clear_errors(fleet, tmp_path, capsy
     assert "expected at least 1 worker" in capsys.readouterr().err
     assert main(["query", str(tmp_path / "c.gpkg"), "--near", "36.4,127.4", "--radius", "-5"]) == 2
     assert "'--radius': expected a radius above 0 m, got -5" in capsys.readouterr().err
+
+
+def test_a_batch_gpkg_gdal_cannot_write_is_an_oserror_naming_it_and_leaves_nothing(tmp_path, monkeypatch):
+    """GDAL's error while writing ``batch.gpkg`` (a full disk) is an OSError naming the file, which the command
+    line prints as one line ('cannot use <file>: GDAL could not write it (...)'), not GDAL's exception; no
+    temporary file is left."""
+    pytest.importorskip("pyogrio")
+    import pyogrio.raw
+    from pyogrio.errors import DataSourceError
+
+    from vanpos.batch import _write_gpkg
+
+    def full(path, *args, **kwargs):
+        Path(path).write_bytes(b"half")
+        raise DataSourceError("sqlite3_exec() failed: database or disk is full")
+
+    monkeypatch.setattr(pyogrio.raw, "write", full)
+    with pytest.raises(OSError) as raised:
+        _write_gpkg(tmp_path / "batch.gpkg", [{"drive": "a"}])
+    assert raised.value.filename == str(tmp_path / "batch.gpkg") and "disk is full" in raised.value.strerror
+    assert not list(tmp_path.iterdir())

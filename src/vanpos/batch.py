@@ -352,8 +352,13 @@ def _write_gpkg(path, rows):
     os.close(fd)
     os.unlink(tmp)
     try:
-        write(tmp, geoms, data, list(SUMMARY_FIELDS), layer="drives", driver="GPKG", geometry_type="LineString Z",
-              crs="EPSG:4326")
+        from pyogrio.errors import DataLayerError, DataSourceError
+
+        try:
+            write(tmp, geoms, data, list(SUMMARY_FIELDS), layer="drives", driver="GPKG",
+                  geometry_type="LineString Z", crs="EPSG:4326")
+        except (DataSourceError, DataLayerError) as exc:  # GDAL's (a full disk): an OSError naming the file
+            raise OSError(None, f"GDAL could not write it ({str(exc).strip()})", str(path)) from None
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
