@@ -161,6 +161,43 @@ def test_a_file_sqlite_cannot_read_or_a_full_catalogue_is_a_clear_error(tmp_path
         assert cat.drives() == before and not cat.db.in_transaction
 
 
+def test_only_errors_of_the_database_or_its_place_become_user_errors():
+    """The catalogue's error naming turns SQLite's and psycopg's errors of the file, disk, server or rights into
+    one-line errors, and leaves the others (a malformed statement: the code's mistake) as they are."""
+    import sqlite3
+
+    import psycopg
+
+    from vanpos.catalogue import _postgis_named, _sqlite_named
+
+    class Raises:
+        path = "fleet.gpkg"
+
+        def __init__(self, error):
+            self.error = error
+
+        @_sqlite_named
+        def sqlite(self):
+            raise self.error
+
+        @_postgis_named
+        def postgis(self):
+            raise self.error
+
+    for error in (sqlite3.OperationalError("database or disk is full"), sqlite3.DatabaseError("file is not a database")):
+        with pytest.raises(VanposInputError, match="fleet.gpkg"):
+            Raises(error).sqlite()
+    for error in (sqlite3.ProgrammingError("bad parameter"), sqlite3.IntegrityError("UNIQUE constraint failed")):
+        with pytest.raises(type(error)):
+            Raises(error).sqlite()
+    for error in (psycopg.OperationalError("connection lost"), psycopg.errors.ReadOnlySqlTransaction("read-only"),
+                  psycopg.errors.InsufficientPrivilege("permission denied for table vanpos_drives")):
+        with pytest.raises(VanposInputError, match="cannot use the catalogue"):
+            Raises(error).postgis()
+    with pytest.raises(psycopg.errors.SyntaxError):
+        Raises(psycopg.errors.SyntaxError("syntax error at or near")).postgis()
+
+
 def test_a_postgis_catalogue_that_refuses_a_write_is_a_clear_error(postgis_url):
     """A database error after the connection (here a read-only session; a full disk, a missing right or a
     lost connection alike) is a one-line error with the server's reason, not a traceback; the catalogue keeps

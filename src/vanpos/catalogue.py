@@ -241,14 +241,18 @@ def _sql_type(name):
 
 
 def _sqlite_named(method):
-    """A :class:`GeoPackageCatalogue` method whose SQLite error (a file that is no database, a full disk, a lock
-    held beyond the timeout, a folder that cannot be written) is a :class:`VanposInputError` naming the catalogue
-    and SQLite's reason, not a traceback."""
+    """A :class:`GeoPackageCatalogue` method whose SQLite error of the file or its place (a file that is no
+    database, a full disk, a lock held beyond the timeout, a folder that cannot be written: SQLite's
+    ``DatabaseError`` itself and its ``OperationalError``) is a :class:`VanposInputError` naming the catalogue and
+    SQLite's reason, not a traceback. Its other errors (``ProgrammingError``, ``IntegrityError``: this code's
+    mistakes) stay as they are."""
     @functools.wraps(method)
     def named(self, *args, **kwargs):
         try:
             return method(self, *args, **kwargs)
         except sqlite3.DatabaseError as exc:
+            if type(exc) is not sqlite3.DatabaseError and not isinstance(exc, sqlite3.OperationalError):
+                raise
             reason = str(exc)
             if "not a database" in reason:
                 reason = f"expected a GeoPackage (an SQLite file) for the catalogue, got a file SQLite cannot read ({exc})"
@@ -260,16 +264,18 @@ def _sqlite_named(method):
 
 
 def _postgis_named(method):
-    """A :class:`PostgisCatalogue` method whose database error (no right to a table, a read-only or full
-    database, the connection lost) is a :class:`VanposInputError` with the server's reason, not a traceback (the
-    URL is not repeated: it may hold a password)."""
+    """A :class:`PostgisCatalogue` method whose error of the database or the server (a read-only or full
+    database, the connection lost, no right to a table: psycopg's ``OperationalError``, ``InternalError`` and
+    ``InsufficientPrivilege``) is a :class:`VanposInputError` with the server's reason, not a traceback (the URL is
+    not repeated: it may hold a password). Its other errors (a syntax error: this code's mistake) stay as they are."""
     @functools.wraps(method)
     def named(self, *args, **kwargs):
         import psycopg
+        from psycopg.errors import InsufficientPrivilege
 
         try:
             return method(self, *args, **kwargs)
-        except psycopg.Error as exc:
+        except (psycopg.OperationalError, psycopg.InternalError, InsufficientPrivilege) as exc:
             raise VanposInputError(f"cannot use the catalogue: {str(exc).strip()}", field="catalogue") from None
 
     return named
@@ -295,6 +301,14 @@ class GeoPackageCatalogue(Catalogue):
             raise VanposInputError("expected a GeoPackage file for the catalogue, got a folder", self.path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.db = sqlite3.connect(self.path, timeout=timeout_s, isolation_level=None)
+        try:
+            self._open()
+        except BaseException:
+            self.db.close()
+            raise
+
+    def _open(self):
+        """SQLite's functions the spatial index needs, the tables where they are not yet, the catalogue's CRS."""
         for name, fn in (("ST_MinX", _st(0)), ("ST_MaxX", _st(1)), ("ST_MinY", _st(2)), ("ST_MaxY", _st(3)),
                          ("ST_IsEmpty", _st_is_empty)):
             self.db.create_function(name, 1, fn, deterministic=True)
