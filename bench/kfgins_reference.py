@@ -22,12 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from vanpos.io.kfgins import write_kfgins_imu
+from vanpos.io.kfgins import write_kfgins_gnss, write_kfgins_imu
 from vanpos.io.rtklib_pos import read_pos
 from vanpos.io.table import Repairs
 from vanpos.process import read_imu
 from vanpos.project import load_project
-from vanpos.timescale import SECONDS_PER_WEEK
 
 
 def write_inputs(project_file, vanpos_out, folder):
@@ -40,12 +39,7 @@ def write_inputs(project_file, vanpos_out, folder):
     write_kfgins_imu(folder / "imu.txt", imu)
     gnss = project.gnss[0]
     sol = read_pos(Path(gnss.file))
-    week = math.floor(imu.time[0] / SECONDS_PER_WEEK)
-    keep = np.isin(sol.quality, gnss.accept_quality)
-    sd = np.sqrt(np.diagonal(sol.cov_ned, axis1=1, axis2=2))[keep]
-    np.savetxt(folder / "gnss.txt", np.column_stack([sol.time[keep] - week * SECONDS_PER_WEEK,
-                                                     np.degrees(sol.lla[keep, :2]), sol.lla[keep, 2], sd]),
-               fmt=["%.3f", "%.9f", "%.9f", "%.4f", "%.4f", "%.4f", "%.4f"])
+    write_kfgins_gnss(folder / "gnss.txt", sol, np.isin(sol.quality, gnss.accept_quality))
     vanpos_out = Path(vanpos_out)
     start = json.loads((vanpos_out / "log.json").read_text())["alignment"]["tow_s"]
     smoothed = np.genfromtxt(vanpos_out / "smoothed.csv", delimiter=",", names=True)

@@ -11,7 +11,8 @@ from vanpos import geodesy
 from vanpos.containers import ImuData, Trajectory
 from vanpos.errors import VanposInputError
 from vanpos.io.imu_csv import ImuTableFormat, read_imu_table
-from vanpos.io.kfgins import read_kfgins_gnss, read_kfgins_imu, read_kfgins_nav, write_kfgins_imu, write_kfgins_nav
+from vanpos.io.kfgins import read_kfgins_gnss, read_kfgins_imu, read_kfgins_nav, write_kfgins_gnss, \
+    write_kfgins_imu, write_kfgins_nav
 from vanpos.io.nmea import read_nmea
 from vanpos.io.rtklib_pos import read_pos
 from vanpos.io.table import Repairs
@@ -193,6 +194,9 @@ def test_kfgins_files(tmp_path, rng):
     sol = read_kfgins_gnss(gnss, 2374)
     np.testing.assert_allclose(np.degrees(sol.lla[:, 0]), [40.0966268, 40.0966270])
     np.testing.assert_allclose(np.sqrt(np.diagonal(sol.cov_ned[0])), [0.01, 0.02, 0.03])
+    write_kfgins_gnss(tmp_path / "gnss_back.txt", sol, [1])  # the second epoch alone, back in the same format
+    assert (tmp_path / "gnss_back.txt").read_text() == "243001.000 40.096627000 -105.147448000 1601.4800 0.0100 " \
+                                                       "0.0200 0.0300\n"
     traj = Trajectory(t[:3], np.tile([0.7, -1.8, 1600.0], (3, 1)), np.ones((3, 3)), np.tile([0.01, -0.02, 3.0], (3, 1)))
     write_kfgins_nav(tmp_path / "nav.txt", traj)
     line = (tmp_path / "nav.txt").read_text().splitlines()[0].split()

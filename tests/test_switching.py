@@ -3,7 +3,7 @@ processes to the same trajectory as from the original files."""
 
 import numpy as np
 
-from vanpos.io.kfgins import write_kfgins_imu
+from vanpos.io.kfgins import write_kfgins_gnss, write_kfgins_imu
 from vanpos.io.rtklib_pos import read_pos
 from vanpos.io.table import Repairs
 from vanpos.process import read_imu, run_project
@@ -67,11 +67,7 @@ def test_drive_as_kfgins_and_nmea_files(drive_0708, tmp_path):
     write_kfgins_imu(tmp_path / "imu.txt", imu)
     sol = read_pos(drive_0708 / "original" / "gnss_1934_sf.pos")
     week = int(sol.time[0] // SECONDS_PER_WEEK)
-    sd = np.sqrt(np.diagonal(sol.cov_ned, axis1=1, axis2=2))
-    keep = np.isin(sol.quality, [1, 2])
-    np.savetxt(tmp_path / "gnss.txt", np.column_stack([
-        sol.time[keep] - week * SECONDS_PER_WEEK, np.degrees(sol.lla[keep, :2]), sol.lla[keep, 2], sd[keep]]),
-        fmt=["%.3f", "%.9f", "%.9f", "%.4f", "%.4f", "%.4f", "%.4f"])
+    write_kfgins_gnss(tmp_path / "gnss.txt", sol, np.isin(sol.quality, [1, 2]))
     text = EXAMPLE.read_text()
     start = text.index('file = "../../shared/data/drive_0708/imu_gpst.csv"')
     end = text.index("time_offset_s = 0.1")

@@ -85,6 +85,18 @@ class NavWriter(BlockWriter):
             raise ValueError("a navigation value of 1e15 or more: not a trajectory")
 
 
+def write_kfgins_gnss(path, gnss: GnssSolution, rows=None):
+    """The GNSS solution's epochs ``rows`` (indices or a mask; None: all) as a KF-GINS GNSS file (seconds of the
+    first epoch's week, lat/lon [deg], height [m], the N/E/D sigmas [m] of the position covariance's diagonal)."""
+    rows = slice(None) if rows is None else rows
+    t, lla = gnss.time[rows], gnss.lla[rows]
+    sd = np.sqrt(np.diagonal(gnss.cov_ned[rows], axis1=1, axis2=2))
+    tow = t - np.floor(gnss.time[0] / SECONDS_PER_WEEK) * SECONDS_PER_WEEK
+    with atomic_open(path) as handle:
+        np.savetxt(handle, np.column_stack([tow, np.degrees(lla[:, :2]), lla[:, 2], sd]),
+                   fmt=["%.3f", "%.9f", "%.9f", "%.4f", "%.4f", "%.4f", "%.4f"])
+
+
 def write_kfgins_imu(path, imu: ImuData):
     """The IMU as a KF-GINS increment file (seconds of week)."""
     tow = imu.time - np.floor(imu.time[0] / SECONDS_PER_WEEK) * SECONDS_PER_WEEK
