@@ -607,11 +607,11 @@ class ForkedProcess:
 def _forked(outputs, job, *args):
     """Start ``job(*args)`` in a forked process while the caller goes on; returns a function that waits and
     gives (True, its value) or (False, why it failed: the ``OSError`` it raised, else words), or None where no
-    process can be forked (the system has
-    no fork, or this process is a daemonic ``multiprocessing`` one: a Dask worker's may not have children). The
-    process is adopted by ``outputs`` (:class:`vanpos.io.outputset.OutputSet`: stopped if the run is abandoned)
-    and dies with its parent. ``os.fork`` and a pipe carrying the pickled value, not ``multiprocessing``, whose
-    import and start (its context, pipes, reduction and sockets: 23-27 ms here) the run would wait for."""
+    process can be forked (the system has no fork, or this process is a daemonic ``multiprocessing`` one: a Dask
+    worker's may not have children). The process is adopted by ``outputs`` (:class:`vanpos.io.outputset.OutputSet`:
+    stopped if the run is abandoned) and dies with its parent. ``os.fork`` and a pipe carrying the pickled value,
+    not ``multiprocessing``, whose import and start (its context, pipes, reduction and sockets: 23-27 ms here) the
+    run would wait for."""
     import os
     import pickle
 
